@@ -5,7 +5,8 @@ For the default scenario, in one run: median wall time of ``TransportPlanner.pla
 check with clearance) over the three transports × ``--repeats``; the same for the baseline,
 ``plan(i, "bitrrt")`` (BiTRRT + simplification + the same timing and check), as the side-by-side
 peer; and the collision checker's rate on configurations along the planned paths and on uniformly
-random configurations (single thread). Target: a DMP transport planned and checked in < 0.2 s
+random configurations (single thread), and the DMP plan's stages on their own (rollout, timing
+with verification, collision check). Target: a DMP transport planned and checked in < 0.2 s
 median. Writes ``benchmarks/results/planning.json``.
 
 Run: ``.venv/bin/python -m benchmarks.planning [--repeats 5]``. Not a test.
@@ -22,7 +23,9 @@ from pydrake.common import Parallelism
 
 from benchmarks._common import machine, write_json
 from cowlift_drake.paths import DEFAULT_SCENARIO
-from cowlift_drake.planning.transport import TransportPlanner
+from cowlift_drake.planning.collision import check_trajectory
+from cowlift_drake.planning.timing import time_path
+from cowlift_drake.planning.transport import TIMING_MARGIN, TransportPlanner
 from cowlift_drake.scenario import load_scenario
 
 
@@ -53,6 +56,25 @@ def main() -> None:
             dmp_times += _time(lambda i=i: planner.plan(i, "dmp"), 1)
             bitrrt_times += _time(lambda i=i, r=r: planner.plan(i, "bitrrt", seed=100 * r + i), 1)
 
+    stages: dict[str, list[float]] = {"dmp_path_s": [], "time_path_s": [], "collision_s": []}
+    n_collision_samples = []
+    for _ in range(args.repeats):
+        for i in range(n):
+            q = planner.query(i)
+            t = time.perf_counter()
+            path = planner.dmp_path(q.q_start, q.q_goal)
+            t1 = time.perf_counter()
+            timed = time_path(planner.plant, planner.plant_context, planner.model.tcp_frame, path,
+                              planner.limits, margin=TIMING_MARGIN,
+                              kinematics=planner.tcp_kinematics)
+            t2 = time.perf_counter()
+            report = check_trajectory(planner.checker, timed.trajectory)
+            t3 = time.perf_counter()
+            stages["dmp_path_s"].append(t1 - t)
+            stages["time_path_s"].append(t2 - t1)
+            stages["collision_s"].append(t3 - t2)
+            n_collision_samples.append(report.n_samples)
+
     checker = planner.checker
     along = np.vstack([planner.plan(i, "dmp").path for i in range(n)])
     lo, hi = planner.plant.GetPositionLowerLimits(), planner.plant.GetPositionUpperLimits()
@@ -77,6 +99,8 @@ def main() -> None:
         "bitrrt": {"median_plan_s": statistics.median(bitrrt_times), "p90_plan_s":
                    float(np.percentile(bitrrt_times, 90)), "n": len(bitrrt_times)},
         "speedup_dmp_vs_bitrrt": statistics.median(bitrrt_times) / statistics.median(dmp_times),
+        "dmp_stages_median_s": {k: statistics.median(v) for k, v in stages.items()},
+        "dmp_collision_samples": n_collision_samples[:n],
         "collision_checks_per_s": {"along_paths": along_rate, "random_configs": random_rate,
                                    "n_along": len(along), "n_random": len(random_q)},
         "target_median_plan_s": 0.2,
@@ -87,7 +111,9 @@ def main() -> None:
           f"(p90 {result['ours_dmp']['p90_plan_s'] * 1e3:.0f} ms); BiTRRT plan median "
           f"{result['bitrrt']['median_plan_s'] * 1e3:.0f} ms; ratio "
           f"{result['speedup_dmp_vs_bitrrt']:.1f}×; checks/s along paths {along_rate:.0f}, "
-          f"random {random_rate:.0f}; wrote {path}")
+          f"random {random_rate:.0f}; DMP stages (median ms) "
+          + ", ".join(f"{k[:-2]} {statistics.median(v) * 1e3:.0f}" for k, v in stages.items())
+          + f"; wrote {path}")
 
 
 if __name__ == "__main__":

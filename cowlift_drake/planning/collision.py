@@ -6,9 +6,14 @@ between bodies that are adjacent (joined by a joint) or welded together are filt
 plant filters them; every other robot–robot pair (e.g. lip vs upper arm) is checked.
 
 :func:`check_trajectory` samples a trajectory q(t) (or a polyline of joint samples) so densely
-that consecutive samples are at most ``max_step_rad`` apart in the checker's configuration
-distance (Euclidean norm of Δq, rad; defaults to the checker's edge step), checks every sample,
-names the first colliding body pair and reports the smallest robot–environment signed distance.
+that consecutive samples are at most ``max_step_rad`` apart in joint-space arc length (Euclidean
+norm of Δq, rad; defaults to the checker's edge step) — and no denser: samples sit at equal arc
+length, ≈ length/step + 1 of them — checks every sample, names the first colliding body pair and
+reports the smallest robot–environment and robot–robot distances. The samples that measure the
+clearance give their collision verdict from it (the checker's own criterion, distance ≤
+padding), the others go to ``CheckConfigsCollisionFree``; each clearance query only reaches as
+far as the running minimum (a farther pair cannot lower it), so it costs about one collision
+check instead of more than two.
 """
 
 from __future__ import annotations
@@ -18,6 +23,7 @@ from dataclasses import dataclass
 
 import numpy as np
 from pydrake.common import Parallelism
+from pydrake.multibody.tree import BodyIndex
 from pydrake.planning import RobotCollisionType, SceneGraphCollisionChecker
 from pydrake.trajectories import Trajectory
 
@@ -27,6 +33,8 @@ from cowlift_drake.workcell import WorkcellModel, build_workcell_model
 #: Default horizon of the clearance computation (m): farther pairs are not evaluated, so a
 #: reported clearance equal to the horizon means "at least this". Cost grows with it.
 CLEARANCE_HORIZON_M = 0.2
+
+_SELF = RobotCollisionType.kSelfCollision
 
 
 def make_collision_checker(
@@ -118,11 +126,8 @@ def _dense_q_path(
     return np.vstack(samples), (np.concatenate(times) if times is not None else None)
 
 
-def _dense_trajectory(traj: Trajectory, step: float) -> tuple[np.ndarray, np.ndarray]:
-    """Times t_k and q(t_k) refined until ‖q(t_{k+1}) − q(t_k)‖ ≤ step everywhere."""
-    t0, t1 = traj.start_time(), traj.end_time()
-    n0 = max(2, math.ceil((t1 - t0) / 0.05) + 1)
-    t = np.linspace(t0, t1, n0)
+def _refine_until(traj: Trajectory, t: np.ndarray, step: float) -> tuple[np.ndarray, np.ndarray]:
+    """``t`` with points added until ‖q(t_{k+1}) − q(t_k)‖ ≤ step everywhere; (t, q(t))."""
     for _ in range(30):
         q = np.asarray(traj.vector_values(t)).T
         d = np.linalg.norm(np.diff(q, axis=0), axis=1)
@@ -137,6 +142,100 @@ def _dense_trajectory(traj: Trajectory, step: float) -> tuple[np.ndarray, np.nda
     raise PlanningError("check_trajectory: the trajectory could not be sampled finely enough")
 
 
+#: Arc-length resampling aims at this fraction of the step, so that the chords almost never
+#: need the final refinement.
+_ARC_FILL = 0.98
+
+
+def _dense_trajectory(traj: Trajectory, step: float) -> tuple[np.ndarray, np.ndarray]:
+    """Times t_k and q(t_k) at most ``step`` apart in joint-space arc length, as few as that allows.
+
+    The arc length ℓ = ∫‖q̇‖ dt is measured on a sampling fine enough that each piece is
+    ≤ step/2, each piece counted as max(chord, Δt · mean ‖q̇‖ of its ends) — the chord alone
+    would miss a path that turns back between two samples. The samples are then placed at equal
+    arc length ≈ 0.98 step (ℓ⁻¹ interpolated linearly), and any chord still longer than
+    ``step`` is split: about ℓ(T)/step + 1 samples, and a colliding stretch longer than ``step``
+    always holds one.
+    """
+    t0, t1 = traj.start_time(), traj.end_time()
+    velocity = traj.MakeDerivative(1)
+    t = np.linspace(t0, t1, max(2, math.ceil((t1 - t0) / 0.05) + 1))
+    piece = 0.5 * step
+    for _ in range(30):
+        q = np.asarray(traj.vector_values(t)).T
+        speed = np.linalg.norm(np.asarray(velocity.vector_values(t)), axis=0)
+        chord = np.linalg.norm(np.diff(q, axis=0), axis=1)
+        arc = np.maximum(chord, np.diff(t) * 0.5 * (speed[1:] + speed[:-1]))
+        bad = np.flatnonzero(arc > piece)
+        if bad.size == 0:
+            break
+        extra = []
+        for i in bad:
+            n = math.ceil(arc[i] / piece)
+            extra.append(t[i] + (t[i + 1] - t[i]) * np.arange(1, n) / n)
+        t = np.union1d(t, np.concatenate(extra))
+    else:
+        raise PlanningError("check_trajectory: the trajectory could not be sampled finely enough")
+    length = np.concatenate([[0.0], np.cumsum(arc)])
+    n = max(1, math.ceil(length[-1] / (_ARC_FILL * step)))
+    t_out = np.interp(np.linspace(0.0, length[-1], n + 1), length, t)
+    t_out[0], t_out[-1] = t0, t1
+    t_out = np.unique(t_out)
+    if len(t_out) < 2:
+        t_out = np.array([t0, t1])
+    return _refine_until(traj, t_out, step)
+
+
+class _ClearanceTracker:
+    """Smallest robot–environment and robot–robot distances (geometric, m) over samples.
+
+    A pair can lower a running minimum M only if its distance is below M, i.e. its checker
+    distance (geometric − padding) is below M − padding; each query asks for no more than that
+    (``influence``), which returns the same minima as the full horizon at a fraction of the
+    cost. A returned checker distance ≤ 0 is a collision (the checker's own criterion:
+    distance ≤ padding).
+    """
+
+    def __init__(self, checker: SceneGraphCollisionChecker, horizon: float):
+        self.checker = checker
+        self.horizon = horizon
+        self.min_env = horizon
+        self.min_self = horizon
+        self.padding = np.asarray(checker.GetPaddingMatrix())
+        plant = checker.plant()
+        robot = np.array([checker.IsPartOfRobot(plant.get_body(BodyIndex(b)))
+                          for b in range(plant.num_bodies())])
+        pad_env = self.padding[np.ix_(robot, ~robot)]
+        pad_self = self.padding[np.ix_(robot, robot)]
+        self.pad_env_min = float(pad_env.min()) if pad_env.size else 0.0
+        self.pad_self_min = float(pad_self.min()) if pad_self.size else 0.0
+        self.uniform_env = checker.MaybeGetUniformRobotEnvironmentPadding()
+        self.uniform_self = checker.MaybeGetUniformRobotRobotPadding()
+
+    def influence(self) -> float:
+        wanted = max(self.min_env - self.pad_env_min, self.min_self - self.pad_self_min)
+        return min(self.horizon, max(wanted, 1e-6))
+
+    def add(self, q: np.ndarray) -> bool:
+        """Update the minima with configuration ``q``; True if ``q`` is collision-free."""
+        clearance = self.checker.CalcRobotClearance(q, self.influence())
+        if clearance.size() == 0:
+            return True
+        d = np.asarray(clearance.distances())
+        self_mask = np.array([k == _SELF for k in clearance.collision_types()])
+        if self.uniform_env is not None and self.uniform_self is not None:
+            geometric = d + np.where(self_mask, self.uniform_self, self.uniform_env)
+        else:  # the checker subtracts the padding; add it back for geometric distances
+            r = np.array([int(i) for i in clearance.robot_indices()])
+            o = np.array([int(i) for i in clearance.other_indices()])
+            geometric = d + self.padding[r, o]
+        if np.any(~self_mask):
+            self.min_env = min(self.min_env, float(geometric[~self_mask].min()))
+        if np.any(self_mask):
+            self.min_self = min(self.min_self, float(geometric[self_mask].min()))
+        return bool(d.min() > 0.0)
+
+
 def check_trajectory(
     checker: SceneGraphCollisionChecker,
     trajectory_or_q_path: Trajectory | np.ndarray,
@@ -149,12 +248,16 @@ def check_trajectory(
 ) -> CollisionReport:
     """Check a trajectory q(t) or a joint polyline (N × n, rad) sample by sample.
 
-    Samples are spaced so that ‖Δq‖₂ ≤ ``max_step_rad`` (default: the checker's edge step).
-    A q path is interpolated linearly between its rows; ``times_s`` (N, increasing) gives the
-    rows' times for reporting. With ``compute_clearance`` the robot's signed distances (up to
-    ``clearance_horizon_m``) are evaluated at every ``clearance_stride``-th sample (and the last)
-    for ``min_clearance_m``: the collision verdict uses every sample, the clearance figure is a
-    cheaper, coarser measurement (default stride 4, i.e. every ~0.04 rad).
+    Samples are spaced so that the joint-space arc length between neighbours (hence ‖Δq‖₂) is
+    at most ``max_step_rad`` (default: the checker's edge step), at equal arc length. A q path
+    is interpolated linearly between its rows (every row is a sample); ``times_s`` (N,
+    increasing) gives the rows' times for reporting. With ``compute_clearance`` the robot's
+    signed distances (up to ``clearance_horizon_m``) are evaluated at every
+    ``clearance_stride``-th sample (and the last) for ``min_clearance_m`` and
+    ``min_self_clearance_m`` (m, geometric: the padding added back), and those samples' collision
+    verdicts come from the same query; every other sample is checked by the checker. The verdict
+    uses every sample; the clearance figure is the coarser measurement (default stride 4, i.e.
+    every ~0.04 rad).
     """
     if clearance_stride < 1:
         raise PlanningError(f"check_trajectory: clearance_stride must be ≥ 1, got {clearance_stride}")
@@ -189,32 +292,30 @@ def check_trajectory(
                 )
         q, t = _dense_q_path(q_path, times_s, step)
 
-    free = np.asarray(checker.CheckConfigsCollisionFree(q, parallelize=Parallelism(False)), bool)
+    free = np.ones(len(q), bool)
+    min_env = min_self = None
+    if compute_clearance:
+        # The clearance samples give their collision verdict too (a checker distance < 0); the
+        # first and last go first, where the arm is closest to the table and the fixture.
+        stride = np.unique(np.concatenate([np.arange(0, len(q), clearance_stride), [len(q) - 1]]))
+        order = np.concatenate([stride[:1], stride[-1:], stride[1:-1]]) if len(stride) > 1 \
+            else stride
+        tracker = _ClearanceTracker(checker, horizon)
+        for k in order:
+            free[k] = tracker.add(q[k])
+        min_env, min_self = tracker.min_env, tracker.min_self
+        rest = np.setdiff1d(np.arange(len(q)), stride, assume_unique=True)
+    else:
+        rest = np.arange(len(q))
+    if rest.size:
+        free[rest] = np.asarray(
+            checker.CheckConfigsCollisionFree(q[rest], parallelize=Parallelism(False)), bool
+        )
     colliding = np.flatnonzero(~free)
     first = int(colliding[0]) if colliding.size else None
     pair = None
     if first is not None:
         pair = _colliding_pair(checker, q[first])
-
-    min_env = min_self = None
-    if compute_clearance:
-        min_env, min_self = horizon, horizon
-        padding = np.asarray(checker.GetPaddingMatrix())
-        stride = np.unique(np.concatenate([np.arange(0, len(q), clearance_stride), [len(q) - 1]]))
-        for qk in q[stride]:
-            clearance = checker.CalcRobotClearance(qk, horizon)
-            if clearance.size() == 0:
-                continue
-            # The checker subtracts the padding; add it back for geometric distances.
-            r = np.array([int(i) for i in clearance.robot_indices()])
-            o = np.array([int(i) for i in clearance.other_indices()])
-            d = np.asarray(clearance.distances()) + padding[r, o]
-            kinds = clearance.collision_types()
-            self_mask = np.array([k == RobotCollisionType.kSelfCollision for k in kinds])
-            if np.any(~self_mask):
-                min_env = min(min_env, float(d[~self_mask].min()))
-            if np.any(self_mask):
-                min_self = min(min_self, float(d[self_mask].min()))
 
     return CollisionReport(
         collision_free=first is None,

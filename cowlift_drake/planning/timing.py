@@ -9,16 +9,24 @@ The paper keeps only the *path* of the DMP rollout (or of BiTRRT) and re-times i
    step h, so the time scaling can pass it at finite speed instead of with a velocity jump
    (the corner pitfall of a piecewise-linear path). The deviation from the polyline (at equal
    arc length, an upper bound of the distance to it) is reported.
-2. ``pydrake.multibody.optimization.Toppra`` finds the fastest s(t), ṡ(0) = ṡ(T) = 0, with
+2. TOPP-RA (:func:`cowlift_drake.planning.topp.solve_toppra`, reachability analysis with
+   first-order interpolation, in numpy; ``backend="drake"`` uses
+   ``pydrake.multibody.optimization.Toppra`` instead) finds the fastest s(t),
+   ṡ(0) = ṡ(T) = 0, with
 
        |q̇_i| = |q_i'(s) ṡ| ≤ v_i,      |q̈_i| = |q_i'(s) s̈ + q_i''(s) ṡ²| ≤ a_i,
-       ‖v_TCP‖ = ‖J_v(q) q'(s)‖ ṡ ≤ v_tcp,
-       |a_TCP,x|, |a_TCP,y|, |a_TCP,z| ≤ a_tcp / √3   (so ‖a_TCP‖ ≤ a_tcp: a sound box),
+       ‖v_TCP‖ = ‖p'(s)‖ ṡ ≤ v_tcp,    p' = J_v(q) q',  p'' = J_v(q) q'' + J̇_v(q, q') q',
+       |a_TCP,k| = |p_k'(s) s̈ + p_k''(s) ṡ²| ≤ a_tcp / √3, k = x, y, z
+                                         (so ‖a_TCP‖ ≤ a_tcp: a sound box),
 
-   each scaled by (1 − margin), on a grid that contains every spline break and the midpoints.
+   each scaled by (1 − margin), on a grid that contains every spline break and the midpoints;
+   p' and p'' come from :class:`~cowlift_drake.planning.kinematics.FrameKinematics` (all grid
+   points at once).
 3. q(t) = q(s(t)) (``PathParameterizedTrajectory``, twice differentiable) is verified by dense
-   sampling (:func:`verify_limits`); if a limit is exceeded between grid points the grid is
-   refined and TOPPRA re-run, and a trajectory that still violates is refused.
+   sampling (:func:`verify_limits`: every 4 ms and both sides of every break of s(t), all
+   samples at once, then 8× finer wherever the speed certificate (v_k + v_{k+1} + a h)/2 ≤
+   limit fails); if a limit is exceeded the grid is refined and TOPPRA re-run, and a
+   trajectory that still violates is refused.
 
 Units: rad, rad/s, rad/s², m/s, m/s², s.
 """
@@ -37,6 +45,8 @@ from pydrake.systems.framework import Context
 from pydrake.trajectories import PathParameterizedTrajectory, PiecewisePolynomial, Trajectory
 
 from cowlift_drake.errors import LimitViolationError, PlanningError
+from cowlift_drake.planning.kinematics import FrameKinematics
+from cowlift_drake.planning.topp import solve_toppra, time_scaling_from_x
 
 #: ISO 10218-1 reduced speed: the TCP speed no collaborative transport may exceed (m/s).
 ISO_REDUCED_SPEED_M_S = 0.25
@@ -49,6 +59,8 @@ DEFAULT_JOINT_ACCELERATION_RAD_S2 = np.array([2.5, 1.25, 4.0, 8.0, 10.0, 10.0])
 
 #: Relative tolerance of the speed checks in :func:`verify_limits`.
 SPEED_TOLERANCE = 1e-3
+#: Relative rounding allowance of the hard TCP speed cap (the cap itself has no tolerance).
+CAP_ROUNDING = 1e-9
 #: Relative tolerance of the acceleration checks (the limits hold at TOPPRA's grid points; in
 #: between, q̈ may exceed them slightly before the grid is refined).
 ACCELERATION_TOLERANCE = 0.02
@@ -275,6 +287,8 @@ def time_path(
     margin: float = 0.005,
     max_refinements: int = 3,
     extra_speed_frames: Sequence[Frame] = (),
+    backend: str = "numpy",
+    kinematics: FrameKinematics | None = None,
 ) -> TimedPath:
     """Fastest q(t) along the joint path ``q_path`` (N × n, rad) within ``limits``.
 
@@ -283,40 +297,44 @@ def time_path(
     parameters (rad of arc length). ``margin`` shrinks every limit for TOPPRA so the
     between-grid excursions stay inside the verified limits. ``plant_context`` is used (and
     modified) for the verification. ``extra_speed_frames`` (e.g. the lip's ``handle``, where the
-    partner holds the part) get the same translational speed limit as the TCP. Raises PlanningError if TOPPRA finds no parameterization
-    and LimitViolationError if the verified trajectory exceeds a limit.
+    partner holds the part) get the same translational speed limit as the TCP. ``backend``:
+    ``"numpy"`` (:mod:`cowlift_drake.planning.topp`, the default) or ``"drake"``
+    (``pydrake.multibody.optimization.Toppra``, the same algorithm with an LP per grid point,
+    ~5× slower); both are verified the same way. ``kinematics`` may be passed to reuse a
+    :class:`~cowlift_drake.planning.kinematics.FrameKinematics` built for
+    ``[tcp_frame, *extra_speed_frames]`` (built here otherwise). Raises PlanningError if TOPPRA
+    finds no parameterization and LimitViolationError if the verified trajectory exceeds a limit.
     """
     q_path = _validate_q_path(plant, q_path)
     limits.validate(plant.num_velocities())
     if not (0.0 <= margin < 0.5):
         raise PlanningError(f"time_path: margin must be in [0, 0.5), got {margin}")
+    if backend not in ("numpy", "drake"):
+        raise PlanningError(f"time_path: backend must be 'numpy' or 'drake', got {backend!r}")
     _positive_finite("resample_step_rad", resample_step_rad)
     path, deviation = smooth_path(q_path, resample_step_rad)
+    frames = [tcp_frame, *extra_speed_frames]
+    if kinematics is None:
+        kinematics = FrameKinematics.build(plant, plant_context, frames)
+    elif kinematics.num_frames != len(frames):
+        raise PlanningError(
+            f"time_path: the kinematics cover {kinematics.num_frames} frames, expected "
+            f"{len(frames)} (the TCP and the extra speed frames)"
+        )
+    derivatives = (path, path.MakeDerivative(1), path.MakeDerivative(2))
     scale = 1.0 - margin
-    v = limits.joint_velocity_rad_s * scale
-    a = limits.joint_acceleration_rad_s2 * scale
-    big = 1e6  # angular acceleration of the TCP is not limited
     last_error: LimitViolationError | None = None
     for refine in range(max_refinements + 1):
         # Accelerations are only enforced at grid points: the TCP acceleration bound starts 5 %
         # inside the limit and each refinement tightens it by 5 % more, so that the excursions
         # between grid points stay inside the verified limit.
         box = limits.tcp_acceleration_m_s2 / math.sqrt(3.0) * scale * (0.95 - 0.05 * refine)
-        lower_acc = np.array([-big, -big, -big, -box, -box, -box])
         grid = _grid(path, grid_points, refine)
-        toppra = Toppra(path, plant, grid)
-        toppra.AddJointVelocityLimit(-v, v)
-        toppra.AddJointAccelerationLimit(-a, a)
-        toppra.AddFrameTranslationalSpeedLimit(tcp_frame, limits.tcp_speed_m_s * scale)
-        for frame in extra_speed_frames:
-            toppra.AddFrameTranslationalSpeedLimit(frame, limits.tcp_speed_m_s * scale)
-        toppra.AddFrameAccelerationLimit(tcp_frame, lower_acc, -lower_acc)
-        s_of_t = toppra.SolvePathParameterization()
-        if s_of_t is None:
-            raise PlanningError(
-                "time_path: TOPPRA found no time parameterization within the limits "
-                f"(path length {path.end_time():.3f} rad, {len(grid)} grid points)"
-            )
+        if backend == "drake":
+            s_of_t = _solve_drake(plant, path, grid, frames, limits, scale, box)
+        else:
+            s_of_t = _solve_numpy(plant, plant_context, derivatives, grid, frames, kinematics,
+                                  limits, scale, box)
         if not (math.isfinite(s_of_t.end_time()) and s_of_t.end_time() < MAX_DURATION_S):
             raise PlanningError(
                 f"time_path: TOPPRA returned a duration of {s_of_t.end_time():.3g} s for a "
@@ -324,15 +342,9 @@ def time_path(
                 "(a cusp or a reversal) — refusing it"
             )
         trajectory = PathParameterizedTrajectory(path, s_of_t)
+        sampler = _Sampler(plant, plant_context, frames, kinematics, trajectory, derivatives)
         try:
-            report = verify_limits(
-                plant,
-                plant_context,
-                tcp_frame,
-                trajectory,
-                limits,
-                extra_speed_frames=extra_speed_frames,
-            )
+            report = _verify(sampler, trajectory, limits, None, True, bool(extra_speed_frames))
         except LimitViolationError as exc:
             last_error = exc
             continue
@@ -351,6 +363,131 @@ def time_path(
     )
 
 
+def _no_parameterization(path: PiecewisePolynomial, grid: np.ndarray, why: str = "") -> str:
+    return (
+        "time_path: TOPPRA found no time parameterization within the limits "
+        f"(path length {path.end_time():.3f} rad, {len(grid)} grid points){why}"
+    )
+
+
+def _solve_drake(plant, path, grid, frames, limits, scale, box) -> PiecewisePolynomial:
+    """s(t) from ``pydrake``'s Toppra (kInterpolation) with the limits scaled by ``scale``."""
+    v = limits.joint_velocity_rad_s * scale
+    a = limits.joint_acceleration_rad_s2 * scale
+    big = 1e6  # angular acceleration of the TCP is not limited
+    lower_acc = np.array([-big, -big, -big, -box, -box, -box])
+    toppra = Toppra(path, plant, grid)
+    toppra.AddJointVelocityLimit(-v, v)
+    toppra.AddJointAccelerationLimit(-a, a)
+    for frame in frames:
+        toppra.AddFrameTranslationalSpeedLimit(frame, limits.tcp_speed_m_s * scale)
+    toppra.AddFrameAccelerationLimit(frames[0], lower_acc, -lower_acc)
+    s_of_t = toppra.SolvePathParameterization()
+    if s_of_t is None:
+        raise PlanningError(_no_parameterization(path, grid))
+    return s_of_t
+
+
+def _frame_motion(plant, context, frames, kinematics, q, qd, qdd):
+    """[(v (N × 3), a (N × 3)) per frame]: v = J_v q̇, a = J_v q̈ + J̇_v q̇ (world, m/s, m/s²)."""
+    if kinematics is not None:
+        return [(vf, af) for _, vf, af in kinematics.evaluate(q, qd, qdd)]
+    world = plant.world_frame()
+    kv = JacobianWrtVariable.kV
+    out = [(np.empty((len(q), 3)), np.empty((len(q), 3))) for _ in frames]
+    for k in range(len(q)):
+        plant.SetPositionsAndVelocities(context, np.concatenate([q[k], qd[k]]))
+        for (vf, af), frame in zip(out, frames, strict=True):
+            J = plant.CalcJacobianTranslationalVelocity(context, kv, frame, np.zeros(3),
+                                                        world, world)
+            bias = plant.CalcBiasTranslationalAcceleration(context, kv, frame, np.zeros(3),
+                                                           world, world)
+            vf[k] = J @ qd[k]
+            af[k] = J @ qdd[k] + bias[:, 0]
+    return out
+
+
+def _solve_numpy(plant, context, derivatives, grid, frames, kinematics, limits, scale, box
+                 ) -> PiecewisePolynomial:
+    """s(t) from :func:`cowlift_drake.planning.topp.solve_toppra` (first-order interpolation).
+
+    At each grid point: x = ṡ² ≤ (v_j / |q_j'|)² and ≤ (v_TCP / ‖p'‖)² for every speed frame;
+    |q_j' s̈ + q_j'' ṡ²| ≤ a_j and |p'_k s̈ + p''_k ṡ²| ≤ box for the TCP (p' = J_v q',
+    p'' = J_v q'' + J̇_v(q') q'); all limits scaled by ``scale``.
+    """
+    path = derivatives[0]
+    q, dq, ddq = (np.asarray(f.vector_values(grid)).T for f in derivatives)
+    motion = _frame_motion(plant, context, frames, kinematics, q, dq, ddq)
+    v = limits.joint_velocity_rad_s * scale
+    v_frame = limits.tcp_speed_m_s * scale
+    with np.errstate(divide="ignore"):
+        x_max = np.min((v / np.abs(dq)) ** 2, axis=1)
+        for dp, _ in motion:
+            x_max = np.minimum(x_max, v_frame**2 / np.einsum("ij,ij->i", dp, dp))
+    dp_tcp, ddp_tcp = motion[0]
+    alpha = np.hstack([dq, dp_tcp])
+    beta = np.hstack([ddq, ddp_tcp])
+    bound = np.concatenate([limits.joint_acceleration_rad_s2 * scale, np.full(3, box)])
+    try:
+        x = solve_toppra(grid, x_max, alpha, beta, bound)
+        return time_scaling_from_x(grid, x)
+    except PlanningError as exc:
+        raise PlanningError(_no_parameterization(path, grid, f": {exc}")) from None
+
+
+#: Subdivisions of an interval that the speed certificate of :func:`verify_limits` cannot clear.
+_REFINE_SPLIT = 8
+#: Rounds of such subdivision (the finest spacing is the base spacing / 8⁶ ≈ 15 ns at 4 ms).
+_REFINE_ROUNDS = 6
+#: Refinement stops before the samples exceed this many times the base count (or the minimum).
+_REFINE_BUDGET_FACTOR = 16
+_REFINE_BUDGET_MIN = 50_000
+
+
+class _Sampler:
+    """q, q̇, q̈ and the speed frames' v, a of a trajectory at given times."""
+
+    def __init__(self, plant, context, frames, kinematics, trajectory, path_derivatives=None):
+        self.plant, self.context, self.frames, self.kin = plant, context, frames, kinematics
+        if isinstance(trajectory, PathParameterizedTrajectory):
+            path, scaling = trajectory.path(), trajectory.time_scaling()
+            self._path = path_derivatives or (path, path.MakeDerivative(1),
+                                              path.MakeDerivative(2))
+            self._scaling = (scaling, scaling.MakeDerivative(1), scaling.MakeDerivative(2))
+            self._traj = None
+        else:
+            self._traj = (trajectory, trajectory.MakeDerivative(1), trajectory.MakeDerivative(2))
+
+    def __call__(self, times: np.ndarray) -> dict:
+        if self._traj is not None:
+            q, qd, qdd = (np.asarray(f.vector_values(times)).T for f in self._traj)
+        else:  # q(t) = q(s(t)): q̇ = q' ṡ, q̈ = q' s̈ + q'' ṡ²
+            s, sd, sdd = (np.asarray(f.vector_values(times))[0] for f in self._scaling)
+            q, dq, ddq = (np.asarray(f.vector_values(s)).T for f in self._path)
+            qd = dq * sd[:, None]
+            qdd = dq * sdd[:, None] + ddq * (sd**2)[:, None]
+        motion = _frame_motion(self.plant, self.context, self.frames, self.kin, q, qd, qdd)
+        return {"t": np.asarray(times, float), "q": q, "qd": qd, "qdd": qdd,
+                "v": np.stack([m[0] for m in motion]), "a": np.stack([m[1] for m in motion])}
+
+
+def _merge(a: dict, b: dict) -> dict:
+    order = np.argsort(np.concatenate([a["t"], b["t"]]), kind="stable")
+    return {key: np.concatenate([a[key], b[key]], axis=1 if key in ("v", "a") else 0)[
+        (slice(None), order) if key in ("v", "a") else order] for key in a}
+
+
+def _uncertified(t: np.ndarray, speed: np.ndarray, limit, lipschitz) -> np.ndarray:
+    """Intervals k (mask over t_k..t_{k+1}) on which a speed could exceed ``limit``.
+
+    With |d speed/dt| ≤ L, the speed on [t_k, t_{k+1}] is at most
+    (speed_k + speed_{k+1} + L (t_{k+1} − t_k)) / 2; columns of ``speed`` are checked jointly.
+    """
+    h = np.diff(t)
+    bound = 0.5 * (speed[:-1] + speed[1:] + np.multiply.outer(h, lipschitz))
+    return np.any(bound > limit, axis=tuple(range(1, bound.ndim)))
+
+
 def verify_limits(
     plant: MultibodyPlant,
     plant_context: Context,
@@ -361,15 +498,27 @@ def verify_limits(
     n_samples: int | None = None,
     raise_on_violation: bool = True,
     extra_speed_frames: Sequence[Frame] = (),
+    kinematics: FrameKinematics | None = None,
 ) -> TimingReport:
     """Sample q(t), q̇(t), q̈(t) densely and measure joint and TCP speeds and accelerations.
 
     v_TCP = J_v(q) q̇ and a_TCP = J_v(q) q̈ + J̇_v(q, q̇) q̇ (world frame, at the ``tcp_frame``
-    origin). Default ``n_samples``: one every 4 ms (at least 1001), plus the breaks of a
-    ``PathParameterizedTrajectory``'s time scaling. Raises LimitViolationError if a joint speed
-    exceeds its limit or the TCP speed ``tcp_speed_m_s`` by more than SPEED_TOLERANCE
-    (relative), or an acceleration its limit by more than ACCELERATION_TOLERANCE. Frames in
-    ``extra_speed_frames`` are held to ``tcp_speed_m_s`` as well.
+    origin), for all samples at once (:class:`~cowlift_drake.planning.kinematics.FrameKinematics`,
+    or Drake per sample for an unsupported plant). Default ``n_samples``: one every 4 ms (at
+    least 1001), plus both sides of the breaks of a ``PathParameterizedTrajectory``'s time
+    scaling. Speeds are then certified between samples: with the acceleration limit L
+    (a_j for joint j, a_TCP for the TCP, the largest sampled acceleration for an extra frame,
+    each × (1 + ACCELERATION_TOLERANCE)), a speed on [t_k, t_{k+1}] is at most
+    (v_k + v_{k+1} + L h)/2; every interval where that bound exceeds the limit is sampled 8×
+    finer, up to 6 times, so a speed peak between the base samples is found (refinement stops
+    early once a sample violates a limit, or before the samples would exceed 16 × the base
+    count, at least 50 000; the sampled values decide in any case). Raises
+    LimitViolationError if a joint speed exceeds its limit or the TCP speed ``tcp_speed_m_s``
+    by more than SPEED_TOLERANCE (relative) or the cap ``tcp_speed_cap_m_s`` at all (beyond
+    CAP_ROUNDING), or an
+    acceleration its limit by more than ACCELERATION_TOLERANCE. Frames in
+    ``extra_speed_frames`` are held to the same speed limits as the TCP. ``kinematics`` may be
+    passed to reuse one built for ``[tcp_frame, *extra_speed_frames]``.
     """
     limits.validate(plant.num_velocities())
     if trajectory.rows() != plant.num_positions() or trajectory.cols() != 1:
@@ -377,8 +526,26 @@ def verify_limits(
             f"verify_limits: trajectory is {trajectory.rows()}×{trajectory.cols()}, the plant has "
             f"{plant.num_positions()} positions"
         )
+    frames = [tcp_frame, *extra_speed_frames]
+    if kinematics is None:
+        kinematics = FrameKinematics.build(plant, plant_context, frames)
+    elif kinematics.num_frames != len(frames):
+        raise PlanningError(
+            f"verify_limits: the kinematics cover {kinematics.num_frames} frames, expected "
+            f"{len(frames)} (the TCP and the extra speed frames)"
+        )
+    sampler = _Sampler(plant, plant_context, frames, kinematics, trajectory)
+    return _verify(sampler, trajectory, limits, n_samples, raise_on_violation,
+                   bool(extra_speed_frames))
+
+
+def _verify(sampler: _Sampler, trajectory: Trajectory, limits: SpeedLimits, n_samples,
+            raise_on_violation: bool, has_extra_frames: bool) -> TimingReport:
+    """:func:`verify_limits` on the samples of ``sampler`` (see there)."""
     t0, t1 = trajectory.start_time(), trajectory.end_time()
     duration = t1 - t0
+    if not math.isfinite(duration):
+        raise PlanningError(f"verify_limits: the trajectory's duration is {duration}")
     if n_samples is None:
         n_samples = max(1001, math.ceil(duration / 0.004) + 1)
     times = np.linspace(t0, t1, int(n_samples))
@@ -386,37 +553,47 @@ def verify_limits(
         breaks = np.asarray(trajectory.time_scaling().get_segment_times())
         eps = 1e-9 * max(1.0, duration)
         times = np.union1d(times, np.clip(np.concatenate([breaks - eps, breaks + eps]), t0, t1))
-    q = np.asarray(trajectory.vector_values(times)).T
-    qd = np.asarray(trajectory.MakeDerivative(1).vector_values(times)).T
-    qdd = np.asarray(trajectory.MakeDerivative(2).vector_values(times)).T
-    world = plant.world_frame()
-    origin = np.zeros(3)
+    smp = sampler(times)
+
+    # Certify the speeds between samples; refine where the certificate fails.
+    v_lim = limits.joint_velocity_rad_s * (1.0 + SPEED_TOLERANCE)
+    a_joint = limits.joint_acceleration_rad_s2 * (1.0 + ACCELERATION_TOLERANCE)
+    frame_limit = min(limits.tcp_speed_m_s * (1.0 + SPEED_TOLERANCE),
+                      limits.tcp_speed_cap_m_s * (1.0 + CAP_ROUNDING))
+    budget = max(_REFINE_BUDGET_FACTOR * len(times), _REFINE_BUDGET_MIN)
+    for _ in range(_REFINE_ROUNDS):
+        t = smp["t"]
+        frame_speed = np.sqrt(np.einsum("fij,fij->if", smp["v"], smp["v"]))  # N × frames
+        if np.any(np.abs(smp["qd"]) > v_lim) or np.any(frame_speed > frame_limit):
+            break  # refused anyway: no need to look closer
+        frame_acc = np.sqrt(np.einsum("fij,fij->if", smp["a"], smp["a"]))
+        frame_lip = np.maximum(frame_acc.max(axis=0),
+                               limits.tcp_acceleration_m_s2) * (1.0 + ACCELERATION_TOLERANCE)
+        frame_lip[0] = limits.tcp_acceleration_m_s2 * (1.0 + ACCELERATION_TOLERANCE)
+        bad = (_uncertified(t, np.abs(smp["qd"]), v_lim, a_joint)
+               | _uncertified(t, frame_speed, frame_limit, frame_lip))
+        bad &= np.diff(t) > 1e-12 * max(1.0, duration)
+        if not np.any(bad):
+            break
+        k = np.flatnonzero(bad)
+        if len(t) + k.size * (_REFINE_SPLIT - 1) > budget:
+            break
+        frac = np.arange(1, _REFINE_SPLIT) / _REFINE_SPLIT
+        extra = (t[k, None] + np.diff(t)[k, None] * frac[None, :]).ravel()
+        smp = _merge(smp, sampler(extra))
+
+    times, qd, qdd = smp["t"], smp["qd"], smp["qdd"]
+    v_frames, a_frames = smp["v"], smp["a"]
+    tcp_speed = np.sqrt(np.einsum("ij,ij->i", v_frames[0], v_frames[0]))
+    tcp_acc = np.sqrt(np.einsum("ij,ij->i", a_frames[0], a_frames[0]))
     n_t = len(times)
-    v_tcp = np.empty((n_t, 3))
-    a_tcp = np.empty((n_t, 3))
-    v_extra = np.zeros((len(extra_speed_frames), n_t, 3))
-    kv = JacobianWrtVariable.kV
-    for k in range(n_t):
-        plant.SetPositionsAndVelocities(plant_context, np.concatenate([q[k], qd[k]]))
-        J = plant.CalcJacobianTranslationalVelocity(plant_context, kv, tcp_frame, origin,
-                                                    world, world)
-        bias = plant.CalcBiasTranslationalAcceleration(plant_context, kv, tcp_frame, origin,
-                                                       world, world)
-        v_tcp[k] = J @ qd[k]
-        a_tcp[k] = J @ qdd[k] + bias[:, 0]
-        for i, frame in enumerate(extra_speed_frames):
-            J_f = plant.CalcJacobianTranslationalVelocity(plant_context, kv, frame, origin,
-                                                          world, world)
-            v_extra[i, k] = J_f @ qd[k]
-    tcp_speed = np.sqrt(np.einsum("ij,ij->i", v_tcp, v_tcp))
-    tcp_acc = np.sqrt(np.einsum("ij,ij->i", a_tcp, a_tcp))
-    extra_speed = (np.sqrt(np.einsum("fij,fij->fi", v_extra, v_extra)).max(axis=0)
-                   if extra_speed_frames else np.zeros(n_t))
+    extra_speed = (np.sqrt(np.einsum("fij,fij->fi", v_frames[1:], v_frames[1:])).max(axis=0)
+                   if has_extra_frames else np.zeros(n_t))
     max_qd = np.abs(qd).max(axis=0)
     max_qdd = np.abs(qdd).max(axis=0)
     report = TimingReport(
         duration_s=float(duration),
-        n_samples=len(times),
+        n_samples=n_t,
         max_joint_speed_ratio=float(np.max(max_qd / limits.joint_velocity_rad_s)),
         max_joint_speed_rad_s=max_qd,
         max_tcp_speed_m_s=float(tcp_speed.max()),
@@ -425,7 +602,7 @@ def verify_limits(
         max_joint_acceleration_rad_s2=max_qdd,
         max_tcp_acceleration_m_s2=float(tcp_acc.max()),
         max_tcp_acceleration_ratio=float(tcp_acc.max() / limits.tcp_acceleration_m_s2),
-        max_extra_frame_speed_m_s=float(extra_speed.max()) if extra_speed_frames else None,
+        max_extra_frame_speed_m_s=float(extra_speed.max()) if has_extra_frames else None,
     )
     speed_ratio = qd / limits.joint_velocity_rad_s
     if report.max_joint_speed_ratio > 1.0 + SPEED_TOLERANCE:
@@ -434,13 +611,13 @@ def verify_limits(
             f"joint {j + 1} speed {abs(qd[k, j]):.4f} rad/s > limit "
             f"{limits.joint_velocity_rad_s[j]:.4f} rad/s at t = {times[k]:.3f} s"
         )
-    if report.max_tcp_speed_m_s > limits.tcp_speed_m_s * (1.0 + SPEED_TOLERANCE):
+    if report.max_tcp_speed_m_s > frame_limit:
         k = int(np.argmax(tcp_speed))
         report.violations.append(
-            f"TCP speed {tcp_speed[k]:.4f} m/s > {limits.tcp_speed_m_s:.4f} m/s at "
-            f"t = {times[k]:.3f} s"
+            f"TCP speed {tcp_speed[k]:.4f} m/s > {limits.tcp_speed_m_s:.4f} m/s "
+            f"(cap {limits.tcp_speed_cap_m_s:.4f} m/s) at t = {times[k]:.3f} s"
         )
-    if extra_speed_frames and extra_speed.max() > limits.tcp_speed_m_s * (1.0 + SPEED_TOLERANCE):
+    if has_extra_frames and extra_speed.max() > frame_limit:
         k = int(np.argmax(extra_speed))
         report.violations.append(
             f"frame speed {extra_speed[k]:.4f} m/s > {limits.tcp_speed_m_s:.4f} m/s at "

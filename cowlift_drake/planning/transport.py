@@ -33,6 +33,7 @@ from cowlift_drake.planning.collision import (
     require_collision_free,
 )
 from cowlift_drake.planning.ik import solve_tcp_ik
+from cowlift_drake.planning.kinematics import FrameKinematics
 from cowlift_drake.planning.timing import SpeedLimits, TimedPath, speed_limits_from_plant, time_path
 from cowlift_drake.scenario import PoseConfig, Scenario
 from cowlift_drake.systems.dmp_generator import generate_path
@@ -136,6 +137,10 @@ class TransportPlanner:
             env_padding_m=scenario.collision.env_padding_m,
         )
         self.limits = self._limits()
+        # Batched TCP kinematics for timing, verification and TCP path lengths (None: the model
+        # has a joint it does not support, and Drake is called per sample instead).
+        self.tcp_kinematics = FrameKinematics.build(self.plant, self.plant_context,
+                                                    [self.model.tcp_frame])
         self.demo = demo if demo is not None else load_demo(scenario.demo_path)
         n = self.plant.num_positions(self.model.robot)
         if self.demo.q.shape[1] != n:
@@ -240,7 +245,7 @@ class TransportPlanner:
                info: dict, require_collision_free: bool = True) -> PlannedTransport:
         """Time, verify and collision-check a joint path (steps 3 and 4)."""
         timed = time_path(self.plant, self.plant_context, self.model.tcp_frame, path, self.limits,
-                          margin=TIMING_MARGIN)
+                          margin=TIMING_MARGIN, kinematics=self.tcp_kinematics)
         report = check_trajectory(self.checker, timed.trajectory)
         info = dict(info)
         info["tcp_path_length_m"] = self.tcp_path_length(path)
@@ -268,6 +273,9 @@ class TransportPlanner:
 
     def tcp_positions(self, path: np.ndarray) -> np.ndarray:
         """TCP positions (m, world) along a joint path."""
+        path = np.asarray(path, float)
+        if self.tcp_kinematics is not None:
+            return self.tcp_kinematics.evaluate(path)[0][0]
         out = np.empty((len(path), 3))
         for i, q in enumerate(path):
             self.plant.SetPositions(self.plant_context, q)

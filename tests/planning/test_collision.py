@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import itertools
+import math
 import time
 
 import numpy as np
@@ -16,6 +17,9 @@ from pydrake.trajectories import PiecewisePolynomial
 
 from cowlift_drake.errors import CollisionError, PlanningError
 from cowlift_drake.planning.collision import (
+    CLEARANCE_HORIZON_M,
+    _ClearanceTracker,
+    _dense_trajectory,
     body_name,
     check_trajectory,
     make_collision_checker,
@@ -246,3 +250,92 @@ def test_bad_inputs_raise(model, checker):
         make_collision_checker(model, edge_step_size_rad=0.0)
     with pytest.raises(PlanningError, match="env_padding_m"):
         make_collision_checker(model, env_padding_m=-0.1)
+
+
+def test_trajectory_samples_are_within_the_step_and_not_more(checker, transport):
+    """Samples at equal joint-space arc length: every chord ≤ the step, ≈ length/step samples."""
+    arc = transport["arc"]
+    traj = PiecewisePolynomial.CubicShapePreserving(
+        np.linspace(0.0, 8.0, len(arc)), arc.T, zero_end_point_derivatives=True
+    )
+    fine = np.asarray(traj.vector_values(np.linspace(0.0, 8.0, 200001))).T
+    length = np.linalg.norm(np.diff(fine, axis=0), axis=1).sum()
+    for step in (0.01, 0.0037):
+        t, q = _dense_trajectory(traj, step)
+        chords = np.linalg.norm(np.diff(q, axis=0), axis=1)
+        assert chords.max() <= step
+        assert length / step < len(q) <= math.ceil(length / (0.98 * step)) + 3
+        np.testing.assert_allclose(q, np.asarray(traj.vector_values(t)).T, atol=1e-12)
+        assert t[0] == 0.0 and t[-1] == 8.0
+
+
+def test_clearance_verdicts_match_the_checker(checker):
+    """The clearance samples decide collision like the checker itself, also once the query's
+    influence distance has shrunk to the running minimum."""
+    tracker = _ClearanceTracker(checker, CLEARANCE_HORIZON_M)
+    rng = np.random.default_rng(5)
+    plant = checker.plant()
+    qs = rng.uniform(plant.GetPositionLowerLimits(), plant.GetPositionUpperLimits(), (300, 6))
+    qs = np.vstack([Q_PICK_1, Q_PLACE_1, qs, Q_LIP_IN_UPPER_ARM])
+    ours = np.array([tracker.add(q) for q in qs])
+    theirs = np.asarray(checker.CheckConfigsCollisionFree(qs, parallelize=Parallelism(False)))
+    np.testing.assert_array_equal(ours, theirs)
+    assert ours.sum() > 10 and (~ours).sum() > 10
+    assert tracker.influence() < CLEARANCE_HORIZON_M
+
+
+def test_running_minimum_influence_gives_the_full_horizon_clearance(checker, transport):
+    q = np.linspace(transport["q_pick"], transport["q_place"], 60)
+    tracker = _ClearanceTracker(checker, CLEARANCE_HORIZON_M)
+    for qk in q:
+        tracker.add(qk)
+    padding = np.asarray(checker.GetPaddingMatrix())
+    env = own = CLEARANCE_HORIZON_M
+    for qk in q:  # brute force: every pair within the full horizon
+        c = checker.CalcRobotClearance(qk, CLEARANCE_HORIZON_M)
+        for r, o, d, kind in zip(c.robot_indices(), c.other_indices(), c.distances(),
+                                 c.collision_types(), strict=True):
+            d = d + padding[int(r), int(o)]
+            if kind == RobotCollisionType.kSelfCollision:
+                own = min(own, d)
+            else:
+                env = min(env, d)
+    assert tracker.min_env == pytest.approx(env, abs=1e-12)
+    assert tracker.min_self == pytest.approx(own, abs=1e-12)
+
+
+def test_a_collision_longer_than_the_step_is_found_at_any_sampling_phase(
+    model, checker, transport
+):
+    """A dip into the table whose colliding stretch is 1.2 steps long is found wherever the
+    samples fall (clearance on or off), however short the dip."""
+    q_pick = transport["q_pick"]
+    X_low = RigidTransform(
+        transport["X_pick"].rotation(), transport["X_pick"].translation() - [0.0, 0.0, 0.20]
+    )
+    q_low = solve_ik(model, X_low, q_pick)
+    lo, hi = 0.0, 1.0  # bisection for the first colliding point on q_pick → q_low
+    for _ in range(40):
+        mid = 0.5 * (lo + hi)
+        if checker.CheckConfigCollisionFree(q_pick + mid * (q_low - q_pick)):
+            lo = mid
+        else:
+            hi = mid
+    step = checker.edge_step_size()
+    direction = (q_low - q_pick) / np.linalg.norm(q_low - q_pick)
+    q_edge = q_pick + hi * (q_low - q_pick)
+    q_tip = q_edge + 0.6 * step * direction  # in 0.6 step, out again: 1.2 steps in collision
+    assert not checker.CheckConfigCollisionFree(q_tip)
+    side = np.array([1.0, 0.0, 0.0, 0.0, 0.0, 0.0])
+    detected = []
+    for offset in np.linspace(0.0, step, 7):
+        vias = np.array([q_pick - (0.05 + offset) * side, q_pick, q_tip, q_pick])
+        lengths = np.linalg.norm(np.diff(vias, axis=0), axis=1)
+        times = np.concatenate([[0.0], np.cumsum(lengths)]) / 0.5  # 0.5 rad/s throughout
+        traj = PiecewisePolynomial.FirstOrderHold(times, vias.T)
+        for clearance in (True, False):
+            report = check_trajectory(checker, traj, compute_clearance=clearance)
+            detected.append(not report.collision_free)
+            if not report.collision_free:
+                assert report.body_pair == ("cowl_lip::body", "table::top")
+    assert all(detected)

@@ -6,11 +6,14 @@ import math
 
 import numpy as np
 import pytest
+from pydrake.multibody.tree import JacobianWrtVariable
 from pydrake.trajectories import PiecewisePolynomial
 
 from cowlift_drake.errors import LimitViolationError, PlanningError
+from cowlift_drake.planning import timing
 from cowlift_drake.planning.timing import (
     DEFAULT_JOINT_ACCELERATION_RAD_S2,
+    SPEED_TOLERANCE,
     SpeedLimits,
     speed_limits_from_plant,
     time_path,
@@ -280,3 +283,103 @@ def test_wrist_rotation_is_limited_by_the_joint_speed_and_the_handle(model, limi
     assert guarded.report.max_extra_frame_speed_m_s > 0.19
     # The handle is ~0.44 m from the J6 axis: 3 rad at 0.2 m/s takes ≥ 0.44·3/0.2 ≈ 6.6 s.
     assert guarded.duration_s > 6.0 > timed.duration_s
+
+
+def _tcp_speeds_by_drake(model, trajectory, times):
+    """‖J_v(q) q̇‖ at ``times``, one Drake call per sample (independent of verify_limits)."""
+    plant = model.plant
+    context = plant.CreateDefaultContext()
+    world = plant.world_frame()
+    out = []
+    for t in times:
+        q = trajectory.value(t)[:, 0]
+        qd = trajectory.EvalDerivative(t, 1)[:, 0]
+        plant.SetPositions(context, q)
+        J = plant.CalcJacobianTranslationalVelocity(
+            context, JacobianWrtVariable.kV, model.tcp_frame, np.zeros(3), world, world
+        )
+        out.append(np.linalg.norm(J @ qd))
+    return np.array(out)
+
+
+def _with_speed_bump(timed, t_center, height, width_s=0.02, dt=1e-3):
+    """q(t) = path(σ(t)) with σ̇ = ṡ (1 + height·exp(−((t − t_c)/w)²)): a short TCP speed peak."""
+    s_of_t, path = timed.time_scaling, timed.path
+    t = np.arange(0.0, timed.duration_s, dt)
+    t = np.append(t, timed.duration_s)
+    sd = np.asarray(s_of_t.MakeDerivative(1).vector_values(t))[0]
+    sd = sd * (1.0 + height * np.exp(-(((t - t_center) / width_s) ** 2)))
+    sigma = np.concatenate([[0.0], np.cumsum(0.5 * (sd[1:] + sd[:-1]) * np.diff(t))])
+    sigma = np.minimum(sigma, path.end_time())
+    q = np.asarray(path.vector_values(sigma))
+    qd = np.asarray(path.MakeDerivative(1).vector_values(sigma)) * sd
+    return PiecewisePolynomial.CubicHermite(t, q, qd)
+
+
+def test_a_tcp_speed_peak_between_coarse_samples_is_refused(model, limits):
+    """Verification samples coarsely only where the speed certificate allows: a 3 % TCP speed
+    peak lasting ~50 ms between two samples 0.2 s apart is found (and refused), while the same
+    trajectory without the peak passes with the same coarse sampling."""
+    context = model.plant.CreateDefaultContext()
+    timed = time_path(model.plant, context, model.tcp_frame, dmp_like_path(), limits)
+    n_coarse = 51
+    coarse = np.linspace(0.0, timed.duration_s, n_coarse)
+    # A peak centred between two coarse samples where the TCP cruises at its limit.
+    cruise = _tcp_speeds_by_drake(model, timed.trajectory, coarse)
+    k = int(np.argmax(cruise[1:-2] * cruise[2:-1])) + 1
+    t_peak = coarse[k] + 0.45 * (coarse[k + 1] - coarse[k])  # off the refinement grid
+    bumped = _with_speed_bump(timed, t_peak, height=0.03)
+    smooth = _with_speed_bump(timed, t_peak, height=0.0)
+    # The coarse samples alone see nothing: every sampled TCP speed is within the limit ...
+    at_coarse = _tcp_speeds_by_drake(model, bumped, coarse)
+    assert at_coarse.max() <= limits.tcp_speed_m_s
+    # ... but the peak is there, above the limit and its tolerance.
+    fine = np.linspace(coarse[k], coarse[k + 1], 201)
+    assert _tcp_speeds_by_drake(model, bumped, fine).max() > limits.tcp_speed_m_s * 1.01
+    with pytest.raises(LimitViolationError, match="TCP speed"):
+        verify_limits(model.plant, context, model.tcp_frame, bumped, limits, n_samples=n_coarse)
+    with pytest.raises(LimitViolationError, match="TCP speed"):
+        verify_limits(model.plant, context, model.tcp_frame, bumped, limits)
+    report = verify_limits(
+        model.plant, context, model.tcp_frame, smooth, limits, n_samples=n_coarse
+    )
+    assert report.max_tcp_speed_m_s <= limits.tcp_speed_m_s * (1.0 + 1e-3)
+    assert report.n_samples > n_coarse  # refined where the speed is close to its limit
+
+
+def test_the_iso_cap_is_never_exceeded_even_within_the_tolerance(model):
+    """With the nominal TCP speed at the 0.25 m/s cap, 0.05 % over the cap is refused although it
+    is inside the relative tolerance of the nominal speed."""
+    cap_limits = speed_limits_from_plant(model.plant, model.robot, tcp_speed_m_s=0.25)
+    context = model.plant.CreateDefaultContext()
+    timed = time_path(model.plant, context, model.tcp_frame, dmp_like_path(), cap_limits)
+    assert 0.248 < timed.report.max_tcp_speed_m_s <= 0.25
+    t = np.linspace(0.0, timed.duration_s, 2000)
+    q = np.asarray(timed.trajectory.vector_values(t))
+    qd = np.asarray(timed.trajectory.MakeDerivative(1).vector_values(t))
+    peak = timed.report.max_tcp_speed_m_s
+    factor = 0.25 * 1.0005 / peak  # the peak lands 0.05 % over the cap
+    faster = PiecewisePolynomial.CubicHermite(t / factor, q, qd * factor)
+    report = verify_limits(model.plant, context, model.tcp_frame, faster, cap_limits,
+                           raise_on_violation=False)
+    assert 0.25 < report.max_tcp_speed_m_s < 0.25 * (1.0 + SPEED_TOLERANCE)
+    assert any("cap 0.2500" in v for v in report.violations)
+
+
+def test_batched_and_per_sample_verification_agree(model, limits):
+    """The batched kinematics measure the same extremes as Drake per sample (the fallback)."""
+    context = model.plant.CreateDefaultContext()
+    timed = time_path(model.plant, context, model.tcp_frame, VIAS, limits)
+    fast = timed.report
+    slow = verify_limits(model.plant, context, model.tcp_frame, timed.trajectory, limits,
+                         kinematics=None)
+    per_sample = timing._verify(
+        timing._Sampler(model.plant, context, [model.tcp_frame], None, timed.trajectory),
+        timed.trajectory, limits, None, True, False,
+    )
+    for rep in (slow, per_sample):
+        assert rep.max_tcp_speed_m_s == pytest.approx(fast.max_tcp_speed_m_s, rel=1e-9)
+        assert rep.max_tcp_acceleration_m_s2 == pytest.approx(fast.max_tcp_acceleration_m_s2,
+                                                              rel=1e-9)
+        assert rep.max_joint_acceleration_ratio == pytest.approx(
+            fast.max_joint_acceleration_ratio, rel=1e-9)

@@ -1,11 +1,11 @@
-"""Simulated users: body and preference model, the demo they teach, and the DMP plan tail."""
+"""Simulated users: body and preference model, the demo they teach, resampling."""
 
 import numpy as np
 import pytest
 
 from cowlift_drake.paths import SCENARIOS_DIR
 from cowlift_drake.study.config import UserConfig, load_study
-from cowlift_drake.study.plans import resample_polyline, trim_goal_tail
+from cowlift_drake.study.plans import resample_polyline
 from cowlift_drake.study.users import make_user, preferred_top_height_m, teach_demo
 from cowlift_drake.workcell import build_workcell_model
 
@@ -62,19 +62,6 @@ def test_taught_demo_follows_the_users_preferred_height(study_and_scenario):
     user = make_user(study, study.user("u01"), scenario.human)
     a, b = teach_demo(user, model, study), teach_demo(user, model, study)
     assert np.array_equal(a.q, b.q)
-
-
-def test_trim_goal_tail_ends_with_one_step_from_the_approach():
-    goal = np.array([1.0, 0.0])
-    s = np.concatenate([np.linspace(0, 0.99, 50), 1.0 - 1e-3 * 0.5 ** np.arange(10)])
-    path = np.column_stack([s, np.zeros_like(s)])
-    out = trim_goal_tail(path, goal, tail_rad=5e-3)
-    assert np.array_equal(out[-1], goal)
-    assert np.all(np.linalg.norm(out[:-1] - goal, axis=1) >= 5e-3)
-    assert np.array_equal(out[:-1], path[: len(out) - 1])
-    # A path that starts within the tail keeps its start.
-    short = trim_goal_tail(np.array([[0.999, 0.0], [0.9995, 0.0]]), goal, tail_rad=5e-3)
-    assert np.array_equal(short, [[0.999, 0.0], [1.0, 0.0]])
 
 
 def test_resample_polyline_equal_arc_length():
