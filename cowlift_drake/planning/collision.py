@@ -126,19 +126,26 @@ def _dense_q_path(
     return np.vstack(samples), (np.concatenate(times) if times is not None else None)
 
 
+def _subdivide(t: np.ndarray, counts: np.ndarray) -> np.ndarray:
+    """``t`` with interval i split into ``counts[i]`` equal parts (counts ≥ 1)."""
+    extra = np.maximum(counts, 1) - 1
+    if not np.any(extra):
+        return t
+    i = np.repeat(np.arange(len(extra)), extra)
+    start = np.concatenate([[0], np.cumsum(extra)[:-1]])
+    j = np.arange(int(extra.sum())) - np.repeat(start, extra) + 1
+    new = t[i] + (t[i + 1] - t[i]) * j / np.repeat(np.maximum(counts, 1), extra)
+    return np.union1d(t, new)
+
+
 def _refine_until(traj: Trajectory, t: np.ndarray, step: float) -> tuple[np.ndarray, np.ndarray]:
     """``t`` with points added until ‖q(t_{k+1}) − q(t_k)‖ ≤ step everywhere; (t, q(t))."""
     for _ in range(30):
         q = np.asarray(traj.vector_values(t)).T
         d = np.linalg.norm(np.diff(q, axis=0), axis=1)
-        bad = np.flatnonzero(d > step)
-        if bad.size == 0:
+        if not np.any(d > step):
             return t, q
-        extra = []
-        for i in bad:
-            n = math.ceil(d[i] / step)
-            extra.append(t[i] + (t[i + 1] - t[i]) * np.arange(1, n) / n)
-        t = np.union1d(t, np.concatenate(extra))
+        t = _subdivide(t, np.ceil(d / step).astype(int))
     raise PlanningError("check_trajectory: the trajectory could not be sampled finely enough")
 
 
@@ -166,14 +173,9 @@ def _dense_trajectory(traj: Trajectory, step: float) -> tuple[np.ndarray, np.nda
         speed = np.linalg.norm(np.asarray(velocity.vector_values(t)), axis=0)
         chord = np.linalg.norm(np.diff(q, axis=0), axis=1)
         arc = np.maximum(chord, np.diff(t) * 0.5 * (speed[1:] + speed[:-1]))
-        bad = np.flatnonzero(arc > piece)
-        if bad.size == 0:
+        if not np.any(arc > piece):
             break
-        extra = []
-        for i in bad:
-            n = math.ceil(arc[i] / piece)
-            extra.append(t[i] + (t[i + 1] - t[i]) * np.arange(1, n) / n)
-        t = np.union1d(t, np.concatenate(extra))
+        t = _subdivide(t, np.ceil(arc / piece).astype(int))
     else:
         raise PlanningError("check_trajectory: the trajectory could not be sampled finely enough")
     length = np.concatenate([[0.0], np.cumsum(arc)])

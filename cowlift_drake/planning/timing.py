@@ -442,6 +442,7 @@ _REFINE_ROUNDS = 6
 #: Refinement stops before the samples exceed this many times the base count (or the minimum).
 _REFINE_BUDGET_FACTOR = 16
 _REFINE_BUDGET_MIN = 50_000
+_REFINE_BUDGET_MAX = 1_000_000
 
 
 class _Sampler:
@@ -512,7 +513,7 @@ def verify_limits(
     (v_k + v_{k+1} + L h)/2; every interval where that bound exceeds the limit is sampled 8×
     finer, up to 6 times, so a speed peak between the base samples is found (refinement stops
     early once a sample violates a limit, or before the samples would exceed 16 × the base
-    count, at least 50 000; the sampled values decide in any case). Raises
+    count (at least 50 000, at most 10⁶); the sampled values decide in any case). Raises
     LimitViolationError if a joint speed exceeds its limit or the TCP speed ``tcp_speed_m_s``
     by more than SPEED_TOLERANCE (relative) or the cap ``tcp_speed_cap_m_s`` at all (beyond
     CAP_ROUNDING), or an
@@ -560,7 +561,7 @@ def _verify(sampler: _Sampler, trajectory: Trajectory, limits: SpeedLimits, n_sa
     a_joint = limits.joint_acceleration_rad_s2 * (1.0 + ACCELERATION_TOLERANCE)
     frame_limit = min(limits.tcp_speed_m_s * (1.0 + SPEED_TOLERANCE),
                       limits.tcp_speed_cap_m_s * (1.0 + CAP_ROUNDING))
-    budget = max(_REFINE_BUDGET_FACTOR * len(times), _REFINE_BUDGET_MIN)
+    budget = min(max(_REFINE_BUDGET_FACTOR * len(times), _REFINE_BUDGET_MIN), _REFINE_BUDGET_MAX)
     for _ in range(_REFINE_ROUNDS):
         t = smp["t"]
         frame_speed = np.sqrt(np.einsum("fij,fij->if", smp["v"], smp["v"]))  # N × frames
