@@ -26,14 +26,13 @@ from dataclasses import dataclass, field
 from pathlib import Path
 
 import numpy as np
-from pydrake.common.value import Value
-from pydrake.math import RigidTransform
 from pydrake.systems.analysis import Simulator
 from pydrake.systems.framework import DiagramBuilder, EventStatus, LeafSystem
 from pydrake.systems.primitives import ConstantVectorSource
 
 from cowlift_drake.errors import CowliftError, PlanningError
 from cowlift_drake.planning.transport import PlannedTransport
+from cowlift_drake.run_log import LOG_COLUMNS, RunLogger
 from cowlift_drake.scenario import Scenario
 from cowlift_drake.station import MakeStation, get_plant, set_initial_configuration
 from cowlift_drake.systems.force_scaling import ForceProjectionSigmoid
@@ -51,15 +50,8 @@ MODES: dict[str, tuple[str, bool]] = {
     "bitrrt_v": ("bitrrt", True),
 }
 
-#: Columns of the run log (one row per ``simulation.log_period_s``).
-LOG_COLUMNS = (
-    ["t_s", "s_s", "progress", "sigma", "sigma_law", "rho_N"]
-    + [f"q{i}_rad" for i in range(1, 7)]
-    + [f"qd{i}_rad" for i in range(1, 7)]
-    + ["tcp_x_m", "tcp_y_m", "tcp_z_m", "tcp_speed_m_s"]
-    + ["f_x_N", "f_y_N", "f_z_N"]
-    + ["human_fx_N", "human_fy_N", "human_fz_N", "fault"]
-)
+#: Simulated time (s) between two looks at whether the transport is done (``run_transport``).
+ADVANCE_CHUNK_S = 0.05
 
 
 def parse_mode(mode: str) -> tuple[str, bool]:
@@ -67,45 +59,6 @@ def parse_mode(mode: str) -> tuple[str, bool]:
         return MODES[mode.lower()]
     except KeyError:
         raise CowliftError(f"unknown mode {mode!r}; expected one of {sorted(MODES)}") from None
-
-
-class RunLogger(LeafSystem):
-    """Samples the closed loop every ``period_s`` into rows of :data:`LOG_COLUMNS`.
-
-    Inputs: ``s``, ``progress``, ``sigma`` (applied), ``sigma_law`` (the sigmoid's output),
-    ``rho``, ``q`` (6), ``q_d`` (6), ``tcp_pose`` (RigidTransform), ``tcp_velocity`` (6),
-    ``force`` (3, compensated, world), ``human_force`` (3), ``fault``.
-    """
-
-    def __init__(self, period_s: float):
-        super().__init__()
-        self.rows: list[np.ndarray] = []
-        for name, size in (("s", 1), ("progress", 1), ("sigma", 1), ("sigma_law", 1),
-                           ("rho", 1), ("q", 6), ("q_d", 6), ("tcp_velocity", 6), ("force", 3),
-                           ("human_force", 3), ("fault", 1)):
-            self.DeclareVectorInputPort(name, size)
-        self.DeclareAbstractInputPort("tcp_pose", Value(RigidTransform()))
-        self.DeclarePeriodicPublishEvent(period_s, 0.0, self._log)
-
-    def _in(self, context, name):
-        return self.GetInputPort(name).Eval(context)
-
-    def _log(self, context) -> EventStatus:
-        v = self._in(context, "tcp_velocity")[3:]
-        row = np.concatenate([
-            [context.get_time()], self._in(context, "s"), self._in(context, "progress"),
-            self._in(context, "sigma"), self._in(context, "sigma_law"), self._in(context, "rho"),
-            self._in(context, "q"), self._in(context, "q_d"),
-            self.GetInputPort("tcp_pose").Eval(context).translation(), [np.linalg.norm(v)],
-            self._in(context, "force"), self._in(context, "human_force"),
-            self._in(context, "fault"),
-        ])
-        self.rows.append(row)
-        return EventStatus.Succeeded()
-
-    def table(self) -> dict[str, np.ndarray]:
-        data = np.array(self.rows) if self.rows else np.zeros((0, len(LOG_COLUMNS)))
-        return {c: data[:, i] for i, c in enumerate(LOG_COLUMNS)}
 
 
 class SigmaGate(LeafSystem):
@@ -242,7 +195,7 @@ def build_transport_diagram(
         **{k: vs[k] for k in ("slope_per_N", "deadband_N", "lowpass_tau_s",
                               "sigma_rate_limit_per_s", "sigma_max", "rest_speed_m_s")},
         force_limit_N=vs["force_limit_N"], fault_hold_s=vs["fault_hold_s"],
-        period_s=sim.controller_period_s, wrench_size=6, velocity_size=6,
+        period_s=sim.scaling_period_s, wrench_size=6, velocity_size=6,
     ))
     builder.Connect(comp.GetOutputPort("wrench_world"), sigmoid.GetInputPort("wrench"))
     builder.Connect(station.GetOutputPort("tcp.velocity"), sigmoid.GetInputPort("tcp_velocity"))
@@ -282,20 +235,19 @@ def build_transport_diagram(
                         station.GetInputPort("human.handle_spatial_force"))
         human_force = person.GetOutputPort("force")
 
-    logger = builder.AddNamedSystem("logger", RunLogger(sim.log_period_s))
-    for port, src in (
+    logger = RunLogger(builder, sim.log_period_s, plant, robot, tcp_frame)
+    for signal, src in (
         ("s", source.GetOutputPort("s")), ("progress", source.GetOutputPort("progress")),
         ("sigma", sigma_port), ("sigma_law", sigmoid.GetOutputPort("sigma")),
         ("rho", sigmoid.GetOutputPort("rho")),
         ("q", station.GetOutputPort("robot.position_measured")),
         ("q_d", source.GetOutputPort("position")),
-        ("tcp_pose", station.GetOutputPort("tcp.pose")),
         ("tcp_velocity", station.GetOutputPort("tcp.velocity")),
         ("force", comp.GetOutputPort("force_world")),
         ("human_force", human_force),
         ("fault", sigmoid.GetOutputPort("fault")),
     ):
-        builder.Connect(src, logger.GetInputPort(port))
+        logger.connect(builder, signal, src)
 
     diagram = builder.Build()
     diagram.set_name(f"transport_{mode}")
@@ -336,21 +288,28 @@ def run_transport(
     simulator.set_target_realtime_rate(0.0)
     limit = scenario.simulation.duration_limit_s
     bar = _ProgressBar(f"{planned.query.name} {mode}", enabled=progress)
-    monitor, state = done_monitor(loop, context, settle_s, bar)
-    simulator.set_monitor(monitor)
     if meshcat is not None:
         meshcat.StartRecording(set_visualizations_while_recording=False)
     wall0 = time.perf_counter()
     simulator.Initialize()
-    simulator.AdvanceTo(limit)
+    # Advance in chunks and look at the source between them (a per-step monitor would cost a
+    # Python call every period); the run stops settle_s after the source is done, within a chunk.
+    done_at = None
+    while context.get_time() < limit:
+        simulator.AdvanceTo(min(context.get_time() + ADVANCE_CHUNK_S, limit))
+        done_at = loop.source.done_time_s(context)
+        bar.update(float(loop.source.GetOutputPort("progress").Eval(
+            loop.source.GetMyContextFromRoot(context))[0]), context.get_time())
+        if done_at is not None and context.get_time() >= done_at + settle_s - 1e-9:
+            break
     wall = time.perf_counter() - wall0
     bar.close()
     if meshcat is not None:
         meshcat.StopRecording()
         meshcat.PublishRecording()
-    log = loop.logger.table()
-    completed = state["done_at"] is not None
-    duration = float(state["done_at"]) if completed else float(context.get_time())
+    log = loop.logger.table(context)
+    completed = done_at is not None
+    duration = float(done_at) if completed else float(context.get_time())
     run = TransportRun(mode=mode, planned=planned, log=log, completed=completed,
                        duration_s=duration, wall_time_s=wall)
     run.summary = summarize(run, scenario)
@@ -389,23 +348,21 @@ def summarize(run: TransportRun, scenario: Scenario) -> dict:
 
 
 def done_monitor(loop: TransportLoop, root_context, settle_s: float, bar: _ProgressBar):
-    """A Simulator monitor that stops ``settle_s`` after the trajectory source reports done.
+    """A Simulator monitor that stops ``settle_s`` after the trajectory source reports done
+    (for real-time runs, where a Python call per step costs nothing that matters).
 
-    Returns ``(monitor, state)``; ``state["done_at"]`` is the simulated time the source reached
-    the end (``None`` while it has not).
+    Returns ``(monitor, state)``; ``state["done_at"]`` is the time the source reached the end
+    (:meth:`ScaledTrajectorySource.done_time_s`; ``None`` while it has not).
     """
     src_ctx = loop.source.GetMyContextFromRoot(root_context)
-    done_port = loop.source.GetOutputPort("done")
     progress_port = loop.source.GetOutputPort("progress")
     state = {"done_at": None}
 
     def monitor(context):
         t = context.get_time()
-        if done_port.Eval(src_ctx)[0] > 0.5:
-            if state["done_at"] is None:
-                state["done_at"] = t
-            if t - state["done_at"] >= settle_s:
-                return EventStatus.ReachedTermination(loop.diagram, "transport done")
+        state["done_at"] = loop.source.done_time_s(context)
+        if state["done_at"] is not None and t - state["done_at"] >= settle_s:
+            return EventStatus.ReachedTermination(loop.diagram, "transport done")
         if bar.enabled:
             bar.update(float(progress_port.Eval(src_ctx)[0]), t)
         return EventStatus.Succeeded()

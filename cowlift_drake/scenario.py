@@ -129,10 +129,16 @@ class SimulationConfig:
     The plant step defaults to the controller period (4 ms): the joint PD is implicit in Drake's
     SAP solver, so a stiff position loop stays stable at that step, and the tracking error
     (≈ 2 mrad at the joints) is the same as with 1 ms while the simulation runs ~3× faster.
+
+    ``scaling_period_s`` (10 ms) is the period of the velocity-scaling law (force → σ, on the
+    simulated and on the real robot): the FT 300 streams at 100 Hz, so each reading is used once;
+    the trajectory source still advances ``s`` every controller period with the latest σ (held
+    between samples of the law).
     """
 
     time_step_s: float = 0.004
     controller_period_s: float = 0.004
+    scaling_period_s: float = 0.01
     duration_limit_s: float = 60.0
     log_period_s: float = 0.01
 
@@ -263,7 +269,8 @@ def validate_scenario(s: Scenario, n_joints: int = 6) -> None:
                 raise ValueError(f"driver.{name}[{i}]: expected a gain ≥ 0, got {g!r}")
 
     sim = s.simulation
-    for name in ("time_step_s", "controller_period_s", "duration_limit_s", "log_period_s"):
+    for name in ("time_step_s", "controller_period_s", "scaling_period_s", "duration_limit_s",
+                 "log_period_s"):
         _positive(getattr(sim, name), f"simulation.{name}")
 
     if not s.transports:

@@ -15,6 +15,8 @@ from pydrake.multibody.plant import ExternallyAppliedSpatialForce, MultibodyPlan
 from pydrake.multibody.tree import Frame, Joint
 from pydrake.systems.framework import BasicVector, LeafSystem
 
+from cowlift_drake.systems._path_util import cross3
+
 
 class WrenchFromReaction(LeafSystem):
     """Wrist F/T reading from the reaction force of the weld between sensor and tool.
@@ -40,7 +42,7 @@ class WrenchFromReaction(LeafSystem):
         self._in = self.DeclareAbstractInputPort(
             "reaction_forces", Value([SpatialForce()] * plant.num_joints())
         )
-        self.DeclareVectorOutputPort("wrench", 6, self._calc)
+        self.DeclareVectorOutputPort("wrench", 6, self._calc, {self._in.ticket()})
 
     def _calc(self, context, output: BasicVector) -> None:
         F_CJc_Jc = self._in.Eval(context)[self._index]
@@ -50,7 +52,7 @@ class WrenchFromReaction(LeafSystem):
         F_on_S_at_Jc = -F_CJc_Jc.rotational(), -F_CJc_Jc.translational()
         tau_Jc_S = R_SJc @ F_on_S_at_Jc[0]
         f_S = R_SJc @ F_on_S_at_Jc[1]
-        tau_So_S = tau_Jc_S + np.cross(p_SoJc_S, f_S)
+        tau_So_S = tau_Jc_S + cross3(p_SoJc_S, f_S)
         output.SetFromVector(np.concatenate([tau_So_S, f_S]))
 
 
@@ -58,7 +60,9 @@ class FrameKinematics(LeafSystem):
     """Pose ``X_WF`` and spatial velocity ``V_WF = [ω; v]`` (world, rad/s and m/s) of plant frames.
 
     For each named frame ``<name>`` there are outputs ``<name>.pose`` (abstract RigidTransform) and
-    ``<name>.velocity`` (6). Input ``state``: the plant's full state.
+    ``<name>.velocity`` (6). Input ``state``: the plant's full state. Each output is computed on
+    its own (one kinematics pass on a private plant context, a few µs in C++): in the loop each is
+    read by a different consumer, so a shared cache entry would only add a Python call.
     """
 
     def __init__(self, plant: MultibodyPlant, frames: dict[str, Frame]):
@@ -70,10 +74,12 @@ class FrameKinematics(LeafSystem):
             self.DeclareAbstractOutputPort(
                 f"{name}.pose", lambda: Value(RigidTransform()),
                 lambda ctx, out, f=frame: out.set_value(self._pose(ctx, f)),
+                {self._state.ticket()},
             )
             self.DeclareVectorOutputPort(
                 f"{name}.velocity", 6,
                 lambda ctx, out, f=frame: out.SetFromVector(self._velocity(ctx, f)),
+                {self._state.ticket()},
             )
 
     def _update(self, context) -> None:
@@ -103,7 +109,8 @@ class HandleForceApplier(LeafSystem):
         self._p_BoBq_B = handle_frame.GetFixedPoseInBodyFrame().translation()
         self._in = self.DeclareVectorInputPort("spatial_force", 6)
         self.DeclareAbstractOutputPort(
-            "applied", lambda: Value([ExternallyAppliedSpatialForce()]), self._calc
+            "applied", lambda: Value([ExternallyAppliedSpatialForce()]), self._calc,
+            {self._in.ticket()},
         )
 
     def _calc(self, context, output) -> None:

@@ -40,4 +40,5 @@ collision:
 simulation:
   time_step_s: 0.004
   controller_period_s: 0.004
+  scaling_period_s: 0.01    # velocity-scaling law at the FT 300 rate (100 Hz)
   duration_limit_s: 60.0

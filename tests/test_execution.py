@@ -205,3 +205,34 @@ def test_sigma_gate_holds_at_once_and_restarts_slew_limited():
     fault.get_mutable_source_value(fault.GetMyMutableContextFromRoot(ctx)).SetFromVector([0.0])
     sim.AdvanceTo(1.11)
     assert 0.0 < out.Eval(gate_ctx)[0] <= 0.26
+
+
+def test_logged_tcp_position_is_the_station_tcp_pose(scenario, planned, run_scaled):
+    # The log computes the TCP column from the logged q by forward kinematics; it must equal
+    # what the station's tcp.pose port reports for that q.
+    loop = build_transport_diagram(scenario, planned, "dmp_v")
+    context = loop.diagram.CreateDefaultContext()
+    plant = loop.station.GetSubsystemByName("plant")
+    pc = plant.GetMyMutableContextFromRoot(context)
+    log = run_scaled.log
+    q = _q(log)
+    for k in np.linspace(0, len(q) - 1, 7).astype(int):
+        plant.SetPositions(pc, q[k])
+        X = loop.station.GetOutputPort("tcp.pose").Eval(
+            loop.station.GetMyContextFromRoot(context))
+        np.testing.assert_allclose(
+            [log["tcp_x_m"][k], log["tcp_y_m"][k], log["tcp_z_m"][k]], X.translation(),
+            atol=1e-12)
+    # One row per log period from t = 0 to the end of the run.
+    np.testing.assert_allclose(np.diff(log["t_s"]), scenario.simulation.log_period_s,
+                               atol=1e-9)
+    assert log["t_s"][0] == 0.0
+
+
+def test_velocity_scaling_runs_at_the_scaling_period(scenario, planned):
+    loop = build_transport_diagram(scenario, planned, "dmp_v")
+    assert loop.sigmoid.period_s == scenario.simulation.scaling_period_s == pytest.approx(0.01)
+    assert loop.source.period_s == scenario.simulation.controller_period_s
+    faster = dataclasses.replace(
+        scenario, simulation=dataclasses.replace(scenario.simulation, scaling_period_s=0.004))
+    assert build_transport_diagram(faster, planned, "dmp_v").sigmoid.period_s == 0.004

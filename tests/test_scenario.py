@@ -21,6 +21,7 @@ def test_default_scenario_loads_with_documented_defaults():
     assert s.dmp.n_basis == 50 and s.dmp.formulation == "robust"
     assert s.demo_path.is_file()
     assert s.simulation.controller_period_s == pytest.approx(0.004)
+    assert s.simulation.scaling_period_s == pytest.approx(0.01)
 
 
 # (file, fragments the message must contain): each names the file and the field path.
@@ -35,6 +36,7 @@ LOAD_ERRORS = [
     ("bad_formulation.yaml", ["dmp.formulation", "'fancy'"]),
     ("one_basis.yaml", ["dmp.n_basis", "≥ 2"]),
     ("negative_step.yaml", ["simulation.time_step_s", "positive"]),
+    ("zero_scaling_period.yaml", ["simulation.scaling_period_s", "positive"]),
     ("short_joint_config.yaml", ["transports[0].q_start_deg", "expected 6 numbers"]),
     ("not_yaml.yaml", ["not valid YAML"]),
     ("no_such_file.yaml", ["does not exist"]),

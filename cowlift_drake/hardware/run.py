@@ -140,8 +140,8 @@ def run_hardware_transport(
             ) from None
         _check_start(loop, context, scenario, planned, cfg)
         # The logger's t = 0 sample was taken by Initialize() before the first status arrived.
-        loop.logger.rows.clear()
-        loop.logger._log(loop.logger.GetMyContextFromRoot(context))
+        loop.logger.clear(context)
+        loop.logger.sample_now(context)
         if meshcat is not None:
             meshcat.StartRecording(set_visualizations_while_recording=False)
         wall0 = time.perf_counter()
@@ -162,7 +162,7 @@ def run_hardware_transport(
     completed = state["done_at"] is not None
     duration = float(state["done_at"]) if completed else float(context.get_time())
     return HardwareRun(
-        mode=mode, planned=planned, log=loop.logger.table(), completed=completed,
+        mode=mode, planned=planned, log=loop.logger.table(context), completed=completed,
         duration_s=duration, wall_time_s=wall, faults=list(watchdog.events),
         counters=watchdog.counters(context), timing=timing.jitter_ms(),
         clock=(np.asarray(timing.wall_s), np.asarray(timing.sim_s)),

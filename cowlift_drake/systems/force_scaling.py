@@ -19,8 +19,9 @@ from cowlift_drake.systems._path_util import all_finite, stable_sigmoid
 #: σ(ρ = 10 N) = 0.95 ⇒ m = ln(0.95/0.05) / 10 N ≈ 0.2944 N⁻¹ (see ForceProjectionSigmoid).
 DEFAULT_SLOPE_PER_N = math.log(0.95 / 0.05) / 10.0
 
-# Indices into the discrete state vector.
+# Indices into the law's state vector, and the outputs (each one its own state group).
 _RHO, _SIGMA, _FAULT, _VALID_S, _DIR = 0, 1, 2, 3, slice(4, 7)
+_OUTPUTS = (("sigma", 1), ("rho", 1), ("fault", 1), ("direction", 3))
 
 
 @dataclass
@@ -141,17 +142,13 @@ class ForceProjectionSigmoid(LeafSystem):
         self._velocity = self.DeclareVectorInputPort("tcp_velocity", velocity_size)
         self._tangent = self.DeclareVectorInputPort("path_tangent", 3)
         self._sensor_fault = self.DeclareVectorInputPort("sensor_fault", 1)
-        self.DeclareDiscreteState(7)
+        # State: the law's [ρ, σ, fault, valid_time_s, t̂(3)] and copies of the outputs as their
+        # own groups, so that the outputs are the state itself (reading them costs no Python call).
+        self._state = self.DeclareDiscreteState(7)
+        self._outputs = {name: self.DeclareDiscreteState(size) for name, size in _OUTPUTS}
         self.DeclarePeriodicDiscreteUpdateEvent(period_s, 0.0, self._update)
-        for name, index in (("sigma", _SIGMA), ("rho", _RHO), ("fault", _FAULT)):
-            self.DeclareVectorOutputPort(
-                name, 1, lambda ctx, out, i=index: out.SetAtIndex(0, self._xd(ctx)[i]),
-                {self.xd_ticket()},
-            )
-        self.DeclareVectorOutputPort(
-            "direction", 3, lambda ctx, out: out.SetFromVector(self._xd(ctx)[_DIR]),
-            {self.xd_ticket()},
-        )
+        for name, index in self._outputs.items():
+            self.DeclareStateOutputPort(name, index)
 
     @classmethod
     def from_params(
@@ -172,7 +169,7 @@ class ForceProjectionSigmoid(LeafSystem):
             raise CowliftError(f"ForceProjectionSigmoid: {name} must be {expected}, got {value!r}")
 
     def _xd(self, context: Context) -> np.ndarray:
-        return context.get_discrete_state_vector().value()
+        return context.get_discrete_state(self._state).get_value()
 
     # ---- the law as a pure function -------------------------------------------------------
     def direction(self, v: np.ndarray, tangent: np.ndarray | None) -> np.ndarray:
@@ -242,6 +239,10 @@ class ForceProjectionSigmoid(LeafSystem):
             self._sensor_fault.HasValue(context)
             and float(self._sensor_fault.Eval(context)[0]) != 0.0
         )
-        discrete_state.get_mutable_vector().SetFromVector(
-            self.step(self._xd(context), force, v, tangent, other_finite, sensor_fault)
-        )
+        x = self.step(self._xd(context), force, v, tangent, other_finite, sensor_fault)
+        discrete_state.get_mutable_vector(self._state).SetFromVector(x)
+        out = self._outputs
+        discrete_state.get_mutable_vector(out["sigma"]).SetAtIndex(0, x[_SIGMA])
+        discrete_state.get_mutable_vector(out["rho"]).SetAtIndex(0, x[_RHO])
+        discrete_state.get_mutable_vector(out["fault"]).SetAtIndex(0, x[_FAULT])
+        discrete_state.get_mutable_vector(out["direction"]).SetFromVector(x[_DIR])

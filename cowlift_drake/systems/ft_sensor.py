@@ -14,6 +14,10 @@ import numpy as np
 from pydrake.systems.framework import Context, DiscreteValues, LeafSystem
 
 from cowlift_drake.errors import CowliftError
+from cowlift_drake.systems._noise import IndexedNoise
+
+#: Noise stream of the sensor (:class:`~._noise.IndexedNoise`); the partner uses another one.
+NOISE_STREAM = 1
 
 
 @dataclass
@@ -47,8 +51,8 @@ class FtSensorModel(LeafSystem):
     and the output holds ``y`` until the next sample (zero-order hold). ``saturated`` is 1.0 when a
     component reached its range in the last sample (or the true input was non-finite, in which case
     the reading is NaN, as a broken link would give). The noise of sample ``k`` comes from a
-    counter-based generator keyed by ``(seed, k)``, so a simulation is repeatable and independent
-    of how often it is restarted. A resolution or noise of 0 switches that stage off.
+    counter-based generator keyed by ``(seed, k)`` (:class:`~._noise.IndexedNoise`), so a
+    simulation is repeatable and independent of how often it is restarted. A resolution or noise of 0 switches that stage off.
 
     Ports:
 
@@ -97,22 +101,20 @@ class FtSensorModel(LeafSystem):
         )
         self._range = np.array([torque_range_Nm] * 3 + [force_range_N] * 3, dtype=float)
         self._seed = int(seed)
+        self._noisy = bool(np.any(self._noise > 0))
+        self._gen = IndexedNoise(self._seed, 6, stream=NOISE_STREAM)
+        res = self._resolution
+        self._quantized = res > 0
+        self._step = np.where(self._quantized, res, 1.0)
 
         self._in = self.DeclareVectorInputPort("wrench_true", 6)
-        # State: [reading (6), saturated (1)].
-        self.DeclareDiscreteState(7)
+        # State: the reading (6) and the saturation flag (1); the outputs are the state itself.
+        self._reading = self.DeclareDiscreteState(6)
+        self._saturated = self.DeclareDiscreteState(1)
         self.DeclareInitializationDiscreteUpdateEvent(self._update)
         self.DeclarePeriodicDiscreteUpdateEvent(period_s, period_s, self._update)
-        self.DeclareVectorOutputPort(
-            "wrench_measured", 6,
-            lambda ctx, out: out.SetFromVector(ctx.get_discrete_state_vector().value()[:6]),
-            {self.xd_ticket()},
-        )
-        self.DeclareVectorOutputPort(
-            "saturated", 1,
-            lambda ctx, out: out.SetAtIndex(0, ctx.get_discrete_state_vector().value()[6]),
-            {self.xd_ticket()},
-        )
+        self.DeclareStateOutputPort("wrench_measured", self._reading)
+        self.DeclareStateOutputPort("saturated", self._saturated)
 
     @classmethod
     def from_params(cls, params: FtSensorParams) -> FtSensorModel:
@@ -125,20 +127,17 @@ class FtSensorModel(LeafSystem):
     def measure(self, wrench_true: np.ndarray, k: int) -> tuple[np.ndarray, bool]:
         """Sample ``k`` of the sensor as a pure function: ``(reading (6), saturated)``."""
         w = np.asarray(wrench_true, dtype=float)
-        if not np.all(np.isfinite(w)):
+        if not np.isfinite(w).all():
             return np.full(6, np.nan), True
         y = w + self._offset
-        if np.any(self._noise > 0):
-            gen = np.random.Generator(np.random.Philox(key=self._seed, counter=int(k)))
-            y = y + self._noise * gen.standard_normal(6)
-        res = self._resolution
-        y = np.where(res > 0, np.round(y / np.where(res > 0, res, 1.0)) * res, y)
-        saturated = bool(np.any(np.abs(y) >= self._range))
+        if self._noisy:
+            y += self._noise * self._gen(int(k))
+        y = np.where(self._quantized, np.round(y / self._step) * self._step, y)
+        saturated = bool((np.abs(y) >= self._range).any())
         return np.clip(y, -self._range, self._range), saturated
 
     def _update(self, context: Context, discrete_state: DiscreteValues) -> None:
         k = round(context.get_time() / self._period)
         y, saturated = self.measure(self._in.Eval(context), k)
-        discrete_state.get_mutable_vector().SetFromVector(
-            np.concatenate([y, [1.0 if saturated else 0.0]])
-        )
+        discrete_state.get_mutable_vector(self._reading).SetFromVector(y)
+        discrete_state.get_mutable_vector(self._saturated).SetAtIndex(0, float(saturated))

@@ -18,7 +18,11 @@ from pydrake.systems.framework import Context, DiscreteValues, LeafSystem
 from pydrake.trajectories import Trajectory
 
 from cowlift_drake.errors import CowliftError
+from cowlift_drake.systems._noise import IndexedNoise
 from cowlift_drake.systems._path_util import NominalPath
+
+#: Noise stream of the partner's force (:class:`~._noise.IndexedNoise`; the FT sensor uses 1).
+NOISE_STREAM = 2
 
 #: Half the weight of the paper's 6 kg cowl-lip section (N): the person's share.
 HALF_LIP_WEIGHT_N = 0.5 * 6.0 * 9.81
@@ -165,31 +169,23 @@ class SimulatedHuman(LeafSystem):
 
         self._pose = self.DeclareAbstractInputPort("handle_pose", Value(RigidTransform()))
         self._velocity = self.DeclareVectorInputPort("handle_velocity", 6)
-        # State: [s_h, f (3), delay buffer (3 n_d), oldest first].
-        self._nx = 4 + 3 * self._n_delay
-        x0 = np.zeros(self._nx)
-        x0[1:4] = self._limit(np.array([0.0, 0.0, p.carried_weight_N]))
-        self.DeclareDiscreteState(x0)
+        self._noise = IndexedNoise(int(p.seed), 3, stream=NOISE_STREAM)
+        self._weight = np.array([0.0, 0.0, p.carried_weight_N])
+        # State groups (the outputs are the state itself): s_h; the force f (3) and the same as a
+        # spatial force [0; f] (6); the delay buffer of impedance forces (3 n_d, oldest first).
+        f0 = self._limit(self._weight.copy())
+        self._s = self.DeclareDiscreteState(1)
+        self._f = self.DeclareDiscreteState(f0)
+        self._F = self.DeclareDiscreteState(np.concatenate([np.zeros(3), f0]))
+        self._buffer = self.DeclareDiscreteState(max(3 * self._n_delay, 1))
         self.DeclarePeriodicDiscreteUpdateEvent(self._dt, 0.0, self._update)
-        self.DeclareVectorOutputPort(
-            "spatial_force", 6,
-            lambda ctx, out: out.SetFromVector(np.concatenate([np.zeros(3), self._x(ctx)[1:4]])),
-            {self.xd_ticket()},
-        )
-        self.DeclareVectorOutputPort(
-            "force", 3, lambda ctx, out: out.SetFromVector(self._x(ctx)[1:4]), {self.xd_ticket()}
-        )
-        self.DeclareVectorOutputPort(
-            "intended_s", 1, lambda ctx, out: out.SetAtIndex(0, self._x(ctx)[0]),
-            {self.xd_ticket()},
-        )
+        self.DeclareStateOutputPort("spatial_force", self._F)
+        self.DeclareStateOutputPort("force", self._f)
+        self.DeclareStateOutputPort("intended_s", self._s)
 
     @property
     def duration_s(self) -> float:
         return self._path.duration_s
-
-    def _x(self, context: Context) -> np.ndarray:
-        return context.get_discrete_state_vector().value()
 
     def _limit(self, f: np.ndarray) -> np.ndarray:
         n = float(np.linalg.norm(f))
@@ -211,8 +207,7 @@ class SimulatedHuman(LeafSystem):
         p = self.params
         t = context.get_time()
         k = round(t / self._dt)
-        x = self._x(context)
-        s_h = float(x[0])
+        s_h = float(context.get_discrete_state(self._s).get_value()[0])
         X_WH: RigidTransform = self._pose.Eval(context)
         p_H = X_WH.translation()
         v_H = self._velocity.Eval(context)[3:]
@@ -223,25 +218,27 @@ class SimulatedHuman(LeafSystem):
         rate = self.preferred_rate(t, s_h, lead)
         v_des = self._path.derivative(s_h) * rate
         f_cmd = p.stiffness_N_m * (p_des - p_H) + p.damping_N_s_m * (v_des - v_H)
-        if not np.all(np.isfinite(f_cmd)):
+        if not np.isfinite(f_cmd).all():
             f_cmd = np.zeros(3)   # the person lets go of a diverged simulation, not push NaN
 
         if self._n_delay > 0:
-            buffer = x[4:].reshape(self._n_delay, 3)
-            f_imp = buffer[0].copy()
-            new_buffer = np.vstack([buffer[1:], f_cmd])
+            buffer = context.get_discrete_state(self._buffer).get_value()
+            f_imp = buffer[:3].copy()
+            new_buffer = np.concatenate([buffer[3:], f_cmd])
         else:
-            f_imp, new_buffer = f_cmd, np.zeros((0, 3))
+            f_imp, new_buffer = f_cmd, np.zeros(1)
 
-        f = f_imp + np.array([0.0, 0.0, p.carried_weight_N]) - p.pull_back_N * t_hat
+        f = f_imp + self._weight - p.pull_back_N * t_hat
         if p.force_noise_N > 0:
-            gen = np.random.Generator(np.random.Philox(key=int(p.seed), counter=int(k)))
-            f = f + p.force_noise_N * gen.standard_normal(3)
+            f += p.force_noise_N * self._noise(k)
         if p.tremor_amplitude_N > 0:
-            f = f + p.tremor_amplitude_N * np.sin(
+            f += p.tremor_amplitude_N * np.sin(
                 2.0 * math.pi * p.tremor_frequency_hz * t + self._tremor_phase
             )
-        s_next = min(s_h + rate * self._dt, self._path.duration_s)
-        discrete_state.get_mutable_vector().SetFromVector(
-            np.concatenate([[s_next], self._limit(f), new_buffer.reshape(-1)])
-        )
+        f = self._limit(f)
+        discrete_state.get_mutable_vector(self._s).SetAtIndex(
+            0, min(s_h + rate * self._dt, self._path.duration_s))
+        discrete_state.get_mutable_vector(self._f).SetFromVector(f)
+        discrete_state.get_mutable_vector(self._F).SetFromVector(
+            np.concatenate([np.zeros(3), f]))
+        discrete_state.get_mutable_vector(self._buffer).SetFromVector(new_buffer)

@@ -59,7 +59,9 @@ class ScaledTrajectorySource(LeafSystem):
       :func:`cowlift_drake.systems.frame_path.frame_position_path`) at ``s``, in world. This is the
       fallback direction of :class:`~cowlift_drake.systems.force_scaling.ForceProjectionSigmoid`.
 
-    Discrete state: ``[s, σ_applied]``, initially ``[0, 0]`` (see :meth:`set_s`).
+    Discrete state: ``[s, σ_applied]``, initially ``[0, 0]`` (see :meth:`set_s`), and copies of
+    the outputs ``position``, ``done``, ``progress`` and ``tcp_tangent`` computed from the new ``s``
+    in each update (they are output straight from the state: same values, no Python call).
     """
 
     def __init__(
@@ -104,19 +106,26 @@ class ScaledTrajectorySource(LeafSystem):
         self._sigma_max = float(sigma_max)
 
         self._sigma_in = self.DeclareVectorInputPort("sigma", 1)
+        # State groups: the timing [s, σ_applied], and the outputs the loop reads every period,
+        # kept as state (computed in the update from the new s) so that reading them costs no
+        # Python call: position τ(s), done, progress and the TCP tangent.
         self._xd = self.DeclareDiscreteState(2)
+        derived = self._derived(0.0)
+        self._position = self.DeclareDiscreteState(derived[0])
+        self._done = self.DeclareDiscreteState(derived[1])
+        self._progress = self.DeclareDiscreteState(derived[2])
+        self._done_time = self.DeclareDiscreteState(np.array([math.nan]))
         self.DeclarePeriodicDiscreteUpdateEvent(period_s, 0.0, self._update)
-        self.DeclareVectorOutputPort("position", n, self._calc_position, {self.xd_ticket()})
+        self.DeclareStateOutputPort("position", self._position)
         self.DeclareVectorOutputPort("velocity", n, self._calc_velocity, {self.xd_ticket()})
         self.DeclareVectorOutputPort("state", 2 * n, self._calc_state, {self.xd_ticket()})
         self.DeclareVectorOutputPort("s", 1, self._calc_s, {self.xd_ticket()})
-        self.DeclareVectorOutputPort("progress", 1, self._calc_progress, {self.xd_ticket()})
-        self.DeclareVectorOutputPort("done", 1, self._calc_done, {self.xd_ticket()})
+        self.DeclareStateOutputPort("progress", self._progress)
+        self.DeclareStateOutputPort("done", self._done)
         self.DeclareVectorOutputPort("tangent", n, self._calc_tangent, {self.xd_ticket()})
         if self._tcp is not None:
-            self.DeclareVectorOutputPort(
-                "tcp_tangent", 3, self._calc_tcp_tangent, {self.xd_ticket()}
-            )
+            self._tcp_tangent = self.DeclareDiscreteState(derived[3])
+            self.DeclareStateOutputPort("tcp_tangent", self._tcp_tangent)
 
     # ---- public helpers -------------------------------------------------------------------
     @property
@@ -134,9 +143,23 @@ class ScaledTrajectorySource(LeafSystem):
 
     def set_s(self, context: Context, s: float) -> None:
         """Start (or resume) at nominal time ``s`` (clamped to [0, T]), with σ_applied = 0."""
-        self.GetMyMutableContextFromRoot(context).SetDiscreteState(
-            np.array([self._path.clamp(float(s)), 0.0])
-        )
+        s = self._path.clamp(float(s))
+        own = self.GetMyMutableContextFromRoot(context)
+        own.SetDiscreteState(self._xd, np.array([s, 0.0]))
+        for index, value in zip(self._derived_groups(), self._derived(s), strict=True):
+            own.SetDiscreteState(index, value)
+        own.SetDiscreteState(self._done_time,
+                             np.array([own.get_time() if self._is_done(s) else math.nan]))
+
+    def done_time_s(self, context: Context) -> float | None:
+        """Time (s) at which ``s`` reached ``T`` (the end of that period), or None if not yet.
+
+        ``context`` is the root context (of this system or of the diagram that contains it).
+        With σ ≡ 1 from t = 0 this is the planned duration rounded up to a whole period.
+        """
+        own = self.GetMyContextFromRoot(context)
+        t = float(own.get_discrete_state(self._done_time).get_value()[0])
+        return None if math.isnan(t) else t
 
     def step(self, s: float, sigma: float) -> tuple[float, float]:
         """One update of the timing law as a pure function: returns ``(s(k+1), σ(k))``."""
@@ -163,13 +186,31 @@ class ScaledTrajectorySource(LeafSystem):
                 f"{sigma_max * peak[worst]:.4g}/s, above its limit {limits[worst]:.4g}/s"
             )
 
+    def _derived_groups(self) -> list:
+        groups = [self._position, self._done, self._progress]
+        return groups + ([self._tcp_tangent] if self._tcp is not None else [])
+
+    def _derived(self, s: float) -> list[np.ndarray]:
+        """The state-backed outputs at nominal time ``s``: τ(s), done, s/T (, TCP tangent)."""
+        out = [self._path.value(s), np.array([1.0 if self._is_done(s) else 0.0]),
+               np.array([s / self._path.duration_s])]
+        if self._tcp is not None:
+            out.append(self._tcp.unit_tangent(s))
+        return out
+
     def _update(self, context: Context, discrete_state: DiscreteValues) -> None:
-        x = context.get_discrete_state_vector().value()
+        x = context.get_discrete_state(self._xd).get_value()
         s_next, sigma = self.step(float(x[_S]), float(self._sigma_in.Eval(context)[0]))
-        discrete_state.get_mutable_vector().SetFromVector(np.array([s_next, sigma]))
+        discrete_state.get_mutable_vector(self._xd).SetFromVector(np.array([s_next, sigma]))
+        for index, value in zip(self._derived_groups(), self._derived(s_next), strict=True):
+            discrete_state.get_mutable_vector(index).SetFromVector(value)
+        if self._is_done(s_next) and math.isnan(
+                context.get_discrete_state(self._done_time).get_value()[0]):
+            discrete_state.get_mutable_vector(self._done_time).SetAtIndex(
+                0, context.get_time() + self._period)
 
     def _x(self, context: Context) -> tuple[float, float]:
-        x = context.get_discrete_state_vector().value()
+        x = context.get_discrete_state(self._xd).get_value()
         return float(x[_S]), float(x[_SIGMA])
 
     def _is_done(self, s: float) -> bool:
@@ -179,9 +220,6 @@ class ScaledTrajectorySource(LeafSystem):
         if self._is_done(s):
             return np.zeros(self._path.rows)
         return self._path.derivative(s) * sigma
-
-    def _calc_position(self, context: Context, output: BasicVector) -> None:
-        output.SetFromVector(self._path.value(self._x(context)[0]))
 
     def _calc_velocity(self, context: Context, output: BasicVector) -> None:
         output.SetFromVector(self._velocity(*self._x(context)))
@@ -193,15 +231,5 @@ class ScaledTrajectorySource(LeafSystem):
     def _calc_s(self, context: Context, output: BasicVector) -> None:
         output.SetAtIndex(0, self._x(context)[0])
 
-    def _calc_progress(self, context: Context, output: BasicVector) -> None:
-        output.SetAtIndex(0, self._x(context)[0] / self._path.duration_s)
-
-    def _calc_done(self, context: Context, output: BasicVector) -> None:
-        output.SetAtIndex(0, 1.0 if self._is_done(self._x(context)[0]) else 0.0)
-
     def _calc_tangent(self, context: Context, output: BasicVector) -> None:
         output.SetFromVector(self._path.unit_tangent(self._x(context)[0]))
-
-    def _calc_tcp_tangent(self, context: Context, output: BasicVector) -> None:
-        assert self._tcp is not None
-        output.SetFromVector(self._tcp.unit_tangent(self._x(context)[0]))

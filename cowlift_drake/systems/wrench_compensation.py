@@ -201,15 +201,18 @@ class WrenchCompensation(LeafSystem):
         self._support_W = _vec(support_force_W_N, 3, "support_force_W_N")
         self._wrench = self.DeclareVectorInputPort("wrench_sensor", 6)
         self._pose = self.DeclareAbstractInputPort("sensor_pose", Value(RigidTransform()))
-        self.DeclareVectorOutputPort("wrench_world", 6, self._calc_wrench)
-        self.DeclareVectorOutputPort("force_world", 3, self._calc_force)
+        # Each output is computed from the inputs alone (no time dependence), once per change.
+        inputs = {self._wrench.ticket(), self._pose.ticket()}
+        self.DeclareVectorOutputPort("wrench_world", 6, self._calc_wrench, inputs)
+        self.DeclareVectorOutputPort("force_world", 3, self._calc_force, inputs)
 
     def compensate(self, reading: np.ndarray, R_WS: np.ndarray) -> np.ndarray:
         """The human's ``[τ_W; f_W]`` (6) from a reading (6, in S) and the rotation ``R_WS``."""
         h = self._sign * reading - self._bias - payload_wrench(
             R_WS, self._mass, self._p_SCm_S, self._g_W
         )
-        return np.concatenate([R_WS @ h[:3], R_WS @ h[3:] - self._support_W])
+        out = R_WS @ h.reshape(2, 3).T   # columns: τ and f rotated to world
+        return np.concatenate([out[:, 0], out[:, 1] - self._support_W])
 
     def _eval(self, context: Context) -> np.ndarray:
         X_WS: RigidTransform = self._pose.Eval(context)

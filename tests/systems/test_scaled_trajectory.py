@@ -217,3 +217,21 @@ def test_bad_arguments_are_refused():
         ScaledTrajectorySource(traj, tcp_path=short_tcp)
     with pytest.raises(TrajectoryError, match="3 rows"):
         ScaledTrajectorySource(traj, tcp_path=traj)
+
+
+def test_done_time_is_recorded_once_when_s_reaches_the_end():
+    traj = PiecewisePolynomial.FirstOrderHold([0.0, 0.1], np.array([[0.0, 1.0]]))
+    src = ScaledTrajectorySource(traj, period_s=0.004)
+    builder = DiagramBuilder()
+    builder.AddSystem(src)
+    one = builder.AddSystem(ConstantVectorSource([1.0]))
+    builder.Connect(one.get_output_port(), src.GetInputPort("sigma"))
+    sim = Simulator(builder.Build())
+    root = sim.get_mutable_context()
+    sim.AdvanceTo(0.05)
+    assert src.done_time_s(root) is None
+    sim.AdvanceTo(0.3)
+    # σ ≡ 1: s = t, so the end (T = 0.1 s) is reached at the end of the 25th period.
+    assert src.done_time_s(root) == pytest.approx(0.1, abs=1e-9)
+    src.set_s(root, 0.0)
+    assert src.done_time_s(root) is None
