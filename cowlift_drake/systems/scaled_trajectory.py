@@ -59,9 +59,10 @@ class ScaledTrajectorySource(LeafSystem):
       :func:`cowlift_drake.systems.frame_path.frame_position_path`) at ``s``, in world. This is the
       fallback direction of :class:`~cowlift_drake.systems.force_scaling.ForceProjectionSigmoid`.
 
-    Discrete state: ``[s, σ_applied]``, initially ``[0, 0]`` (see :meth:`set_s`), and copies of
-    the outputs ``position``, ``done``, ``progress`` and ``tcp_tangent`` computed from the new ``s``
-    in each update (they are output straight from the state: same values, no Python call).
+    Discrete state: ``[s, σ_applied]``, initially ``[0, 0]`` (see :meth:`set_s`); a copy of the
+    output ``position`` computed from the new ``s`` in each update (output straight from the
+    state: the same value, no Python call when the station reads it); the time ``s`` reached ``T``
+    (:meth:`done_time_s`).
     """
 
     def __init__(
@@ -106,26 +107,24 @@ class ScaledTrajectorySource(LeafSystem):
         self._sigma_max = float(sigma_max)
 
         self._sigma_in = self.DeclareVectorInputPort("sigma", 1)
-        # State groups: the timing [s, σ_applied], and the outputs the loop reads every period,
-        # kept as state (computed in the update from the new s) so that reading them costs no
-        # Python call: position τ(s), done, progress and the TCP tangent.
+        # State groups: the timing [s, σ_applied], the position τ(s) the station reads every
+        # period (computed in the update from the new s, output straight from the state: no
+        # Python call per read) and the time s reached T. The other outputs are read less often
+        # (the logger, the 100 Hz velocity scaling) and are computed from [s, σ] when read.
         self._xd = self.DeclareDiscreteState(2)
-        derived = self._derived(0.0)
-        self._position = self.DeclareDiscreteState(derived[0])
-        self._done = self.DeclareDiscreteState(derived[1])
-        self._progress = self.DeclareDiscreteState(derived[2])
+        self._position = self.DeclareDiscreteState(self._path.value(0.0))
         self._done_time = self.DeclareDiscreteState(np.array([math.nan]))
         self.DeclarePeriodicDiscreteUpdateEvent(period_s, 0.0, self._update)
+        timing = {self.discrete_state_ticket(self._xd)}
         self.DeclareStateOutputPort("position", self._position)
-        self.DeclareVectorOutputPort("velocity", n, self._calc_velocity, {self.xd_ticket()})
-        self.DeclareVectorOutputPort("state", 2 * n, self._calc_state, {self.xd_ticket()})
-        self.DeclareVectorOutputPort("s", 1, self._calc_s, {self.xd_ticket()})
-        self.DeclareStateOutputPort("progress", self._progress)
-        self.DeclareStateOutputPort("done", self._done)
-        self.DeclareVectorOutputPort("tangent", n, self._calc_tangent, {self.xd_ticket()})
+        self.DeclareVectorOutputPort("velocity", n, self._calc_velocity, timing)
+        self.DeclareVectorOutputPort("state", 2 * n, self._calc_state, timing)
+        self.DeclareVectorOutputPort("s", 1, self._calc_s, timing)
+        self.DeclareVectorOutputPort("progress", 1, self._calc_progress, timing)
+        self.DeclareVectorOutputPort("done", 1, self._calc_done, timing)
+        self.DeclareVectorOutputPort("tangent", n, self._calc_tangent, timing)
         if self._tcp is not None:
-            self._tcp_tangent = self.DeclareDiscreteState(derived[3])
-            self.DeclareStateOutputPort("tcp_tangent", self._tcp_tangent)
+            self.DeclareVectorOutputPort("tcp_tangent", 3, self._calc_tcp_tangent, timing)
 
     # ---- public helpers -------------------------------------------------------------------
     @property
@@ -146,8 +145,7 @@ class ScaledTrajectorySource(LeafSystem):
         s = self._path.clamp(float(s))
         own = self.GetMyMutableContextFromRoot(context)
         own.SetDiscreteState(self._xd, np.array([s, 0.0]))
-        for index, value in zip(self._derived_groups(), self._derived(s), strict=True):
-            own.SetDiscreteState(index, value)
+        own.SetDiscreteState(self._position, self._path.value(s))
         own.SetDiscreteState(self._done_time,
                              np.array([own.get_time() if self._is_done(s) else math.nan]))
 
@@ -186,24 +184,11 @@ class ScaledTrajectorySource(LeafSystem):
                 f"{sigma_max * peak[worst]:.4g}/s, above its limit {limits[worst]:.4g}/s"
             )
 
-    def _derived_groups(self) -> list:
-        groups = [self._position, self._done, self._progress]
-        return groups + ([self._tcp_tangent] if self._tcp is not None else [])
-
-    def _derived(self, s: float) -> list[np.ndarray]:
-        """The state-backed outputs at nominal time ``s``: τ(s), done, s/T (, TCP tangent)."""
-        out = [self._path.value(s), np.array([1.0 if self._is_done(s) else 0.0]),
-               np.array([s / self._path.duration_s])]
-        if self._tcp is not None:
-            out.append(self._tcp.unit_tangent(s))
-        return out
-
     def _update(self, context: Context, discrete_state: DiscreteValues) -> None:
         x = context.get_discrete_state(self._xd).get_value()
         s_next, sigma = self.step(float(x[_S]), float(self._sigma_in.Eval(context)[0]))
         discrete_state.get_mutable_vector(self._xd).SetFromVector(np.array([s_next, sigma]))
-        for index, value in zip(self._derived_groups(), self._derived(s_next), strict=True):
-            discrete_state.get_mutable_vector(index).SetFromVector(value)
+        discrete_state.get_mutable_vector(self._position).SetFromVector(self._path.value(s_next))
         if self._is_done(s_next) and math.isnan(
                 context.get_discrete_state(self._done_time).get_value()[0]):
             discrete_state.get_mutable_vector(self._done_time).SetAtIndex(
@@ -233,3 +218,13 @@ class ScaledTrajectorySource(LeafSystem):
 
     def _calc_tangent(self, context: Context, output: BasicVector) -> None:
         output.SetFromVector(self._path.unit_tangent(self._x(context)[0]))
+
+    def _calc_progress(self, context: Context, output: BasicVector) -> None:
+        output.SetAtIndex(0, self._x(context)[0] / self._path.duration_s)
+
+    def _calc_done(self, context: Context, output: BasicVector) -> None:
+        output.SetAtIndex(0, 1.0 if self._is_done(self._x(context)[0]) else 0.0)
+
+    def _calc_tcp_tangent(self, context: Context, output: BasicVector) -> None:
+        assert self._tcp is not None
+        output.SetFromVector(self._tcp.unit_tangent(self._x(context)[0]))
