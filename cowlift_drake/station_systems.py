@@ -15,8 +15,6 @@ from pydrake.multibody.plant import ExternallyAppliedSpatialForce, MultibodyPlan
 from pydrake.multibody.tree import Frame, Joint
 from pydrake.systems.framework import BasicVector, LeafSystem
 
-from cowlift_drake.systems._path_util import cross3
-
 
 class WrenchFromReaction(LeafSystem):
     """Wrist F/T reading from the reaction force of the weld between sensor and tool.
@@ -39,6 +37,8 @@ class WrenchFromReaction(LeafSystem):
         context = plant.CreateDefaultContext()
         # Both frames are rigidly attached through the weld: X_SJc is a constant.
         self._X_SJc = plant.CalcRelativeTransform(context, sensor_frame, weld.frame_on_child())
+        self._R_SJc = self._X_SJc.rotation().matrix().tolist()
+        self._p_SoJc_S = self._X_SJc.translation().tolist()
         self._in = self.DeclareAbstractInputPort(
             "reaction_forces", Value([SpatialForce()] * plant.num_joints())
         )
@@ -46,14 +46,20 @@ class WrenchFromReaction(LeafSystem):
 
     def _calc(self, context, output: BasicVector) -> None:
         F_CJc_Jc = self._in.Eval(context)[self._index]
-        R_SJc = self._X_SJc.rotation()
-        p_SoJc_S = self._X_SJc.translation()
         # Force on the sensor at Jc, expressed in S; then shift its point of application to So.
-        F_on_S_at_Jc = -F_CJc_Jc.rotational(), -F_CJc_Jc.translational()
-        tau_Jc_S = R_SJc @ F_on_S_at_Jc[0]
-        f_S = R_SJc @ F_on_S_at_Jc[1]
-        tau_So_S = tau_Jc_S + cross3(p_SoJc_S, f_S)
-        output.SetFromVector(np.concatenate([tau_So_S, f_S]))
+        R = self._R_SJc
+        tau_J = F_CJc_Jc.rotational().tolist()
+        f_J = F_CJc_Jc.translational().tolist()
+        tau_Jc_S = [-(R[i][0] * tau_J[0] + R[i][1] * tau_J[1] + R[i][2] * tau_J[2])
+                    for i in range(3)]
+        f_S = [-(R[i][0] * f_J[0] + R[i][1] * f_J[1] + R[i][2] * f_J[2]) for i in range(3)]
+        px, py, pz = self._p_SoJc_S
+        output.SetFromVector(np.array([
+            tau_Jc_S[0] + py * f_S[2] - pz * f_S[1],
+            tau_Jc_S[1] + pz * f_S[0] - px * f_S[2],
+            tau_Jc_S[2] + px * f_S[1] - py * f_S[0],
+            f_S[0], f_S[1], f_S[2],
+        ]))
 
 
 class FrameKinematics(LeafSystem):

@@ -176,11 +176,11 @@ class ForceProjectionSigmoid(LeafSystem):
         """Unit motion direction t̂ (world) from the TCP velocity, or the path tangent at rest."""
         speed = math.hypot(float(v[0]), float(v[1]), float(v[2]))
         if speed >= self.params.rest_speed_m_s and speed > 0.0:
-            return v / speed
+            return np.array([float(v[0]) / speed, float(v[1]) / speed, float(v[2]) / speed])
         if tangent is not None:
             n = math.hypot(float(tangent[0]), float(tangent[1]), float(tangent[2]))
             if n > 0.0:
-                return tangent / n
+                return np.array([float(tangent[i]) / n for i in range(3)])
         return np.zeros(3)
 
     def step(
@@ -197,24 +197,28 @@ class ForceProjectionSigmoid(LeafSystem):
         ``force`` (3, N) and ``v`` (3, m/s) in world; ``tangent`` (3) or None; ``other_finite``:
         whether the remaining input entries (torques, angular velocity) are finite.
         """
+        # Plain floats: on 3-vectors numpy's per-call overhead is most of the cost.
         p = self.params
         rho_prev, sigma_prev, fault, valid_s = (float(x) for x in state[:4])
+        f = [float(x) for x in force[:3]]
+        vel = [float(x) for x in v[:3]]
+        tan = None if tangent is None else [float(x) for x in tangent[:3]]
+        finite = math.isfinite
         ok = (
             other_finite and not sensor_fault
-            and all_finite(force) and all_finite(v)
-            and (tangent is None or all_finite(tangent))
-            and max(abs(float(force[0])), abs(float(force[1])), abs(float(force[2])))
-            < p.force_limit_N
+            and all(finite(x) for x in f) and all(finite(x) for x in vel)
+            and (tan is None or all(finite(x) for x in tan))
+            and max(abs(f[0]), abs(f[1]), abs(f[2])) < p.force_limit_N
         )
-        out = np.zeros(7)
         if not ok:
+            out = np.zeros(7)
             out[_FAULT] = 1.0   # σ = 0, ρ = 0, valid time 0, t̂ = 0
             return out
         valid_s += self._period
         if fault and valid_s >= p.fault_hold_s - 1e-12:
             fault = 0.0
-        t_hat = self.direction(v, tangent)
-        rho_raw = float(force @ t_hat)
+        t_hat = self.direction(vel, tan)
+        rho_raw = f[0] * t_hat[0] + f[1] * t_hat[1] + f[2] * t_hat[2]
         rho_db = math.copysign(max(abs(rho_raw) - p.deadband_N, 0.0), rho_raw)
         rho = rho_prev + self._alpha * (rho_db - rho_prev)
         if fault:
@@ -223,9 +227,8 @@ class ForceProjectionSigmoid(LeafSystem):
             sigma = min(stable_sigmoid(p.slope_per_N * rho), p.sigma_max)
             sigma = min(max(sigma, sigma_prev - self._max_step), sigma_prev + self._max_step)
             sigma = min(max(sigma, 0.0), p.sigma_max)
-        out[_RHO], out[_SIGMA], out[_FAULT], out[_VALID_S] = rho, sigma, fault, valid_s
-        out[_DIR] = t_hat
-        return out
+        return np.array([rho, sigma, fault, valid_s, float(t_hat[0]), float(t_hat[1]),
+                         float(t_hat[2])])
 
     # ---- Drake callbacks ------------------------------------------------------------------
     def _update(self, context: Context, discrete_state: DiscreteValues) -> None:

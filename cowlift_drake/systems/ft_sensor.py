@@ -102,6 +102,10 @@ class FtSensorModel(LeafSystem):
         self._range = np.array([torque_range_Nm] * 3 + [force_range_N] * 3, dtype=float)
         self._seed = int(seed)
         self._noisy = bool(np.any(self._noise > 0))
+        self._offset_list = self._offset.tolist()
+        self._noise_list = self._noise.tolist()
+        self._resolution_list = self._resolution.tolist()
+        self._range_list = self._range.tolist()
         self._gen = IndexedNoise(self._seed, 6, stream=NOISE_STREAM)
         res = self._resolution
         self._quantized = res > 0
@@ -126,15 +130,24 @@ class FtSensorModel(LeafSystem):
 
     def measure(self, wrench_true: np.ndarray, k: int) -> tuple[np.ndarray, bool]:
         """Sample ``k`` of the sensor as a pure function: ``(reading (6), saturated)``."""
-        w = np.asarray(wrench_true, dtype=float)
-        if not np.isfinite(w).all():
+        # Plain floats: on 6-vectors numpy's per-call overhead is most of the cost.
+        w = [float(x) for x in wrench_true]
+        if not all(math.isfinite(x) for x in w):
             return np.full(6, np.nan), True
-        y = w + self._offset
-        if self._noisy:
-            y += self._noise * self._gen(int(k))
-        y = np.where(self._quantized, np.round(y / self._step) * self._step, y)
-        saturated = bool((np.abs(y) >= self._range).any())
-        return np.clip(y, -self._range, self._range), saturated
+        n = self._gen(int(k)).tolist() if self._noisy else [0.0] * 6
+        y = []
+        saturated = False
+        for i in range(6):
+            v = w[i] + self._offset_list[i] + self._noise_list[i] * n[i]
+            res = self._resolution_list[i]
+            if res > 0:
+                v = round(v / res) * res   # half to even, as numpy's round
+            lim = self._range_list[i]
+            if abs(v) >= lim:
+                saturated = True
+                v = lim if v > 0 else -lim
+            y.append(v)
+        return np.array(y), saturated
 
     def _update(self, context: Context, discrete_state: DiscreteValues) -> None:
         k = round(context.get_time() / self._period)

@@ -166,6 +166,7 @@ class SimulatedHuman(LeafSystem):
         self._n_delay = round(p.reaction_delay_s / self._dt)
         phases = np.random.default_rng([int(p.seed), 1]).uniform(0.0, 2.0 * math.pi, 3)
         self._tremor_phase = phases
+        self._tremor_phase_list = phases.tolist()
 
         self._pose = self.DeclareAbstractInputPort("handle_pose", Value(RigidTransform()))
         self._velocity = self.DeclareVectorInputPort("handle_velocity", 6)
@@ -192,11 +193,17 @@ class SimulatedHuman(LeafSystem):
         cap = self.params.max_force_N
         return f * (cap / n) if n > cap else f
 
-    def preferred_rate(self, t: float, s_h: float, lead_m: float) -> float:
-        """The person's preferred progress rate ``r`` (dimensionless, see the class docstring)."""
+    def preferred_rate(self, t: float, s_h: float, lead_m: float,
+                       p_des: np.ndarray | None = None) -> float:
+        """The person's preferred progress rate ``r`` (dimensionless, see the class docstring).
+
+        ``p_des`` is ``p(s_h)`` if the caller has it already.
+        """
         p = self.params
         ramp = _min_jerk((t - p.ready_time_s) / p.ramp_time_s)
-        d = float(np.linalg.norm(self._path.value(s_h) - self._goal))
+        here = self._path.value(s_h) if p_des is None else p_des
+        g = self._goal
+        d = math.sqrt((here[0] - g[0]) ** 2 + (here[1] - g[1]) ** 2 + (here[2] - g[2]) ** 2)
         place = p.placement_pace + (1.0 - p.placement_pace) * _min_jerk(
             d / p.placement_distance_m
         )
@@ -204,41 +211,46 @@ class SimulatedHuman(LeafSystem):
         return p.pace * ramp * place * wait
 
     def _update(self, context: Context, discrete_state: DiscreteValues) -> None:
+        # Plain floats: on 3-vectors numpy's per-call overhead is most of the cost.
         p = self.params
         t = context.get_time()
         k = round(t / self._dt)
         s_h = float(context.get_discrete_state(self._s).get_value()[0])
         X_WH: RigidTransform = self._pose.Eval(context)
-        p_H = X_WH.translation()
-        v_H = self._velocity.Eval(context)[3:]
+        p_H = X_WH.translation().tolist()
+        v_H = self._velocity.Eval(context)[3:].tolist()
 
-        p_des = self._path.value(s_h)
-        t_hat = self._path.unit_tangent(s_h)
-        lead = float((p_des - p_H) @ t_hat)
-        rate = self.preferred_rate(t, s_h, lead)
-        v_des = self._path.derivative(s_h) * rate
-        f_cmd = p.stiffness_N_m * (p_des - p_H) + p.damping_N_s_m * (v_des - v_H)
-        if not np.isfinite(f_cmd).all():
-            f_cmd = np.zeros(3)   # the person lets go of a diverged simulation, not push NaN
+        p_des = self._path.value(s_h).tolist()
+        t_hat = self._path.unit_tangent(s_h).tolist()
+        lead = sum((p_des[i] - p_H[i]) * t_hat[i] for i in range(3))
+        rate = self.preferred_rate(t, s_h, lead, p_des)
+        dp = self._path.derivative(s_h).tolist()
+        K, D = p.stiffness_N_m, p.damping_N_s_m
+        f_cmd = [K * (p_des[i] - p_H[i]) + D * (dp[i] * rate - v_H[i]) for i in range(3)]
+        if not all(math.isfinite(x) for x in f_cmd):
+            f_cmd = [0.0, 0.0, 0.0]   # the person lets go of a diverged simulation, not push NaN
 
         if self._n_delay > 0:
-            buffer = context.get_discrete_state(self._buffer).get_value()
-            f_imp = buffer[:3].copy()
-            new_buffer = np.concatenate([buffer[3:], f_cmd])
+            buffer = context.get_discrete_state(self._buffer).get_value().tolist()
+            f_imp = buffer[:3]
+            new_buffer = buffer[3:] + f_cmd
         else:
-            f_imp, new_buffer = f_cmd, np.zeros(1)
+            f_imp, new_buffer = f_cmd, [0.0]
 
-        f = f_imp + self._weight - p.pull_back_N * t_hat
+        f = [f_imp[0] - p.pull_back_N * t_hat[0], f_imp[1] - p.pull_back_N * t_hat[1],
+             f_imp[2] + p.carried_weight_N - p.pull_back_N * t_hat[2]]
         if p.force_noise_N > 0:
-            f += p.force_noise_N * self._noise(k)
+            n = self._noise(k)
+            f = [f[i] + p.force_noise_N * float(n[i]) for i in range(3)]
         if p.tremor_amplitude_N > 0:
-            f += p.tremor_amplitude_N * np.sin(
-                2.0 * math.pi * p.tremor_frequency_hz * t + self._tremor_phase
-            )
-        f = self._limit(f)
+            w = 2.0 * math.pi * p.tremor_frequency_hz * t
+            f = [f[i] + p.tremor_amplitude_N * math.sin(w + self._tremor_phase_list[i])
+                 for i in range(3)]
+        norm = math.sqrt(f[0] * f[0] + f[1] * f[1] + f[2] * f[2])
+        if norm > p.max_force_N:
+            f = [x * (p.max_force_N / norm) for x in f]
         discrete_state.get_mutable_vector(self._s).SetAtIndex(
             0, min(s_h + rate * self._dt, self._path.duration_s))
-        discrete_state.get_mutable_vector(self._f).SetFromVector(f)
-        discrete_state.get_mutable_vector(self._F).SetFromVector(
-            np.concatenate([np.zeros(3), f]))
-        discrete_state.get_mutable_vector(self._buffer).SetFromVector(new_buffer)
+        discrete_state.get_mutable_vector(self._f).SetFromVector(np.array(f))
+        discrete_state.get_mutable_vector(self._F).SetFromVector(np.array([0.0, 0.0, 0.0, *f]))
+        discrete_state.get_mutable_vector(self._buffer).SetFromVector(np.array(new_buffer))

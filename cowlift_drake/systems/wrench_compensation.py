@@ -199,6 +199,10 @@ class WrenchCompensation(LeafSystem):
         self._bias = _vec(bias, 6, "bias")
         self._g_W = _vec(gravity_W, 3, "gravity_W")
         self._support_W = _vec(support_force_W_N, 3, "support_force_W_N")
+        self._g_list = self._g_W.tolist()
+        self._p_list = self._p_SCm_S.tolist()
+        self._bias_list = self._bias.tolist()
+        self._support_list = self._support_W.tolist()
         self._wrench = self.DeclareVectorInputPort("wrench_sensor", 6)
         self._pose = self.DeclareAbstractInputPort("sensor_pose", Value(RigidTransform()))
         # Each output is computed from the inputs alone (no time dependence), once per change.
@@ -208,11 +212,23 @@ class WrenchCompensation(LeafSystem):
 
     def compensate(self, reading: np.ndarray, R_WS: np.ndarray) -> np.ndarray:
         """The human's ``[τ_W; f_W]`` (6) from a reading (6, in S) and the rotation ``R_WS``."""
-        h = self._sign * reading - self._bias - payload_wrench(
-            R_WS, self._mass, self._p_SCm_S, self._g_W
-        )
-        out = R_WS @ h.reshape(2, 3).T   # columns: τ and f rotated to world
-        return np.concatenate([out[:, 0], out[:, 1] - self._support_W])
+        # Plain floats: on 3-vectors numpy's per-call overhead is most of the cost.
+        R = R_WS.tolist()
+        gx, gy, gz = self._g_list
+        m = self._mass
+        # f_g = m R_WSᵀ g_W, τ_g = p_SCm × f_g (in S)
+        fg = [m * (R[0][i] * gx + R[1][i] * gy + R[2][i] * gz) for i in range(3)]
+        px, py, pz = self._p_list
+        tg = [py * fg[2] - pz * fg[1], pz * fg[0] - px * fg[2], px * fg[1] - py * fg[0]]
+        sign, b = self._sign, self._bias_list
+        r = reading.tolist() if isinstance(reading, np.ndarray) else [float(x) for x in reading]
+        h = [sign * r[i] - b[i] - (tg[i] if i < 3 else fg[i - 3]) for i in range(6)]
+        sx, sy, sz = self._support_list
+        out = [R[j][0] * h[0] + R[j][1] * h[1] + R[j][2] * h[2] for j in range(3)]
+        out += [R[0][0] * h[3] + R[0][1] * h[4] + R[0][2] * h[5] - sx,
+                R[1][0] * h[3] + R[1][1] * h[4] + R[1][2] * h[5] - sy,
+                R[2][0] * h[3] + R[2][1] * h[4] + R[2][2] * h[5] - sz]
+        return np.array(out)
 
     def _eval(self, context: Context) -> np.ndarray:
         X_WS: RigidTransform = self._pose.Eval(context)
