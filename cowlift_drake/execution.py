@@ -8,6 +8,10 @@
     station.robot.position_commanded ◄──────────── position ── ScaledTrajectorySource (s += σΔt)
     station.human.handle_spatial_force ◄── SimulatedHuman ◄── station.lip.handle_pose/velocity
 
+Rates: the trajectory source (and with it the command) every ``simulation.controller_period_s``
+(4 ms); the FT model, compensation, sigmoid and simulated partner every 10 ms (the FT 300's
+100 Hz; ``simulation.scaling_period_s`` for the sigmoid), σ held in between.
+
 Modes (the paper's four): ``dmp``, ``bitrrt`` (σ ≡ 1, nominal timing) and ``dmp_v``,
 ``bitrrt_v`` (σ from the partner's force). The sigmoid runs in every mode, so its σ and ρ are
 logged even when they do not drive the robot. Planning happens before: only a plan that passed

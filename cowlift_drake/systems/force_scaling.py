@@ -45,7 +45,8 @@ class ForceScalingParams:
 class ForceProjectionSigmoid(LeafSystem):
     """Velocity scaling from the human's force projected on the direction of motion.
 
-    Every controller period Δt = ``period_s`` it samples its inputs and computes (paper eq. 6–7):
+    Every period Δt = ``period_s`` (in the transport loop ``simulation.scaling_period_s``, 10 ms,
+    the FT 300's rate) it samples its inputs and computes (paper eq. 6–7):
 
         t̂ = v/‖v‖  if ‖v‖ ≥ rest_speed_m_s,  else  t/‖t‖  (planned path tangent; 0 if both are 0)
         ρ_raw = f · t̂                                     (N; f = the human's force, world)
