@@ -85,6 +85,13 @@ def quiet_libraries() -> None:
 
 def main(argv: Sequence[str] | None = None) -> int:
     parser, handlers = build_parser()
+    return run_command(parser, handlers, argv)
+
+
+def run_command(parser: argparse.ArgumentParser, handlers: dict[str, Handler],
+                argv: Sequence[str] | None = None) -> int:
+    """Parse ``argv`` and run the chosen handler: a :class:`CowliftError` prints one line and
+    returns 2 (a traceback with ``--debug``), Ctrl-C returns 130."""
     args = parser.parse_args(argv)
     if not args.debug:
         quiet_libraries()

@@ -302,8 +302,9 @@ def run_transport(
     while context.get_time() < limit:
         simulator.AdvanceTo(min(context.get_time() + ADVANCE_CHUNK_S, limit))
         done_at = loop.source.done_time_s(context)
-        bar.update(float(loop.source.GetOutputPort("progress").Eval(
-            loop.source.GetMyContextFromRoot(context))[0]), context.get_time())
+        if bar.enabled:
+            bar.update(float(loop.source.GetOutputPort("progress").Eval(
+                loop.source.GetMyContextFromRoot(context))[0]), context.get_time())
         if done_at is not None and context.get_time() >= done_at + settle_s - 1e-9:
             break
     wall = time.perf_counter() - wall0

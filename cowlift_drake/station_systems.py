@@ -15,6 +15,8 @@ from pydrake.multibody.plant import ExternallyAppliedSpatialForce, MultibodyPlan
 from pydrake.multibody.tree import Frame, Joint
 from pydrake.systems.framework import BasicVector, LeafSystem
 
+from cowlift_drake.systems._path_util import cross3_list
+
 
 class WrenchFromReaction(LeafSystem):
     """Wrist F/T reading from the reaction force of the weld between sensor and tool.
@@ -53,13 +55,8 @@ class WrenchFromReaction(LeafSystem):
         tau_Jc_S = [-(R[i][0] * tau_J[0] + R[i][1] * tau_J[1] + R[i][2] * tau_J[2])
                     for i in range(3)]
         f_S = [-(R[i][0] * f_J[0] + R[i][1] * f_J[1] + R[i][2] * f_J[2]) for i in range(3)]
-        px, py, pz = self._p_SoJc_S
-        output.SetFromVector(np.array([
-            tau_Jc_S[0] + py * f_S[2] - pz * f_S[1],
-            tau_Jc_S[1] + pz * f_S[0] - px * f_S[2],
-            tau_Jc_S[2] + px * f_S[1] - py * f_S[0],
-            f_S[0], f_S[1], f_S[2],
-        ]))
+        shift = cross3_list(self._p_SoJc_S, f_S)
+        output.SetFromVector(np.array([tau_Jc_S[i] + shift[i] for i in range(3)] + f_S))
 
 
 class FrameKinematics(LeafSystem):

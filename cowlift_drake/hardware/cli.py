@@ -11,12 +11,11 @@ import argparse
 import dataclasses
 import math
 import sys
-from collections.abc import Callable, Sequence
+from collections.abc import Sequence
 from pathlib import Path
 
+from cowlift_drake.cli import Handler, run_command
 from cowlift_drake.errors import CowliftError
-
-Handler = Callable[[argparse.Namespace], int]
 
 
 def _window(text: str) -> tuple[float, float]:
@@ -227,14 +226,7 @@ def main(argv: Sequence[str] | None = None) -> int:
     sub = parser.add_subparsers(dest="command", required=True)
     handlers: dict[str, Handler] = {}
     add_hardware_commands(sub, handlers)
-    args = parser.parse_args(argv)
-    try:
-        return handlers[args.command](args)
-    except CowliftError as exc:
-        if args.debug:
-            raise
-        print(f"cowlift {args.command}: error: {exc}", file=sys.stderr)
-        return 2
+    return run_command(parser, handlers, argv)
 
 
 if __name__ == "__main__":

@@ -20,6 +20,7 @@ import numpy as np
 from pydrake.systems.analysis import Simulator
 
 from cowlift_drake.errors import CowliftError
+from cowlift_drake.execution import TransportRun
 from cowlift_drake.hardware.config import hardware_config
 from cowlift_drake.hardware.protocol import decode_ft, decode_status, is_empty_status
 from cowlift_drake.hardware.realtime import realtime_loop
@@ -40,20 +41,13 @@ class BridgeError(CowliftError):
 
 
 @dataclass
-class HardwareRun:
+class HardwareRun(TransportRun):
     """A transport run against a robot bridge: the simulated run's fields plus the fault log,
     the watchdog's counters and the command timing."""
 
-    mode: str
-    planned: PlannedTransport
-    log: dict[str, np.ndarray]
-    completed: bool
-    duration_s: float
-    wall_time_s: float
     faults: list[FaultEvent] = field(default_factory=list)
     counters: dict = field(default_factory=dict)
     timing: dict = field(default_factory=dict)
-    summary: dict = field(default_factory=dict)
     #: (wall, controller time) of every command publication: ``time.perf_counter`` (s) and s.
     clock: tuple[np.ndarray, np.ndarray] = (np.zeros(0), np.zeros(0))
     #: ``utime`` (µs) of the newest accepted status at every command publication.

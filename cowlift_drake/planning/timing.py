@@ -275,6 +275,20 @@ def _grid(path: PiecewisePolynomial, grid_points, refine: int) -> np.ndarray:
     return grid
 
 
+
+def _speed_frame_kinematics(plant, plant_context, frames, kinematics, who: str):
+    """The batched kinematics of ``frames`` (the TCP and the extra speed frames): ``kinematics``
+    if given and of the right size, else built here."""
+    if kinematics is None:
+        return FrameKinematics.build(plant, plant_context, frames)
+    if kinematics.num_frames != len(frames):
+        raise PlanningError(
+            f"{who}: the kinematics cover {kinematics.num_frames} frames, expected "
+            f"{len(frames)} (the TCP and the extra speed frames)"
+        )
+    return kinematics
+
+
 def time_path(
     plant: MultibodyPlant,
     plant_context: Context,
@@ -314,13 +328,7 @@ def time_path(
     _positive_finite("resample_step_rad", resample_step_rad)
     path, deviation = smooth_path(q_path, resample_step_rad)
     frames = [tcp_frame, *extra_speed_frames]
-    if kinematics is None:
-        kinematics = FrameKinematics.build(plant, plant_context, frames)
-    elif kinematics.num_frames != len(frames):
-        raise PlanningError(
-            f"time_path: the kinematics cover {kinematics.num_frames} frames, expected "
-            f"{len(frames)} (the TCP and the extra speed frames)"
-        )
+    kinematics = _speed_frame_kinematics(plant, plant_context, frames, kinematics, "time_path")
     derivatives = (path, path.MakeDerivative(1), path.MakeDerivative(2))
     scale = 1.0 - margin
     last_error: LimitViolationError | None = None
@@ -528,13 +536,8 @@ def verify_limits(
             f"{plant.num_positions()} positions"
         )
     frames = [tcp_frame, *extra_speed_frames]
-    if kinematics is None:
-        kinematics = FrameKinematics.build(plant, plant_context, frames)
-    elif kinematics.num_frames != len(frames):
-        raise PlanningError(
-            f"verify_limits: the kinematics cover {kinematics.num_frames} frames, expected "
-            f"{len(frames)} (the TCP and the extra speed frames)"
-        )
+    kinematics = _speed_frame_kinematics(plant, plant_context, frames, kinematics,
+                                         "verify_limits")
     sampler = _Sampler(plant, plant_context, frames, kinematics, trajectory)
     return _verify(sampler, trajectory, limits, n_samples, raise_on_violation,
                    bool(extra_speed_frames))

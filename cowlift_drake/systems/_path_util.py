@@ -92,11 +92,16 @@ class NominalPath:
         return np.zeros(self.rows)
 
 
-def cross3(a: np.ndarray, b: np.ndarray) -> np.ndarray:
-    """``a × b`` for 3-vectors (``np.cross`` costs ~100 µs per call, this ~2 µs)."""
+def cross3_list(a, b) -> list[float]:
+    """``a × b`` for 3-vectors (any sequences), as a list of floats."""
     a0, a1, a2 = float(a[0]), float(a[1]), float(a[2])
     b0, b1, b2 = float(b[0]), float(b[1]), float(b[2])
-    return np.array([a1 * b2 - a2 * b1, a2 * b0 - a0 * b2, a0 * b1 - a1 * b0])
+    return [a1 * b2 - a2 * b1, a2 * b0 - a0 * b2, a0 * b1 - a1 * b0]
+
+
+def cross3(a: np.ndarray, b: np.ndarray) -> np.ndarray:
+    """``a × b`` for 3-vectors (``np.cross`` costs ~100 µs per call, this ~2 µs)."""
+    return np.array(cross3_list(a, b))
 
 
 def all_finite(x: np.ndarray) -> bool:

@@ -94,22 +94,14 @@ class FtSensorModel(LeafSystem):
         if int(seed) != seed or seed < 0:
             raise CowliftError(f"FtSensorModel: seed must be an integer ≥ 0, got {seed!r}")
         self._period = float(period_s)
-        self._offset = off
-        self._noise = np.array([torque_noise_Nm] * 3 + [force_noise_N] * 3, dtype=float)
-        self._resolution = np.array(
-            [torque_resolution_Nm] * 3 + [force_resolution_N] * 3, dtype=float
-        )
-        self._range = np.array([torque_range_Nm] * 3 + [force_range_N] * 3, dtype=float)
+        # Per component (torques, then forces), as plain floats for the sample loop.
+        self._offset_list = off.tolist()
+        self._noise_list = [float(torque_noise_Nm)] * 3 + [float(force_noise_N)] * 3
+        self._resolution_list = [float(torque_resolution_Nm)] * 3 + [float(force_resolution_N)] * 3
+        self._range_list = [float(torque_range_Nm)] * 3 + [float(force_range_N)] * 3
         self._seed = int(seed)
-        self._noisy = bool(np.any(self._noise > 0))
-        self._offset_list = self._offset.tolist()
-        self._noise_list = self._noise.tolist()
-        self._resolution_list = self._resolution.tolist()
-        self._range_list = self._range.tolist()
+        self._noisy = any(x > 0 for x in self._noise_list)
         self._gen = IndexedNoise(self._seed, 6, stream=NOISE_STREAM)
-        res = self._resolution
-        self._quantized = res > 0
-        self._step = np.where(self._quantized, res, 1.0)
 
         self._in = self.DeclareVectorInputPort("wrench_true", 6)
         # State: the reading (6) and the saturation flag (1); the outputs are the state itself.

@@ -174,7 +174,7 @@ class SimulatedHuman(LeafSystem):
         self._weight = np.array([0.0, 0.0, p.carried_weight_N])
         # State groups (the outputs are the state itself): s_h; the force f (3) and the same as a
         # spatial force [0; f] (6); the delay buffer of impedance forces (3 n_d, oldest first).
-        f0 = self._limit(self._weight.copy())
+        f0 = np.array(self._limit(self._weight))
         self._s = self.DeclareDiscreteState(1)
         self._f = self.DeclareDiscreteState(f0)
         self._F = self.DeclareDiscreteState(np.concatenate([np.zeros(3), f0]))
@@ -188,10 +188,12 @@ class SimulatedHuman(LeafSystem):
     def duration_s(self) -> float:
         return self._path.duration_s
 
-    def _limit(self, f: np.ndarray) -> np.ndarray:
-        n = float(np.linalg.norm(f))
+    def _limit(self, f) -> list[float]:
+        """``f`` with its magnitude clipped to ``max_force_N`` (plain floats)."""
+        f = [float(x) for x in f]
+        n = math.sqrt(f[0] * f[0] + f[1] * f[1] + f[2] * f[2])
         cap = self.params.max_force_N
-        return f * (cap / n) if n > cap else f
+        return [x * (cap / n) for x in f] if n > cap else f
 
     def preferred_rate(self, t: float, s_h: float, lead_m: float,
                        p_des: np.ndarray | None = None) -> float:
@@ -246,9 +248,7 @@ class SimulatedHuman(LeafSystem):
             w = 2.0 * math.pi * p.tremor_frequency_hz * t
             f = [f[i] + p.tremor_amplitude_N * math.sin(w + self._tremor_phase_list[i])
                  for i in range(3)]
-        norm = math.sqrt(f[0] * f[0] + f[1] * f[1] + f[2] * f[2])
-        if norm > p.max_force_N:
-            f = [x * (p.max_force_N / norm) for x in f]
+        f = self._limit(f)
         discrete_state.get_mutable_vector(self._s).SetAtIndex(
             0, min(s_h + rate * self._dt, self._path.duration_s))
         discrete_state.get_mutable_vector(self._f).SetFromVector(np.array(f))

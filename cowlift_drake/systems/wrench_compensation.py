@@ -19,7 +19,7 @@ from pydrake.math import RigidTransform
 from pydrake.systems.framework import BasicVector, Context, LeafSystem
 
 from cowlift_drake.errors import CowliftError
-from cowlift_drake.systems._path_util import cross3
+from cowlift_drake.systems._path_util import cross3_list
 
 #: Standard gravity in world (m/s²), z up.
 GRAVITY_W = (0.0, 0.0, -9.81)
@@ -63,8 +63,15 @@ def payload_wrench(
 
     ``f_g = m R_WSᵀ g_W``, ``τ_g = p_SCm × f_g``.
     """
-    f = mass_kg * (R_WS.T @ gravity_W)
-    return np.concatenate([cross3(p_SCm_S, f), f])
+    return np.array(_payload_wrench(np.asarray(R_WS, dtype=float).tolist(), float(mass_kg),
+                                    list(p_SCm_S), list(gravity_W)))
+
+
+def _payload_wrench(R: list, mass_kg: float, p_SCm_S, gravity_W) -> list[float]:
+    """:func:`payload_wrench` on plain floats (``R`` = R_WS as nested lists)."""
+    gx, gy, gz = (float(x) for x in gravity_W)
+    f = [mass_kg * (R[0][i] * gx + R[1][i] * gy + R[2][i] * gz) for i in range(3)]
+    return cross3_list(p_SCm_S, f) + f
 
 
 def tare(
@@ -214,15 +221,10 @@ class WrenchCompensation(LeafSystem):
         """The human's ``[τ_W; f_W]`` (6) from a reading (6, in S) and the rotation ``R_WS``."""
         # Plain floats: on 3-vectors numpy's per-call overhead is most of the cost.
         R = R_WS.tolist()
-        gx, gy, gz = self._g_list
-        m = self._mass
-        # f_g = m R_WSᵀ g_W, τ_g = p_SCm × f_g (in S)
-        fg = [m * (R[0][i] * gx + R[1][i] * gy + R[2][i] * gz) for i in range(3)]
-        px, py, pz = self._p_list
-        tg = [py * fg[2] - pz * fg[1], pz * fg[0] - px * fg[2], px * fg[1] - py * fg[0]]
+        g = _payload_wrench(R, self._mass, self._p_list, self._g_list)
         sign, b = self._sign, self._bias_list
         r = reading.tolist() if isinstance(reading, np.ndarray) else [float(x) for x in reading]
-        h = [sign * r[i] - b[i] - (tg[i] if i < 3 else fg[i - 3]) for i in range(6)]
+        h = [sign * r[i] - b[i] - g[i] for i in range(6)]
         sx, sy, sz = self._support_list
         out = [R[j][0] * h[0] + R[j][1] * h[1] + R[j][2] * h[2] for j in range(3)]
         out += [R[0][0] * h[3] + R[0][1] * h[4] + R[0][2] * h[5] - sx,
