@@ -24,7 +24,7 @@ from pydrake.multibody.parsing import Parser
 from pydrake.multibody.plant import AddMultibodyPlant, MultibodyPlantConfig
 from pydrake.systems.analysis import Simulator
 from pydrake.systems.framework import DiagramBuilder
-from pydrake.systems.primitives import ConstantVectorSource, TrajectorySource
+from pydrake.systems.primitives import TrajectorySource
 from pydrake.trajectories import PiecewisePolynomial
 
 from benchmarks._common import machine, write_json
@@ -57,7 +57,7 @@ def bare_plant_rtf(scenario, q0, duration_s: float) -> float:
 
 def moving_station_rtf(scenario, planned, duration_s: float) -> float:
     """The station tracking the planned trajectory from a C++ ``TrajectorySource`` (no Python
-    system at run time except the station's force applier, whose input never changes): the
+    system at run time: the force applier's input is fixed, so it runs once): the
     floor of any closed loop that moves this plant."""
     traj = planned.timed.trajectory
     ts = np.arange(0.0, traj.end_time(), scenario.simulation.controller_period_s)
@@ -66,10 +66,11 @@ def moving_station_rtf(scenario, planned, duration_s: float) -> float:
     station = builder.AddNamedSystem("station", MakeStation(scenario))
     src = builder.AddSystem(TrajectorySource(command))
     builder.Connect(src.get_output_port(), station.GetInputPort("robot.position_commanded"))
-    zero = builder.AddSystem(ConstantVectorSource(np.zeros(6)))
-    builder.Connect(zero.get_output_port(), station.GetInputPort("human.handle_spatial_force"))
     diagram = builder.Build()
     ctx = diagram.CreateDefaultContext()
+    # A fixed input is never invalidated, so the force applier runs once, not every step.
+    station.GetInputPort("human.handle_spatial_force").FixValue(
+        station.GetMyMutableContextFromRoot(ctx), np.zeros(6))
     set_initial_configuration(station, ctx, traj.value(0).ravel())
     sim = Simulator(diagram, ctx)
     sim.Initialize()

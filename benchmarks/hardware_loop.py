@@ -10,6 +10,17 @@ Three processes on this machine (loopback multicast, ``ttl=0``):
 - the controller (this process): ``run_hardware_transport`` of transport 1 in mode ``dmp``
   (σ ≡ 1, so every rate runs the same 9.4 s trajectory), in real time.
 
+The peer, in the same run and under the same load (its own bridge and listener): the thinnest
+controller a Python process can be, a loop that sleeps until the next period (``time.sleep``)
+and publishes the planned position for that instant, with no Drake diagram. Its jitter is the
+floor the machine itself sets (timer wake-up, scheduling, a virtual CPU that the host takes
+away); the controller's jitter is reported beside it as a ratio.
+
+With ``--realtime-priority P`` (P > 0) the processes get ``SCHED_FIFO`` in the order a control
+PC would give them: the listener (the measuring instrument) P + 2, the controller (or the peer)
+P + 1, the bridge P. On a real cell the bridge is the robot's own controller, not a process on
+the same two cores.
+
 Reported per rate (ms):
 
 - command period jitter |Δt − T| between consecutive commands (consecutive ``utime``), on the wire
@@ -20,7 +31,7 @@ Reported per rate (ms):
 - lost messages and the bridge's real-time factor, which explain outliers on a loaded machine.
 
 Run: ``.venv/bin/python benchmarks/hardware_loop.py [--rates 125 250] [--realtime-priority 0 P]``
-(about 40 s per priority); writes ``benchmarks/results/hardware_loop.json``. Target at 250 Hz: p99 jitter
+(about 70 s per rate and priority); writes ``benchmarks/results/hardware_loop.json``. Target at 250 Hz: p99 jitter
 ≤ 1 ms.
 """
 
@@ -55,7 +66,8 @@ def _stats_ms(x: np.ndarray) -> dict:
             "p99": round(float(np.percentile(x, 99)), 4), "max": round(float(np.max(x)), 4)}
 
 
-def listen(url: str, out: Path, duration_s: float, priority: int) -> None:
+def listen(url: str, out: Path, duration_s: float, priority: int,
+           command_channel: str = "COWLIFT_COMMAND") -> None:
     """The listener process: arrival times of commands and status messages, to a JSON file
     (at the same scheduling priority as the loops it watches)."""
     from drake import lcmt_iiwa_command, lcmt_iiwa_status
@@ -72,7 +84,7 @@ def listen(url: str, out: Path, duration_s: float, priority: int) -> None:
             arrivals[kind].append((lcm_type.decode(data).utime, now))
         return handler
 
-    lcm.Subscribe("COWLIFT_COMMAND", on("command", lcmt_iiwa_command))
+    lcm.Subscribe(command_channel, on("command", lcmt_iiwa_command))
     lcm.Subscribe("COWLIFT_STATUS", on("status", lcmt_iiwa_status))
     stop = {"flag": False}
     signal.signal(signal.SIGTERM, lambda *_: stop.update(flag=True))
@@ -95,7 +107,50 @@ def _wait_for_status(url: str, timeout_s: float = 120.0) -> None:
         lcm.HandleSubscriptions(100)
 
 
-def run_rate(rate_hz: float, priority: int, port: int) -> dict:
+def stream_floor(url: str, planned, period: float, phase: float, fanuc_j3: bool,
+                 priority: int) -> dict:
+    """The peer controller: sleep until each period, publish the planned q for that instant.
+
+    Same wire protocol and timing as the controller (first command at (1 + phase) periods, one
+    per period, ``utime`` = controller time), no diagram, no watchdog, no scaling. Returns the
+    publication wall times (``time.perf_counter``) and controller times."""
+    from pydrake.lcm import DrakeLcm
+
+    from cowlift_drake.hardware.protocol import encode_command, utime_us
+    from cowlift_drake.hardware.realtime import realtime_loop
+
+    lcm = DrakeLcm(url)
+    traj = planned.timed.trajectory
+    end = float(traj.end_time())
+    offset = period * (1.0 + phase)
+    n = int(np.ceil((end + 0.2) / period))
+    times = offset + period * np.arange(n)
+    q = np.column_stack([traj.value(min(max(t - period, 0.0), end)).ravel() for t in times]).T
+    messages = [encode_command(utime_us(t), q[k], fanuc_j3).encode() for k, t in enumerate(times)]
+    wall, sim = [], []
+    with realtime_loop(priority):
+        start = time.perf_counter() - offset
+        for k, t in enumerate(times):
+            remaining = start + t - time.perf_counter()
+            if remaining > 0:
+                time.sleep(remaining)
+            lcm.Publish("COWLIFT_COMMAND", messages[k])
+            wall.append(time.perf_counter())
+            sim.append(t)
+            lcm.HandleSubscriptions(0)
+    return {"wall": np.asarray(wall), "sim": np.asarray(sim)}
+
+
+def _priorities(priority: int) -> dict:
+    """SCHED_FIFO priorities (0 = normal) of listener, controller and bridge (module docstring)."""
+    if priority <= 0:
+        return {"listener": 0, "controller": 0, "bridge": 0}
+    return {"listener": priority + 2, "controller": priority + 1, "bridge": priority}
+
+
+def run_rate(rate_hz: float, priority: int, port: int, controller: str = "cowlift") -> dict:
+    """One run at ``rate_hz``: ``controller`` is ``"cowlift"`` (the project's controller) or
+    ``"floor"`` (the peer, :func:`stream_floor`)."""
     from cowlift_drake.hardware.config import hardware_config
     from cowlift_drake.hardware.run import run_hardware_transport
     from cowlift_drake.planning.transport import TransportPlanner
@@ -105,25 +160,31 @@ def run_rate(rate_hz: float, priority: int, port: int) -> dict:
     url = f"udpm://239.241.129.92:{port}?ttl=0"
     scenario = load_scenario(SCENARIO)
     scenario.simulation = dataclasses.replace(scenario.simulation, controller_period_s=period)
+    prio = _priorities(priority)
     scenario.hardware = dataclasses.replace(hardware_config(scenario), lcm_url=url,
-                                            realtime_priority=priority)
+                                            realtime_priority=prio["controller"])
     planned = TransportPlanner(scenario).plan(0, "dmp")
 
     tmp = Path(tempfile.mkdtemp(prefix="hardware_loop_"))
     arrivals_path, report_path = tmp / "arrivals.json", tmp / "driver.json"
     listener = subprocess.Popen([sys.executable, __file__, "--listen", url, "--out",
                                  str(arrivals_path), "--duration", "120",
-                                 "--realtime-priority", str(priority)], cwd=REPO)
+                                 "--realtime-priority", str(prio["listener"])], cwd=REPO)
     driver = subprocess.Popen(
         [sys.executable, "-m", "cowlift_drake.cli", "driver-sim", str(SCENARIO), "--mode", "dmp",
          "--lcm-url", url, "--controller-period", str(period), "--exit-after-idle", "1.0",
          "--max-wait", "60", "--report", str(report_path), "--quiet",
-         "--realtime-priority", str(priority)],
+         "--realtime-priority", str(prio["bridge"])],
         cwd=REPO, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
     try:
         _wait_for_status(url)
         load_before = os.getloadavg()
-        run = run_hardware_transport(scenario, planned, "dmp")
+        if controller == "floor":
+            cfg = scenario.hardware
+            floor = stream_floor(url, planned, period, cfg.command_phase,
+                                 cfg.fanuc_j3_convention, prio["controller"])
+        else:
+            run = run_hardware_transport(scenario, planned, "dmp")
         load_after = os.getloadavg()
         driver.wait(timeout=60)
     finally:
@@ -143,8 +204,27 @@ def run_rate(rate_hz: float, priority: int, port: int) -> dict:
     consecutive = np.diff(cmd[:, 0]) == period_us
     wire_jitter = np.abs(np.diff(cmd[:, 1]) - period)[consecutive] * 1e3
 
-    wall, sim = np.asarray(run.clock[0]), np.asarray(run.clock[1])
+    if controller == "floor":
+        wall, sim = floor["wall"], floor["sim"]
+    else:
+        wall, sim = np.asarray(run.clock[0]), np.asarray(run.clock[1])
     pub_jitter = np.abs(np.diff(wall) - np.diff(sim))[5:] * 1e3
+    result = {
+        "controller": controller,
+        "rate_hz": rate_hz,
+        "period_ms": period * 1e3,
+        "realtime_priority": priority,
+        "priorities": prio,
+        "commands_on_wire": int(cmd.shape[0]),
+        "command_jitter_wire_ms": _stats_ms(wire_jitter),
+        "command_jitter_publish_ms": _stats_ms(pub_jitter),
+        "commands_lost_at_listener": int(np.sum(np.diff(cmd[:, 0]) / period_us - 1).round()),
+        "driver_realtime_factor": round(report["realtime_factor"], 3),
+        "driver_rejected_commands": report["commands"]["rejected"],
+        "load_average_1min_before_after": [round(load_before[0], 2), round(load_after[0], 2)],
+    }
+    if controller == "floor":
+        return result
     cmd_arrival = {int(u): t for u, t in arrivals["command"]}
     latencies = []
     seen = None
@@ -155,22 +235,13 @@ def run_rate(rate_hz: float, priority: int, port: int) -> dict:
         seen = u_status
         if u_status in st and u_cmd in cmd_arrival:
             latencies.append((cmd_arrival[u_cmd] - st[u_status]) * 1e3)
-    return {
-        "rate_hz": rate_hz,
-        "period_ms": period * 1e3,
-        "realtime_priority": priority,
+    result.update({
         "transport_duration_s": run.duration_s,
         "completed": run.completed,
-        "commands_on_wire": int(cmd.shape[0]),
-        "command_jitter_wire_ms": _stats_ms(wire_jitter),
-        "command_jitter_publish_ms": _stats_ms(pub_jitter),
         "status_to_command_latency_ms": _stats_ms(np.array(latencies)),
-        "commands_lost_at_listener": int(np.sum(np.diff(cmd[:, 0]) / period_us - 1).round()),
         "watchdog_holds": run.counters.get("holds", 0),
-        "driver_realtime_factor": round(report["realtime_factor"], 3),
-        "driver_rejected_commands": report["commands"]["rejected"],
-        "load_average_1min_before_after": [round(load_before[0], 2), round(load_after[0], 2)],
-    }
+    })
+    return result
 
 
 def main() -> int:
@@ -192,20 +263,28 @@ def main() -> int:
     configs = [(p, r) for p in args.realtime_priority for r in args.rates]
     for k in range(args.repeats):
         for priority, rate in configs:
-            port += 1
-            result = run_rate(rate, priority, port)
-            result["repeat"] = k
-            runs.append(result)
-            j, lat = result["command_jitter_wire_ms"], result["status_to_command_latency_ms"]
-            print(f"{rate:5.0f} Hz (priority {priority}): jitter on the wire p50 {j['p50']:.3f} p99 {j['p99']:.3f} "
-                  f"max {j['max']:.3f} ms; status→command latency p50 {lat['p50']:.2f} "
-                  f"p99 {lat['p99']:.2f} max {lat['max']:.2f} ms; driver RTF "
-                  f"{result['driver_realtime_factor']}")
+            pair = {}
+            for controller in ("cowlift", "floor"):   # back to back: the same machine state
+                port += 1
+                result = run_rate(rate, priority, port, controller)
+                result["repeat"] = k
+                runs.append(result)
+                pair[controller] = result
+            j, f = pair["cowlift"]["command_jitter_wire_ms"], pair["floor"]["command_jitter_wire_ms"]
+            lat = pair["cowlift"]["status_to_command_latency_ms"]
+            ratio = j["p99"] / f["p99"] if f.get("p99") else float("nan")
+            pair["cowlift"]["p99_jitter_vs_floor"] = round(ratio, 3)
+            print(f"{rate:5.0f} Hz (priority {priority}): jitter on the wire p50 {j['p50']:.3f} "
+                  f"p99 {j['p99']:.3f} max {j['max']:.3f} ms; peer (bare sleep-and-publish loop) "
+                  f"p50 {f['p50']:.3f} p99 {f['p99']:.3f} max {f['max']:.3f} ms; p99 ratio "
+                  f"{ratio:.2f}; status→command latency p50 {lat['p50']:.2f} p99 {lat['p99']:.2f} "
+                  f"ms; driver RTF {pair['cowlift']['driver_realtime_factor']}")
     path = write_json("hardware_loop.json", {
         "benchmark": "hardware_loop",
         "description": __doc__.split("\n\n")[0],
         "machine": machine(),
         "target": "250 Hz: command period jitter p99 <= 1 ms",
+        "peer": "floor: a bare Python loop (time.sleep + publish of the planned q), same load",
         "runs": runs,
     })
     print(f"wrote {path}")

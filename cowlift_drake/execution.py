@@ -31,7 +31,7 @@ from pathlib import Path
 
 import numpy as np
 from pydrake.systems.analysis import Simulator
-from pydrake.systems.framework import DiagramBuilder, EventStatus, LeafSystem
+from pydrake.systems.framework import DiagramBuilder, LeafSystem
 from pydrake.systems.primitives import ConstantVectorSource
 
 from cowlift_drake.errors import CowliftError, PlanningError
@@ -296,17 +296,7 @@ def run_transport(
         meshcat.StartRecording(set_visualizations_while_recording=False)
     wall0 = time.perf_counter()
     simulator.Initialize()
-    # Advance in chunks and look at the source between them (a per-step monitor would cost a
-    # Python call every period); the run stops settle_s after the source is done, within a chunk.
-    done_at = None
-    while context.get_time() < limit:
-        simulator.AdvanceTo(min(context.get_time() + ADVANCE_CHUNK_S, limit))
-        done_at = loop.source.done_time_s(context)
-        if bar.enabled:
-            bar.update(float(loop.source.GetOutputPort("progress").Eval(
-                loop.source.GetMyContextFromRoot(context))[0]), context.get_time())
-        if done_at is not None and context.get_time() >= done_at + settle_s - 1e-9:
-            break
+    done_at = advance_until_done(simulator, loop, context, limit, settle_s, bar)
     wall = time.perf_counter() - wall0
     bar.close()
     if meshcat is not None:
@@ -352,27 +342,25 @@ def summarize(run: TransportRun, scenario: Scenario) -> dict:
     }
 
 
-def done_monitor(loop: TransportLoop, root_context, settle_s: float, bar: _ProgressBar):
-    """A Simulator monitor that stops ``settle_s`` after the trajectory source reports done
-    (for real-time runs, where a Python call per step costs nothing that matters).
+def advance_until_done(simulator: Simulator, loop: TransportLoop, context, limit_s: float,
+                       settle_s: float, bar: _ProgressBar) -> float | None:
+    """Advance ``simulator`` until ``settle_s`` after the trajectory source is done, or to
+    ``limit_s``; return the time the source reached the end (``None`` if it did not).
 
-    Returns ``(monitor, state)``; ``state["done_at"]`` is the time the source reached the end
-    (:meth:`ScaledTrajectorySource.done_time_s`; ``None`` while it has not).
+    The run advances in chunks of :data:`ADVANCE_CHUNK_S` and looks at the source between them:
+    a per-step monitor would cost a Python call every step (in a real-time run, CPU time taken
+    from the command period). It stops within a chunk of ``done + settle_s``.
     """
-    src_ctx = loop.source.GetMyContextFromRoot(root_context)
-    progress_port = loop.source.GetOutputPort("progress")
-    state = {"done_at": None}
-
-    def monitor(context):
-        t = context.get_time()
-        state["done_at"] = loop.source.done_time_s(context)
-        if state["done_at"] is not None and t - state["done_at"] >= settle_s:
-            return EventStatus.ReachedTermination(loop.diagram, "transport done")
+    done_at = None
+    while context.get_time() < limit_s:
+        simulator.AdvanceTo(min(context.get_time() + ADVANCE_CHUNK_S, limit_s))
+        done_at = loop.source.done_time_s(context)
         if bar.enabled:
-            bar.update(float(progress_port.Eval(src_ctx)[0]), t)
-        return EventStatus.Succeeded()
-
-    return monitor, state
+            bar.update(float(loop.source.GetOutputPort("progress").Eval(
+                loop.source.GetMyContextFromRoot(context))[0]), context.get_time())
+        if done_at is not None and context.get_time() >= done_at + settle_s - 1e-9:
+            break
+    return done_at
 
 
 class _ProgressBar:

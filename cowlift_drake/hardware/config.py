@@ -47,12 +47,14 @@ class HardwareConfig:
 
     - ``status_period_s`` (0.004 s = 250 Hz): how often the bridge publishes joint status.
     - ``ft_period_s`` (0.01 s = 100 Hz, the FT 300's rate): how often it publishes the wrench.
-    - ``command_phase`` (0.5): commands leave this fraction of a period after the controller's
-      update, paced by the real-time clock, so their timing does not depend on compute time
-      (which must stay below it).
-    - ``lcm_poll_period_s`` (0.001 s): both sides handle received messages at least this often.
-      Drake's LCM subscriptions queue one message each, so a process that polls less often than
-      messages arrive loses the older ones.
+    - ``command_phase`` (0.75): commands leave this fraction of a period after the controller's
+      update, released on time by a thread of their own (:mod:`~cowlift_drake.hardware.outbox`),
+      so their timing does not depend on compute time as long as the update takes less (a late
+      one leaves at once). 0.75 leaves the update 3 ms at 250 Hz; at 0.5 (2 ms) about one update
+      in ten overran on this project's 2-core test machine. The price is latency: a status
+      reaches a command ~φ periods later.
+    - ``lcm_poll_period_s`` (0.001 s): how often the bridge (``driver-sim``) handles received
+      commands. The controller polls at every simulator step instead (at least twice a period).
 
     Controller-side watchdog (:class:`~cowlift_drake.hardware.watchdog.HardwareWatchdog`):
 
@@ -92,7 +94,7 @@ class HardwareConfig:
     ft_channel: str = "COWLIFT_FT"
     status_period_s: float = 0.004
     ft_period_s: float = 0.01
-    command_phase: float = 0.5
+    command_phase: float = 0.75
     lcm_poll_period_s: float = 0.001
     status_timeout_s: float = 0.05
     ft_timeout_s: float = 0.05

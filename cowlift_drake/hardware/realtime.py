@@ -1,10 +1,14 @@
-"""Conditions for the real-time control loops: no garbage-collector pauses, optional priority.
+"""Conditions for the real-time control loops: no garbage-collector pauses, a short GIL switch
+interval, optional priority.
 
 - Python's cyclic garbage collector stops the process while it scans the heap; in a process
   holding a Drake diagram and a planner that takes tens of milliseconds, enough for the
   watchdog to see stale data. :func:`realtime_loop` collects once, freezes the surviving objects
   (``gc.freeze``: never scanned again) and disables the collector for the loop (reference
   counting still frees almost everything), then restores it.
+- Python's GIL switch interval drops from 5 ms to :data:`GIL_SWITCH_INTERVAL_S` (0.1 ms), so
+  the thread that releases the commands on time (:mod:`~cowlift_drake.hardware.outbox`) waits at
+  most that long for a main thread running Python code.
 - On a dedicated control PC the controller and the bridge should also run at a real-time
   priority, so that other processes cannot delay a command; ``hardware.realtime_priority`` (0 =
   off) asks for Linux ``SCHED_FIFO``. It needs ``CAP_SYS_NICE`` (or root); if refused, the loop
@@ -17,9 +21,14 @@ from __future__ import annotations
 import gc
 import logging
 import os
+import sys
 from contextlib import contextmanager
 
 LOGGER = logging.getLogger("cowlift_drake.hardware")
+
+#: Python's GIL switch interval inside a real-time loop (s; CPython's default is 5 ms): a thread
+#: that wakes up to release a command waits at most this long for a busy main thread.
+GIL_SWITCH_INTERVAL_S = 1.0e-4
 
 
 @contextmanager
@@ -67,13 +76,16 @@ def _restore(saved: dict) -> None:
 def realtime_loop(priority: int = 0):
     """No garbage-collector pauses (and ``SCHED_FIFO`` at ``priority`` if > 0) for the body."""
     was_enabled = gc.isenabled()
+    switch_interval = sys.getswitchinterval()
     gc.collect()
     gc.freeze()
     gc.disable()
+    sys.setswitchinterval(GIL_SWITCH_INTERVAL_S)
     try:
         with realtime_priority(priority) as realtime:
             yield realtime
     finally:
+        sys.setswitchinterval(switch_interval)
         gc.unfreeze()
         if was_enabled:
             gc.enable()

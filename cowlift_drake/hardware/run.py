@@ -26,6 +26,7 @@ from cowlift_drake.hardware.protocol import decode_ft, decode_status, is_empty_s
 from cowlift_drake.hardware.realtime import realtime_loop
 from cowlift_drake.hardware.station import (
     freeze_kinematic_plant,
+    get_outbox,
     get_watchdog,
     received_messages,
 )
@@ -106,7 +107,11 @@ def run_hardware_transport(
     Ctrl-C stops early (the bridge keeps the last setpoint). Raises :class:`BridgeError` if no
     bridge answers or the robot is not at the plan's start.
     """
-    from cowlift_drake.execution import _ProgressBar, build_transport_diagram, done_monitor
+    from cowlift_drake.execution import (
+        _ProgressBar,
+        advance_until_done,
+        build_transport_diagram,
+    )
 
     cfg = hardware_config(scenario)
     loop = build_transport_diagram(scenario, planned, mode, meshcat=meshcat, hardware=True)
@@ -115,10 +120,8 @@ def run_hardware_transport(
     simulator = Simulator(loop.diagram, context)
     simulator.set_target_realtime_rate(1.0)
     watchdog = get_watchdog(loop.station)
-    timing = loop.station.GetSubsystemByName("command_timing")
+    outbox = get_outbox(loop.station)
     bar = _ProgressBar(f"{planned.query.name} {mode} (hw)", enabled=progress)
-    monitor, state = done_monitor(loop, context, settle_s, bar)
-    simulator.set_monitor(monitor)
     interrupted = False
     # From the first status on, nothing may pause the loop (garbage collection included).
     with realtime_loop(cfg.realtime_priority):
@@ -138,12 +141,19 @@ def run_hardware_transport(
         loop.logger.sample_now(context)
         if meshcat is not None:
             meshcat.StartRecording(set_visualizations_while_recording=False)
-        wall0 = time.perf_counter()
         simulator.ResetStatistics()   # real time starts now (Initialize may have waited)
+        wall0 = time.perf_counter()
+        # Commands leave from their own thread at their wall-clock instants (hardware.outbox).
+        outbox.streamer.start(wall0, cfg.resolved_url())
+        done_at = None
         try:
-            simulator.AdvanceTo(scenario.simulation.duration_limit_s)
+            done_at = advance_until_done(simulator, loop, context,
+                                         scenario.simulation.duration_limit_s, settle_s, bar)
         except KeyboardInterrupt:
+            done_at = loop.source.done_time_s(context)
             interrupted = True
+        finally:
+            outbox.streamer.stop()
     wall = time.perf_counter() - wall0
     bar.close()
     if meshcat is not None:
@@ -153,14 +163,14 @@ def run_hardware_transport(
     if interrupted:
         watchdog.events.append(FaultEvent(context.get_time(), "controller", "interrupted",
                                           "stopped by the user; the bridge holds the last setpoint"))
-    completed = state["done_at"] is not None
-    duration = float(state["done_at"]) if completed else float(context.get_time())
+    completed = done_at is not None
+    duration = float(done_at) if completed else float(context.get_time())
     return HardwareRun(
         mode=mode, planned=planned, log=loop.logger.table(context), completed=completed,
         duration_s=duration, wall_time_s=wall, faults=list(watchdog.events),
-        counters=watchdog.counters(context), timing=timing.jitter_ms(),
-        clock=(np.asarray(timing.wall_s), np.asarray(timing.sim_s)),
-        published_status_utime=np.asarray(timing.status_utime, dtype=np.int64),
+        counters=watchdog.counters(context), timing=outbox.streamer.jitter_ms(),
+        clock=(np.asarray(outbox.streamer.wall_s), np.asarray(outbox.streamer.sim_s)),
+        published_status_utime=np.asarray(outbox.status_utime, dtype=np.int64),
     )
 
 

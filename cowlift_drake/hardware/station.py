@@ -2,7 +2,8 @@
 
 ``MakeStation(scenario, hardware=True)`` calls :func:`MakeHardwareStation`. The diagram::
 
-    robot.position_commanded ─► CommandEncoder ─► LcmPublisherSystem(COWLIFT_COMMAND)
+    robot.position_commanded ─► CommandEncoder ─► CommandOutbox ─► CommandStreamer (its own
+                                                  thread) ─► COWLIFT_COMMAND
     LcmSubscriberSystem(COWLIFT_STATUS) ─┐
     LcmSubscriberSystem(COWLIFT_FT) ─────┴► HardwareWatchdog ─► q, v, wrench, ft.fault,
                                                                  watchdog.fault
@@ -37,9 +38,6 @@ section (:class:`~cowlift_drake.hardware.config.HardwareConfig`).
 
 from __future__ import annotations
 
-import time
-
-import numpy as np
 from drake import lcmt_force_torque, lcmt_iiwa_command, lcmt_iiwa_status
 from pydrake.common.value import Value
 from pydrake.geometry import Meshcat, MeshcatVisualizer, MeshcatVisualizerParams, Role, SceneGraph
@@ -48,12 +46,13 @@ from pydrake.multibody.parsing import Parser
 from pydrake.multibody.plant import MultibodyPlant
 from pydrake.multibody.tree import JointIndex
 from pydrake.systems.framework import Context, Diagram, DiagramBuilder, EventStatus, LeafSystem
-from pydrake.systems.lcm import LcmInterfaceSystem, LcmPublisherSystem, LcmSubscriberSystem
+from pydrake.systems.lcm import LcmInterfaceSystem, LcmSubscriberSystem
 from pydrake.systems.primitives import PassThrough
 from pydrake.systems.rendering import MultibodyPositionToGeometryPose
 
 from cowlift_drake.errors import ScenarioError
 from cowlift_drake.hardware.config import HardwareConfig, hardware_config
+from cowlift_drake.hardware.outbox import CommandOutbox, CommandStreamer
 from cowlift_drake.hardware.protocol import encode_command, utime_us
 from cowlift_drake.hardware.streams import StreamMonitor, TolerantSerializer
 from cowlift_drake.hardware.watchdog import HardwareWatchdog
@@ -64,8 +63,6 @@ from cowlift_drake.workcell import process_workcell_directives
 
 #: Discrete period of the kinematics-only plant: longer than any run, so it never steps after t=0.
 KINEMATIC_PLANT_PERIOD_S = 1.0e6
-#: How long before a command's publication the pacing event wakes the simulator (s).
-PACER_LEAD_S = 2.0e-5
 
 
 class CommandEncoder(LeafSystem):
@@ -89,42 +86,6 @@ class CommandEncoder(LeafSystem):
         output.set_value(encode_command(utime_us(context.get_time()), q, self._fanuc))
 
 
-class CommandTiming(LeafSystem):
-    """Records when every command is published and which status it was computed with.
-
-    A periodic publish event at the command period (same period and offset as the command
-    publisher, so both run in the same simulator step) appends the wall-clock time
-    (``time.perf_counter``, CLOCK_MONOTONIC on Linux, comparable across processes) to
-    :attr:`wall_s`, the controller time to :attr:`sim_s` and the ``status_utime`` input (the
-    newest accepted status, µs) to :attr:`status_utime`. Diagnostics only.
-    """
-
-    def __init__(self, period_s: float, offset_s: float):
-        super().__init__()
-        self.wall_s: list[float] = []
-        self.sim_s: list[float] = []
-        self.status_utime: list[int] = []
-        self._utime = self.DeclareVectorInputPort("status_utime", 1)
-        self.DeclarePeriodicPublishEvent(period_s, offset_s, self._tick)
-
-    def _tick(self, context: Context) -> EventStatus:
-        self.wall_s.append(time.perf_counter())
-        self.sim_s.append(context.get_time())
-        self.status_utime.append(int(self._utime.Eval(context)[0]))
-        return EventStatus.Succeeded()
-
-    def jitter_ms(self, skip: int = 5) -> dict:
-        """Statistics of |Δt_wall − Δt_sim| between successive publications (ms)."""
-        wall = np.diff(np.asarray(self.wall_s[skip:]))
-        sim = np.diff(np.asarray(self.sim_s[skip:]))
-        if wall.size == 0:
-            return {"n": 0}
-        dev = np.abs(wall - sim) * 1e3
-        return {"n": int(dev.size), "p50": float(np.percentile(dev, 50)),
-                "p99": float(np.percentile(dev, 99)), "max": float(np.max(dev)),
-                "period_mean_ms": float(np.mean(wall) * 1e3)}
-
-
 class LcmPoller(LeafSystem):
     """A no-op publish event every ``period_s``: Drake's ``LcmInterfaceSystem`` handles received
     messages only between simulator steps, and each subscription queues one message, so the
@@ -133,23 +94,6 @@ class LcmPoller(LeafSystem):
     def __init__(self, period_s: float):
         super().__init__()
         self.DeclarePeriodicPublishEvent(period_s, 0.0, lambda context: EventStatus.DidNothing())
-
-
-class CommandPacer(LeafSystem):
-    """A no-op publish event :data:`PACER_LEAD_S` before each command publication.
-
-    Drake's simulator sleeps (real-time pacing) at the start of every step, and publishes at its
-    end. Without this event the command of period k would be published at the end of the step
-    that starts with the controller's update, i.e. after a compute time that varies from tick to
-    tick. The pacer's event splits that step: the simulator sleeps until ``offset − lead`` and
-    then only publishes, so the command leaves at a fixed phase of the period (as long as the
-    update takes less than ``offset − lead``).
-    """
-
-    def __init__(self, period_s: float, command_offset_s: float):
-        super().__init__()
-        self.DeclarePeriodicPublishEvent(period_s, command_offset_s - PACER_LEAD_S,
-                                         lambda context: EventStatus.DidNothing())
 
 
 def _frame(plant: MultibodyPlant, scoped: str, scenario: Scenario):
@@ -178,7 +122,10 @@ def MakeHardwareStation(
     ``simulation.controller_period_s``, ``hardware.command_phase`` of a period after the
     controller's update (the first at t = (1 + phase) periods, so that nothing is sent before
     the caller has checked the bridge's first status); the watchdog samples the subscribers at
-    the same period.
+    the same period. In a real-time run, start the release thread right after the simulator's
+    real-time origin, ``get_outbox(station).streamer.start(time.perf_counter(), url)`` after
+    ``Simulator.ResetStatistics()``, and stop it after the run (``run_hardware_transport`` does
+    both); otherwise every command is published when the diagram hands it over.
     """
     cfg = config if config is not None else hardware_config(scenario)
     period = scenario.simulation.controller_period_s
@@ -208,7 +155,10 @@ def MakeHardwareStation(
 
     lcm = lcm if lcm is not None else DrakeLcm(cfg.resolved_url())
     builder.AddNamedSystem("lcm", LcmInterfaceSystem(lcm))
-    builder.AddNamedSystem("lcm_poller", LcmPoller(cfg.lcm_poll_period_s))
+    # No LcmPoller here: the simulator polls LCM at every one of its steps (at least two per
+    # period: the update and the command's hand-over), and every extra step would take CPU time
+    # from the command period. Messages are never lost by that (each poll drains the socket);
+    # the watchdog uses the newest.
     status_sub = builder.AddNamedSystem("status_subscriber", LcmSubscriberSystem(
         cfg.status_channel, TolerantSerializer(lcmt_iiwa_status), lcm, cfg.connect_timeout_s))
     ft_sub = builder.AddNamedSystem("ft_subscriber", LcmSubscriberSystem(
@@ -224,18 +174,15 @@ def MakeHardwareStation(
 
     encoder = builder.AddNamedSystem("command_encoder",
                                      CommandEncoder(n, cfg.fanuc_j3_convention))
-    # Commands leave at a fixed phase of the period, after the controller's update and paced by
-    # the simulator's real-time clock (CommandPacer). The first one at t = 1.5 periods: nothing
-    # is published by Simulator.Initialize(), so a caller can check the bridge's first status
-    # (robot at the plan's start?) before anything is commanded.
+    # Commands leave at a fixed phase of the period after the controller's update, released on
+    # time by a thread of their own (hardware.outbox). The first one at t = (1 + phase) periods:
+    # nothing is published by Simulator.Initialize(), so a caller can check the bridge's first
+    # status (robot at the plan's start?) before anything is commanded.
     offset = period + cfg.command_phase * period
-    builder.AddNamedSystem("command_pacer", CommandPacer(period, offset))
-    publisher = builder.AddNamedSystem("command_publisher", LcmPublisherSystem.Make(
-        cfg.command_channel, lcmt_iiwa_command, lcm, publish_period=period,
-        publish_offset=offset))
-    builder.Connect(encoder.GetOutputPort("message"), publisher.get_input_port())
-    timing = builder.AddNamedSystem("command_timing", CommandTiming(period, offset))
-    builder.Connect(watchdog.GetOutputPort("status_utime"), timing.GetInputPort("status_utime"))
+    outbox = builder.AddNamedSystem("command_outbox", CommandOutbox(
+        CommandStreamer(lcm, cfg.command_channel), period, offset))
+    builder.Connect(encoder.GetOutputPort("message"), outbox.GetInputPort("message"))
+    builder.Connect(watchdog.GetOutputPort("status_utime"), outbox.GetInputPort("status_utime"))
     builder.ExportInput(encoder.GetInputPort("position"), "robot.position_commanded")
     ignored = builder.AddNamedSystem("ignored_human_force", PassThrough(6))
     builder.ExportInput(ignored.get_input_port(), "human.handle_spatial_force")
@@ -281,6 +228,11 @@ def freeze_kinematic_plant(station: Diagram, root_context: Context) -> None:
             joint.Lock(plant_context)
 
 
+def get_outbox(station: Diagram) -> CommandOutbox:
+    """The station's command outbox (its ``streamer`` releases the commands)."""
+    return station.GetSubsystemByName("command_outbox")
+
+
 def get_watchdog(station: Diagram) -> HardwareWatchdog:
     return station.GetSubsystemByName("watchdog")
 
@@ -297,11 +249,10 @@ def received_messages(station: Diagram, root_context: Context):
 __all__ = [
     "KINEMATIC_PLANT_PERIOD_S",
     "CommandEncoder",
-    "CommandPacer",
-    "CommandTiming",
     "LcmPoller",
     "MakeHardwareStation",
     "freeze_kinematic_plant",
+    "get_outbox",
     "get_watchdog",
     "received_messages",
 ]

@@ -107,7 +107,7 @@ def test_commands_in_the_wire_convention_after_the_first_period(loop):
     assert loop["n_at_init"] == 0            # nothing is sent by Simulator.Initialize()
     assert len(commands) >= 30
     utimes = [c.utime for c in commands]
-    assert utimes[0] == 6000                 # first at 1.5 periods (command_phase 0.5)
+    assert utimes[0] == 7000                 # first at 1.75 periods (command_phase 0.75)
     assert np.all(np.diff(utimes) == 4000)
     last = commands[-1]
     assert last.num_joints == 6 and last.num_torques == 0
