@@ -246,8 +246,8 @@ def build_transport_diagram(
         ("rho", sigmoid.GetOutputPort("rho")),
         ("q", station.GetOutputPort("robot.position_measured")),
         ("q_d", source.GetOutputPort("position")),
-        ("tcp_velocity", station.GetOutputPort("tcp.velocity")),
-        ("force", comp.GetOutputPort("force_world")),
+        ("v", station.GetOutputPort("robot.velocity_estimated")),
+        ("wrench", comp.GetOutputPort("wrench_world")),   # the sigmoid's input: no extra call
         ("human_force", human_force),
         ("fault", sigmoid.GetOutputPort("fault")),
     ):

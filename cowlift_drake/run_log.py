@@ -5,7 +5,10 @@
 no Python call while the loop runs. :meth:`RunLogger.table` turns the log into the columns of
 :data:`LOG_COLUMNS`; the TCP position is computed there from the logged joint positions by forward
 kinematics (``p_WT(q)``, m), which is exactly what the station's ``tcp.pose`` reports for the same
-``q``, and the TCP speed is ``‖v_WT‖`` of the logged ``tcp.velocity`` (m/s).
+``q``, and the TCP speed is ``‖v_WT(q, q̇)‖`` from the logged joint positions and velocities
+(m/s), exactly what the station's ``tcp.velocity`` reports for the same state. Both are computed
+afterwards rather than logged from the station's Python kinematics outputs: each would cost a
+Python call per sample while the loop runs.
 """
 
 from __future__ import annotations
@@ -28,7 +31,7 @@ LOG_COLUMNS = (
 
 #: The logged signals, in multiplexer order, with their sizes.
 SIGNALS = (("s", 1), ("progress", 1), ("sigma", 1), ("sigma_law", 1), ("rho", 1), ("q", 6),
-           ("q_d", 6), ("tcp_velocity", 6), ("force", 3), ("human_force", 3), ("fault", 1))
+           ("q_d", 6), ("v", 6), ("wrench", 6), ("human_force", 3), ("fault", 1))
 
 
 class RunLogger:
@@ -36,9 +39,9 @@ class RunLogger:
 
     Signals (connect each with :meth:`connect`): ``s``, ``progress``, ``sigma`` (applied),
     ``sigma_law`` (the sigmoid's output), ``rho`` (N), ``q`` (6, rad), ``q_d`` (6, rad),
-    ``tcp_velocity`` (6, ``[ω; v]`` world), ``force`` (3, compensated, world, N),
-    ``human_force`` (3, N), ``fault``. ``plant``/``robot``/``tcp_frame`` give the forward
-    kinematics of the TCP position column.
+    ``v`` (6, measured joint velocities, rad/s), ``wrench`` (6, compensated ``[τ; f]``, world,
+    N·m and N; the force is logged), ``human_force`` (3, N), ``fault``.
+    ``plant``/``robot``/``tcp_frame`` give the forward kinematics of the TCP columns.
     """
 
     def __init__(self, builder: DiagramBuilder, period_s: float, plant: MultibodyPlant,
@@ -73,11 +76,14 @@ class RunLogger:
         offsets = np.cumsum([0] + [size for _, size in SIGNALS])
         sig = {name: data[offsets[i]:offsets[i + 1]] for i, (name, _) in enumerate(SIGNALS)}
         tcp = np.zeros((3, t.size))
+        speed = np.zeros(t.size)
         for k in range(t.size):
             self._plant.SetPositions(self._plant_context, self._robot, sig["q"][:, k])
+            self._plant.SetVelocities(self._plant_context, self._robot, sig["v"][:, k])
             tcp[:, k] = self._tcp.CalcPoseInWorld(self._plant_context).translation()
-        speed = np.linalg.norm(sig["tcp_velocity"][3:], axis=0)
+            v_WT = self._tcp.CalcSpatialVelocityInWorld(self._plant_context).translational()
+            speed[k] = float(np.linalg.norm(v_WT))
         rows = np.vstack([t, sig["s"], sig["progress"], sig["sigma"], sig["sigma_law"], sig["rho"],
-                          sig["q"], sig["q_d"], tcp, speed, sig["force"], sig["human_force"],
-                          sig["fault"]])
+                          sig["q"], sig["q_d"], tcp, speed, sig["wrench"][3:],
+                          sig["human_force"], sig["fault"]])
         return {c: rows[i].copy() for i, c in enumerate(LOG_COLUMNS)}

@@ -229,6 +229,31 @@ def test_logged_tcp_position_is_the_station_tcp_pose(scenario, planned, run_scal
     assert log["t_s"][0] == 0.0
 
 
+def test_logged_tcp_speed_and_force_are_the_station_and_compensation_outputs(scenario, planned):
+    # The log computes the TCP speed afterwards from the logged q and q̇, and logs the force part
+    # of the compensated wrench: both must equal what the station's tcp.velocity and the
+    # compensation's force_world report at that sample.
+    from pydrake.systems.analysis import Simulator
+
+    from cowlift_drake.station import set_initial_configuration
+
+    loop = build_transport_diagram(scenario, planned, "dmp_v")
+    context = loop.diagram.CreateDefaultContext()
+    set_initial_configuration(loop.station, context, planned.timed.trajectory.value(0).ravel())
+    sim = Simulator(loop.diagram, context)
+    sim.Initialize()
+    sim.AdvanceTo(2.0)          # stops after the log's sample at t = 2.0, before the next update
+    log = loop.logger.table(context)
+    assert log["t_s"][-1] == pytest.approx(2.0)
+    V = loop.station.GetOutputPort("tcp.velocity").Eval(loop.station.GetMyContextFromRoot(context))
+    assert log["tcp_speed_m_s"][-1] == pytest.approx(float(np.linalg.norm(V[3:])), abs=1e-12)
+    assert log["tcp_speed_m_s"][-1] > 0.02          # the robot is moving at t = 2 s
+    comp = loop.diagram.GetSubsystemByName("wrench_compensation")
+    f = comp.GetOutputPort("force_world").Eval(comp.GetMyContextFromRoot(context))
+    np.testing.assert_allclose([log["f_x_N"][-1], log["f_y_N"][-1], log["f_z_N"][-1]], f,
+                               atol=1e-12)
+
+
 def test_velocity_scaling_runs_at_the_scaling_period(scenario, planned):
     loop = build_transport_diagram(scenario, planned, "dmp_v")
     assert loop.sigmoid.period_s == scenario.simulation.scaling_period_s == pytest.approx(0.01)
