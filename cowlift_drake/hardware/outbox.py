@@ -14,8 +14,10 @@ Timing (controller period T, ``hardware.command_phase`` φ): the controller upda
 the command computed from that update carries ``utime`` = t_k + φT and leaves at the wall-clock
 instant t_k + φT (wall origin: the simulator's real-time origin). If the diagram hands a
 command over late (its update took longer than φT), it leaves at once: it is never dropped,
-repeated or reordered. Without :meth:`CommandStreamer.start` (a diagram simulated as fast as
-possible, e.g. in tests over ``memq://``) each command is published at hand-over.
+repeated or reordered. If the thread fails, the next hand-over raises: the run stops with the
+error, and the bridge, receiving nothing more, holds. Without :meth:`CommandStreamer.start` (a
+diagram simulated as fast as possible, e.g. in tests over ``memq://``) each command is
+published at hand-over.
 """
 
 from __future__ import annotations
@@ -55,6 +57,11 @@ class CommandStreamer:
     def running(self) -> bool:
         return self._thread is not None
 
+    @property
+    def error(self) -> BaseException | None:
+        """What stopped the release thread, if it failed (``None`` otherwise)."""
+        return self._error
+
     def start(self, wall_origin_s: float, url: str) -> None:
         """Release commands from a thread from now on: controller time t leaves at wall time
         ``wall_origin_s + t``. The thread publishes through its own ``DrakeLcm(url)`` (its own
@@ -88,6 +95,8 @@ class CommandStreamer:
             self._lcm.Publish(self._channel, data)
             self.wall_s.append(time.perf_counter())
             self.sim_s.append(t_s)
+        elif self._error is not None:   # nothing would leave: stop the loop rather than queue
+            raise RuntimeError(f"the command release thread failed: {self._error}")
         else:
             self._queue.put((t_s, data))
 

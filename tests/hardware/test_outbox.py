@@ -69,8 +69,15 @@ def test_a_failure_in_the_release_thread_is_raised_by_stop():
     streamer = CommandStreamer(DrakeLcm(url), CHANNEL)
     streamer.start(time.perf_counter(), url)
     streamer.submit(0.0, "not bytes")         # DrakeLcm.Publish refuses a str
+    deadline = time.perf_counter() + 5.0
+    while streamer.error is None and time.perf_counter() < deadline:
+        time.sleep(0.01)
+    assert streamer.error is not None
+    with pytest.raises(RuntimeError, match="command release thread failed"):
+        streamer.submit(0.004, _message(0.004))   # the next hand-over stops the loop
     with pytest.raises(RuntimeError, match="command release thread failed"):
         streamer.stop()
+    assert streamer.error is None and not streamer.running
     streamer.start(time.perf_counter(), url)   # a stopped streamer can start again
     with pytest.raises(RuntimeError, match="already started"):
         streamer.start(time.perf_counter(), url)
