@@ -166,6 +166,35 @@ def theta_alpha_index(theta_f3: float, alpha_p3: float, theta_f4: float, alpha_p
     return 0.5 * (theta_f3 / alpha_p3 + theta_f4 / alpha_p4)
 
 
+#: The bands of :func:`band_powers`, by name.
+BANDS_HZ: dict[str, tuple[float, float]] = {"theta": THETA_BAND_HZ, "alpha": ALPHA_BAND_HZ}
+
+
+def band_powers(
+    segments_uV: dict[str, np.ndarray],
+    sampling_rate_hz: float,
+    window_s: float = WELCH_WINDOW_S,
+    overlap: float = WELCH_OVERLAP,
+    window: str = WELCH_WINDOW,
+) -> dict[str, dict[str, float]]:
+    """θ and α band power [µV²] of every channel's filtered segment (one Welch PSD each):
+    ``{channel: {"theta": P_θ, "alpha": P_α}}``."""
+    out = {}
+    for name, x in segments_uV.items():
+        f, p = welch_psd(x, sampling_rate_hz, window_s, overlap, window)
+        out[name] = {band: band_power(f, p, edges) for band, edges in BANDS_HZ.items()}
+    return out
+
+
+def theta_alpha_from_band_powers(powers: dict[str, dict[str, float]]) -> ThetaAlpha:
+    """The index's four powers (θ at F3/F4, α at P3/P4) out of :func:`band_powers`' result."""
+    for name in INDEX_CHANNELS:
+        if name not in powers:
+            raise AnalysisError(f"EEG: channel {name} is missing")
+    return ThetaAlpha(powers["F3"]["theta"], powers["F4"]["theta"], powers["P3"]["alpha"],
+                      powers["P4"]["alpha"])
+
+
 def theta_alpha_powers(
     segments_uV: dict[str, np.ndarray],
     sampling_rate_hz: float,
@@ -174,11 +203,9 @@ def theta_alpha_powers(
     window: str = WELCH_WINDOW,
 ) -> ThetaAlpha:
     """θ (F3, F4) and α (P3, P4) band powers of filtered phase segments keyed by channel."""
-    powers = {}
-    for name, band in (("F3", THETA_BAND_HZ), ("F4", THETA_BAND_HZ),
-                       ("P3", ALPHA_BAND_HZ), ("P4", ALPHA_BAND_HZ)):
+    for name in INDEX_CHANNELS:
         if name not in segments_uV:
             raise AnalysisError(f"EEG: channel {name} is missing")
-        f, p = welch_psd(segments_uV[name], sampling_rate_hz, window_s, overlap, window)
-        powers[name] = band_power(f, p, band)
-    return ThetaAlpha(powers["F3"], powers["F4"], powers["P3"], powers["P4"])
+    index_segments = {name: segments_uV[name] for name in INDEX_CHANNELS}
+    return theta_alpha_from_band_powers(
+        band_powers(index_segments, sampling_rate_hz, window_s, overlap, window))

@@ -6,6 +6,8 @@
 - :func:`plot_velocity_histogram`: answers to "The robot velocity was adequate" per mode.
 - :func:`plot_boxplot`: SCL or θ/α index per mode (outliers hidden, as in the paper), with stars.
 - :func:`plot_eda_timeseries`: one subject's EDA with the transport phases shaded by mode.
+- :func:`plot_scalp_maps`: θ and α power over the scalp during a few transports (the paper's
+  head figure).
 """
 
 from __future__ import annotations
@@ -18,6 +20,7 @@ from matplotlib.backends.backend_agg import FigureCanvasAgg
 from matplotlib.figure import Figure
 from matplotlib.patches import Patch
 
+from cowlift_drake.analysis import scalp
 from cowlift_drake.analysis.modes import MODE_COLORS, REST
 from cowlift_drake.analysis.phases import Phase
 from cowlift_drake.analysis.stats import PairTest, SubjectModeTable
@@ -27,7 +30,8 @@ DPI = 150
 
 def _save(fig: Figure, path: Path) -> Path:
     FigureCanvasAgg(fig)
-    fig.tight_layout()
+    if fig.get_layout_engine() is None:   # a figure with colour bars brings its own
+        fig.tight_layout()
     path = Path(path)
     path.parent.mkdir(parents=True, exist_ok=True)
     fig.savefig(path, dpi=DPI)
@@ -162,4 +166,47 @@ def plot_eda_timeseries(time_s: np.ndarray, raw_uS: np.ndarray, cleaned_uS: np.n
     ax.set_title(f"subject {subject}", fontsize=9)
     ax.legend(handles=[*ax.get_legend_handles_labels()[0], *handles.values()], fontsize=7,
               loc="upper left", bbox_to_anchor=(1.01, 1.0), frameon=False)
+    return _save(fig, path)
+
+
+def plot_scalp_maps(panels: Sequence[tuple[str, dict[str, dict[str, float]]]], path: Path
+                    ) -> Path:
+    """θ (top row) and α (bottom row) band power over the scalp, one column per panel.
+
+    ``panels``: ``(title, {electrode: {"theta": P, "alpha": P}})`` with powers in µV², e.g. two
+    transports of one subject. Each row shares one colour scale, so the columns compare; the
+    map between electrodes is :func:`cowlift_drake.analysis.scalp.interpolate`'s.
+    """
+    bands = (("theta", "θ 4–8 Hz"), ("alpha", "α 8–13 Hz"))
+    n = len(panels)
+    fig = Figure(figsize=(2.8 * n + 1.2, 5.6), layout="constrained")
+    FigureCanvasAgg(fig)
+    axes = fig.subplots(2, n, squeeze=False)
+    circle = np.linspace(0.0, 2.0 * np.pi, 200)
+    for row, (band, band_label) in enumerate(bands):
+        maps = [scalp.interpolate({e: p[band] for e, p in powers.items()})
+                for _, powers in panels]
+        lo = min(float(np.nanmin(v)) for _, _, v in maps)
+        hi = max(float(np.nanmax(v)) for _, _, v in maps)
+        for col, ((title, powers), (x, y, v)) in enumerate(zip(panels, maps, strict=True)):
+            ax = axes[row][col]
+            image = ax.pcolormesh(x, y, v, cmap="viridis", vmin=lo, vmax=hi, shading="auto")
+            ax.plot(np.cos(circle), np.sin(circle), color="k", lw=1.2)
+            ax.plot([-0.09, 0.0, 0.09], [0.995, 1.1, 0.995], color="k", lw=1.2)   # nose
+            for side in (-1.0, 1.0):                                              # ears
+                ax.plot(side * (1.0 + 0.05 * np.sin(np.linspace(0, np.pi, 20))),
+                        np.linspace(0.15, -0.15, 20), color="k", lw=1.2)
+            for name in powers:
+                ex, ey = scalp.ELECTRODES_XY[name]
+                ax.plot(ex, ey, "o", ms=4, color="w", mec="k")
+                ax.annotate(name, (ex, ey), xytext=(0, 6), textcoords="offset points",
+                            ha="center", fontsize=8, color="w")
+            ax.set_aspect("equal")
+            ax.set_xlim(-1.2, 1.2)
+            ax.set_ylim(-1.15, 1.2)
+            ax.axis("off")
+            if row == 0:
+                ax.set_title(title, fontsize=9)
+        bar = fig.colorbar(image, ax=list(axes[row]), shrink=0.85)
+        bar.set_label(f"{band_label} power [µV²]")
     return _save(fig, path)

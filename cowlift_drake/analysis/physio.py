@@ -151,6 +151,8 @@ class PhaseResult:
     phase: Phase
     scl_uS: float = math.nan
     theta_alpha: eeg.ThetaAlpha | None = None
+    #: θ and α power [µV²] at every index electrode (``eeg.band_powers``), for the scalp maps.
+    band_powers: dict[str, dict[str, float]] | None = None
 
     @property
     def index(self) -> float:
@@ -204,6 +206,7 @@ def analyze_physio(study: PhysioStudy, config: PhysioConfig | None = None) -> Ph
         phases = sorted(by_subject[subject], key=lambda p: p.start_s)
         scl: dict[Phase, float] = {}
         powers: dict[Phase, eeg.ThetaAlpha] = {}
+        bands: dict[Phase, dict[str, dict[str, float]]] = {}
         if "eda" in config.signals:
             rec = find_channel(study, subject, config.eda_channel)
             raw = rec.channel(config.eda_channel)
@@ -232,10 +235,11 @@ def analyze_physio(study: PhysioStudy, config: PhysioConfig | None = None) -> Ph
                 with _context(f"{p.label} ({p.source})"):
                     segments = {role: y[rec.sample_range(p.start_s, p.end_s)]
                                 for role, (rec, y) in filtered.items()}
-                    powers[p] = eeg.theta_alpha_powers(segments, fs, config.welch_window_s,
-                                                       config.welch_overlap)
+                    bands[p] = eeg.band_powers(segments, fs, config.welch_window_s,
+                                               config.welch_overlap)
+                    powers[p] = eeg.theta_alpha_from_band_powers(bands[p])
         for p in phases:
-            results.append(PhaseResult(p, scl.get(p, math.nan), powers.get(p)))
+            results.append(PhaseResult(p, scl.get(p, math.nan), powers.get(p), bands.get(p)))
     return PhysioResults(results, config, cleaned)
 
 

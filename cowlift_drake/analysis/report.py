@@ -157,9 +157,40 @@ def write_physio_report(results: PhysioResults, out: Path | str, test: str = "pa
         png = figures.plot_eda_timeseries(t, raw_x, clean_x, phases, subject,
                                           out / "eda_timeseries.png")
         md += ["## EDA time series", "", f"![EDA of subject {subject}]({png.name})", ""]
+    md += _scalp_section(results, out, example_subject)
     report = out / "report.md"
     report.write_text("\n".join(md), encoding="utf-8")
     return report
+
+
+def _scalp_section(results: PhysioResults, out: Path, subject: str | None) -> list[str]:
+    """The paper's head figure: θ and α over the scalp during two transports of one subject
+    (its first DMP and first BiTRRT trial; else its first two transports). No EEG, no section."""
+    with_bands = [r for r in results.phases if r.band_powers and not r.phase.is_rest]
+    if subject is None:
+        subjects = sorted({r.phase.subject for r in with_bands})
+        if not subjects:
+            return []
+        subject = subjects[0]
+    mine = sorted((r for r in with_bands if r.phase.subject == subject),
+                  key=lambda r: r.phase.start_s)
+    chosen = [next((r for r in mine if r.phase.mode == mode), None) for mode in ("DMP", "BiTRRT")]
+    chosen = [r for r in chosen if r is not None]
+    if len(chosen) < 2:
+        chosen = mine[:2]
+    if not chosen:
+        return []
+    png = figures.plot_scalp_maps(
+        [(f"{r.phase.mode}, trial {r.phase.trial}", r.band_powers) for r in chosen],
+        out / "eeg_scalp_maps.png")
+    rows = [[f"{r.phase.mode} {r.phase.trial}", name, _fmt(p["theta"], 5), _fmt(p["alpha"], 5)]
+            for r in chosen for name, p in r.band_powers.items()]
+    return ["## EEG band power over the scalp", "",
+            f"Subject {subject}: θ (4–8 Hz) and α (8–13 Hz) power at each electrode during "
+            "two transports, as in the paper's head figure (map between electrodes: "
+            "inverse-distance weighting, `cowlift_drake.analysis.scalp`).", "",
+            _md_table(["transport", "electrode", "θ [µV²]", "α [µV²]"], rows), "",
+            f"![θ and α over the scalp]({png.name})", ""]
 
 
 def write_questionnaire_report(responses: Responses, out: Path | str, test: str = "paper"

@@ -61,6 +61,9 @@ def test_physio_small_study(tmp_path):
     report = (out / "report.md").read_text()
     assert "stars drawn for Wilcoxon signed-rank" in report
     assert "EDA of subject S02" in report
+    assert _png_ok(out / "eeg_scalp_maps.png")
+    assert "## EEG band power over the scalp" in report and "Subject S02:" in report
+    assert "| DMP 1 | F3 |" in report and "| BiTRRT 1 | P4 |" in report
 
 
 def test_physio_shipped_example_runs(tmp_path):
