@@ -31,8 +31,8 @@ Reported per rate (ms):
 - lost messages and the bridge's real-time factor, which explain outliers on a loaded machine.
 
 Run: ``.venv/bin/python benchmarks/hardware_loop.py [--rates 125 250] [--realtime-priority 0 P]``
-(about 70 s per rate and priority); writes ``benchmarks/results/hardware_loop.json``. Target at 250 Hz: p99 jitter
-≤ 1 ms.
+(about 70 s per rate and priority); writes ``benchmarks/results/hardware_loop.json``. Target at
+250 Hz: p99 jitter ≤ 1 ms.
 """
 
 from __future__ import annotations
@@ -66,8 +66,7 @@ def _stats_ms(x: np.ndarray) -> dict:
             "p99": round(float(np.percentile(x, 99)), 4), "max": round(float(np.max(x)), 4)}
 
 
-def listen(url: str, out: Path, duration_s: float, priority: int,
-           command_channel: str = "COWLIFT_COMMAND") -> None:
+def listen(url: str, out: Path, duration_s: float, priority: int) -> None:
     """The listener process: arrival times of commands and status messages, to a JSON file
     (at the same scheduling priority as the loops it watches)."""
     from drake import lcmt_iiwa_command, lcmt_iiwa_status
@@ -84,7 +83,7 @@ def listen(url: str, out: Path, duration_s: float, priority: int,
             arrivals[kind].append((lcm_type.decode(data).utime, now))
         return handler
 
-    lcm.Subscribe(command_channel, on("command", lcmt_iiwa_command))
+    lcm.Subscribe("COWLIFT_COMMAND", on("command", lcmt_iiwa_command))
     lcm.Subscribe("COWLIFT_STATUS", on("status", lcmt_iiwa_status))
     stop = {"flag": False}
     signal.signal(signal.SIGTERM, lambda *_: stop.update(flag=True))
