@@ -68,7 +68,7 @@ def _stats_ms(x: np.ndarray) -> dict:
 
 def listen(url: str, out: Path, duration_s: float, priority: int) -> None:
     """The listener process: arrival times of commands and status messages, to a JSON file
-    (at the same scheduling priority as the loops it watches)."""
+    (above the loops it watches when priorities are set: module docstring)."""
     from drake import lcmt_iiwa_command, lcmt_iiwa_status
     from pydrake.lcm import DrakeLcm
 
