@@ -203,9 +203,6 @@ def theta_alpha_powers(
     window: str = WELCH_WINDOW,
 ) -> ThetaAlpha:
     """θ (F3, F4) and α (P3, P4) band powers of filtered phase segments keyed by channel."""
-    for name in INDEX_CHANNELS:
-        if name not in segments_uV:
-            raise AnalysisError(f"EEG: channel {name} is missing")
-    index_segments = {name: segments_uV[name] for name in INDEX_CHANNELS}
-    return theta_alpha_from_band_powers(
+    index_segments = {name: segments_uV[name] for name in INDEX_CHANNELS if name in segments_uV}
+    return theta_alpha_from_band_powers(   # raises for a missing channel
         band_powers(index_segments, sampling_rate_hz, window_s, overlap, window))
