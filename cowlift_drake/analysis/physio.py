@@ -205,7 +205,6 @@ def analyze_physio(study: PhysioStudy, config: PhysioConfig | None = None) -> Ph
     for subject in sorted(by_subject):
         phases = sorted(by_subject[subject], key=lambda p: p.start_s)
         scl: dict[Phase, float] = {}
-        powers: dict[Phase, eeg.ThetaAlpha] = {}
         bands: dict[Phase, dict[str, dict[str, float]]] = {}
         if "eda" in config.signals:
             rec = find_channel(study, subject, config.eda_channel)
@@ -237,9 +236,10 @@ def analyze_physio(study: PhysioStudy, config: PhysioConfig | None = None) -> Ph
                                 for role, (rec, y) in filtered.items()}
                     bands[p] = eeg.band_powers(segments, fs, config.welch_window_s,
                                                config.welch_overlap)
-                    powers[p] = eeg.theta_alpha_from_band_powers(bands[p])
         for p in phases:
-            results.append(PhaseResult(p, scl.get(p, math.nan), powers.get(p), bands.get(p)))
+            b = bands.get(p)
+            results.append(PhaseResult(p, scl.get(p, math.nan),
+                                       eeg.theta_alpha_from_band_powers(b) if b else None, b))
     return PhysioResults(results, config, cleaned)
 
 

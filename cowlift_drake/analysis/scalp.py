@@ -54,12 +54,11 @@ def idw(values: dict[str, float], points_xy: np.ndarray) -> np.ndarray:
     shape = np.shape(points_xy)[:-1]
     pts = np.asarray(points_xy, float).reshape(-1, 2)
     d2 = (pts[:, 0, None] - p_i[:, 0]) ** 2 + (pts[:, 1, None] - p_i[:, 1]) ** 2
-    at = d2 < 1e-18
-    with np.errstate(divide="ignore"):
-        w = np.where(at, 0.0, 1.0 / np.where(at, 1.0, d2))
-    v = (w @ v_i) / np.where(at.any(axis=-1), 1.0, w.sum(axis=-1))
-    hit = at.any(axis=-1)
-    v[hit] = v_i[np.argmax(at[hit], axis=-1)]
+    at = d2 < 1e-18                        # a point on an electrode takes its value
+    w = 1.0 / np.where(at, 1.0, d2)
+    v = (w @ v_i) / w.sum(axis=-1)
+    on = at.any(axis=-1)
+    v[on] = v_i[np.argmax(at[on], axis=-1)]
     return v.reshape(shape)
 
 
