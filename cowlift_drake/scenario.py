@@ -365,6 +365,8 @@ FIELD_RANGES: dict[str, Range] = {
                                                why="a status step's allowance over the joint "
                                                    "speed limit"),
     "hardware.status_step_allowance_rad": Range(lo=0.0, hi=0.05),
+    "hardware.ft300.mounting_rpy_deg": Range(lo=-180.0, hi=180.0, length=3,
+                                             why="roll, pitch, yaw in degrees"),
     # safety: the protective stop on the measured motion (systems/protective_stop.py)
     "safety.tracking_error_rad": Range(lo=0.0, hi=0.5, lo_strict=True,
                                        why="a bound on a joint's tracking error (rad)"),

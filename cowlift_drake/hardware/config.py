@@ -18,7 +18,7 @@ from __future__ import annotations
 import math
 import os
 import re
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 
 from cowlift_drake.errors import ScenarioError
 
@@ -26,6 +26,19 @@ from cowlift_drake.errors import ScenarioError
 DEFAULT_LCM_URL = "udpm://239.241.129.92:20185?ttl=0"
 #: Environment variable that overrides an empty ``lcm_url`` (Drake/LCM's own convention).
 LCM_URL_ENV = "LCM_DEFAULT_URL"
+
+
+@dataclass
+class Ft300Config:
+    """The real Robotiq FT 300 on the wrist (``cowlift ft300-bridge``, docs/hardware.md).
+
+    - ``mounting_rpy_deg`` ([0, 0, 0]): the rotation of the physical sensor's frame in the robot
+      model's sensor frame (roll, pitch, yaw about the model frame's x, y, z, degrees). A reading
+      ``w_S`` in the physical frame reaches the controller as ``R(rpy) · w_S`` (force and torque
+      each). ``cowlift calibrate-ft`` measures it.
+    """
+
+    mounting_rpy_deg: list[float] = field(default_factory=lambda: [0.0, 0.0, 0.0])
 
 
 @dataclass
@@ -124,6 +137,8 @@ class HardwareConfig:
     driver_speed_limit_fraction: float = 1.0
     driver_position_margin_rad: float = 0.0
     driver_buffer_s: float = 0.02
+    #: The real FT 300 (``cowlift ft300-bridge``).
+    ft300: Ft300Config = field(default_factory=Ft300Config)
 
     def resolved_url(self) -> str:
         """The LCM URL to use (``lcm_url``, else ``$LCM_DEFAULT_URL``, else the default)."""
