@@ -367,6 +367,21 @@ FIELD_RANGES: dict[str, Range] = {
     "hardware.status_step_allowance_rad": Range(lo=0.0, hi=0.05),
     "hardware.ft300.mounting_rpy_deg": Range(lo=-180.0, hi=180.0, length=3,
                                              why="roll, pitch, yaw in degrees"),
+    # hardware.fanuc: the Stream Motion bridge (ports, s, mm, degrees, fractions)
+    "hardware.fanuc.port": Range(lo=1, hi=65535, integer=True, why="a UDP port"),
+    "hardware.fanuc.rmi_port": Range(lo=1, hi=65535, integer=True, why="a TCP port"),
+    "hardware.fanuc.reply_timeout_s": Range(lo=0.0, hi=60.0, lo_strict=True),
+    "hardware.fanuc.ready_hold_s": Range(lo=0.0, hi=30.0),
+    "hardware.fanuc.stream_timeout_s": Range(lo=0.0, hi=5.0, lo_strict=True),
+    "hardware.fanuc.pose_tolerance_mm": Range(lo=0.0, hi=10.0, lo_strict=True,
+                                              why="a looser check cannot tell J3 conventions "
+                                                  "apart near J2 = 0"),
+    "hardware.fanuc.pose_tolerance_deg": Range(lo=0.0, hi=1.0, lo_strict=True),
+    "hardware.fanuc.shaping_fraction": Range(lo=0.0, hi=1.0, lo_strict=True),
+    "hardware.fanuc.splice_speed_fraction": Range(lo=0.0, hi=0.5, lo_strict=True,
+                                                  why="a splice is a slow, unplanned move"),
+    "hardware.fanuc.stop_timeout_s": Range(lo=0.0, hi=30.0, lo_strict=True),
+    "hardware.fanuc.command_timeout_s": Range(lo=0.0, hi=1.0, lo_strict=True),
     # safety: the protective stop on the measured motion (systems/protective_stop.py)
     "safety.tracking_error_rad": Range(lo=0.0, hi=0.5, lo_strict=True,
                                        why="a bound on a joint's tracking error (rad)"),

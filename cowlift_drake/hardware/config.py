@@ -41,6 +41,71 @@ class Ft300Config:
     mounting_rpy_deg: list[float] = field(default_factory=lambda: [0.0, 0.0, 0.0])
 
 
+#: The J3 conventions a Stream Motion interface may use (``hardware.fanuc.j3_convention``).
+J3_CONVENTIONS = ("independent", "coupled")
+
+
+@dataclass
+class FanucConfig:
+    """The real CRX's Stream Motion interface (``cowlift fanuc-bridge``, docs/hardware.md).
+
+    - ``j3_convention`` (``"independent"``): how the controller's Stream Motion joint angles
+      measure J3: ``independent`` = the URDF's q3 (current CRX firmware, REFERENCE §3);
+      ``coupled`` = relative to J2 (``J3 = q3 − q2``, as RMI and the pendant report it). The
+      bridge verifies it at start-up against the status packet's faceplate pose and refuses,
+      naming the one that fits, when it is wrong.
+    - ``port`` (60015) / ``rmi_port`` (16001): the controller's Stream Motion UDP port and its
+      RMI TCP port (``--port`` / ``--rmi-port`` override them).
+    - ``program`` (``"STREAM_MOTN"``): the TP program RMI's ``FRC_Call`` starts.
+    - ``reply_timeout_s`` (2 s): how long the bridge waits for each RMI and UDP reply during
+      bring-up.
+    - ``ready_hold_s`` (2 s): status bit 0 (ready) must hold this long before the first motion.
+    - ``stream_timeout_s`` (0.2 s): a status stream silent this long has ended (the bridge
+      reports ``status_lost`` and shuts down).
+    - ``pose_tolerance_mm`` (1 mm) / ``pose_tolerance_deg`` (0.1°): the model's flange pose from
+      the received joints must match the status packet's faceplate pose within these.
+    - ``shaping_fraction`` (0.9): commands are shaped to this fraction of the controller's
+      threshold tables (acceleration, jerk) and of the model's joint speed limits.
+    - ``splice_speed_fraction`` (0.1): the start splice moves from the measured position to the
+      plan's start at this fraction of the model's joint speed limits.
+    - ``stop_timeout_s`` (2 s): at shutdown, how long to wait for "in motion" to clear.
+    - ``command_timeout_s`` (0.1 s): no command from the controller side for this long is a
+      command gap: the robot holds (robot-state channel, report).
+    - ``robot_state_channel`` (``COWLIFT_ROBOT_STATE``, ``lcmt_robot_state``): the robot's
+      state flags for the controller side's watchdog (docs/hardware.md).
+    """
+
+    j3_convention: str = "independent"
+    port: int = 60015
+    rmi_port: int = 16001
+    program: str = "STREAM_MOTN"
+    reply_timeout_s: float = 2.0
+    ready_hold_s: float = 2.0
+    stream_timeout_s: float = 0.2
+    pose_tolerance_mm: float = 1.0
+    pose_tolerance_deg: float = 0.1
+    shaping_fraction: float = 0.9
+    splice_speed_fraction: float = 0.1
+    stop_timeout_s: float = 2.0
+    command_timeout_s: float = 0.1
+    robot_state_channel: str = "COWLIFT_ROBOT_STATE"
+
+
+def validate_fanuc_config(cfg: FanucConfig, where: str = "hardware.fanuc") -> None:
+    """Check the names of the FANUC section (the numbers are checked by
+    ``scenario.FIELD_RANGES``); raise :class:`ScenarioError` naming ``<where>.<field>``."""
+    if cfg.j3_convention not in J3_CONVENTIONS:
+        raise ScenarioError(f"{where}.j3_convention: {cfg.j3_convention!r}: expected one of "
+                            f"{', '.join(J3_CONVENTIONS)}")
+    if not (isinstance(cfg.program, str) and re.match(r"^[A-Z0-9_]{1,36}$", cfg.program)):
+        raise ScenarioError(f"{where}.program: {cfg.program!r}: expected a TP program name "
+                            "(capitals, digits, '_')")
+    if not (isinstance(cfg.robot_state_channel, str)
+            and _CHANNEL_RE.match(cfg.robot_state_channel)):
+        raise ScenarioError(f"{where}.robot_state_channel: {cfg.robot_state_channel!r}: "
+                            "expected a channel name of letters, digits, '_', '-', '.', '/'")
+
+
 @dataclass
 class HardwareConfig:
     """How the controller talks to a robot bridge over LCM (``cowlift run --hardware``) and how
@@ -139,6 +204,8 @@ class HardwareConfig:
     driver_buffer_s: float = 0.02
     #: The real FT 300 (``cowlift ft300-bridge``).
     ft300: Ft300Config = field(default_factory=Ft300Config)
+    #: The real CRX's Stream Motion interface (``cowlift fanuc-bridge``).
+    fanuc: FanucConfig = field(default_factory=FanucConfig)
 
     def resolved_url(self) -> str:
         """The LCM URL to use (``lcm_url``, else ``$LCM_DEFAULT_URL``, else the default)."""
@@ -174,6 +241,7 @@ def validate_hardware_config(cfg: HardwareConfig, where: str = "hardware",
     ``duration_limit_s`` (the scenario's ``simulation.duration_limit_s``, if known) bounds
     ``stream_give_up_s``."""
     check_local_url(cfg.resolved_url(), cfg.allow_remote, f"{where}.lcm_url")
+    validate_fanuc_config(cfg.fanuc, f"{where}.fanuc")
     channels = {}
     for name in ("command_channel", "status_channel", "ft_channel"):
         value = getattr(cfg, name)

@@ -55,9 +55,9 @@ from pydrake.trajectories import PiecewisePolynomial
 from cowlift_drake.demo import Demo
 from cowlift_drake.errors import CowliftError
 from cowlift_drake.fileio import write_json_atomic
+from cowlift_drake.hardware.command_gate import CommandGateCore
 from cowlift_drake.hardware.config import HardwareConfig, hardware_config
 from cowlift_drake.hardware.protocol import (
-    decode_command,
     encode_ft,
     encode_status,
     utime_us,
@@ -177,20 +177,12 @@ class DriverCommandGate(LeafSystem):
     Ports: input ``command_message`` (abstract ``lcmt_iiwa_command``); output ``position``
     (n, rad, the setpoint).
     """
-
-    #: A command this much older than the last accepted one means the controller restarted.
-    RESTART_S = 0.5
-    #: Gain of the playback-clock regulation (1/s): a fill error of 10 ms changes r by 2 %.
-    GAIN = 2.0
-    #: Largest relative deviation of the playback rate from real time.
-    MAX_RATE_DEVIATION = 0.1
-    #: How much command history is kept beyond the buffer (s): the longest lag after which the
-    #: robot still continues along the commanded path.
-    HISTORY_S = 2.0
-    #: The setpoint's speed is clamped to this fraction of the checked limits (joint and TCP):
-    #: room for the servo's overshoot when the commanded speed steps (about 15 % with the
-    #: simulated driver's gains, e.g. when a hold ends).
-    EXECUTION_SPEED_MARGIN = 0.85
+    #: The constants of the core (:class:`~cowlift_drake.hardware.command_gate.CommandGateCore`).
+    RESTART_S = CommandGateCore.RESTART_S
+    GAIN = CommandGateCore.GAIN
+    MAX_RATE_DEVIATION = CommandGateCore.MAX_RATE_DEVIATION
+    HISTORY_S = CommandGateCore.HISTORY_S
+    EXECUTION_SPEED_MARGIN = CommandGateCore.EXECUTION_SPEED_MARGIN
 
     def __init__(self, q0: np.ndarray, lower: np.ndarray, upper: np.ndarray,
                  v_max: np.ndarray, command_period_s: float, config: HardwareConfig,
@@ -200,175 +192,49 @@ class DriverCommandGate(LeafSystem):
         # Commands are received every update; the setpoint moves every `_every` updates.
         self._every = 1 if playback_period_s is None else max(
             1, round(playback_period_s / update_period_s))
-        self._tcp = tcp
-        self._tcp_cap = float(tcp_speed_cap_m_s)
         self._n = n = len(q0)
-        self._lower = np.asarray(lower, float) + config.driver_position_margin_rad
-        self._upper = np.asarray(upper, float) - config.driver_position_margin_rad
-        self._v_max = np.asarray(v_max, float) * config.driver_speed_limit_fraction
-        self._period = float(command_period_s)
         self._dt = float(update_period_s)
-        self._buffer = float(config.driver_buffer_s)
-        self._fanuc = config.fanuc_j3_convention
-        self.events: list[FaultEvent] = []
-        self._last_kind: tuple | None = None
-        self._last_logged = -math.inf
-        self._repeats = 0
-        self.max_speed_ratio = 0.0
-        # Commands kept (a ring buffer): the buffer plus the history, plus three.
-        self._K = K = math.ceil((self._buffer + self.HISTORY_S) / self._period) + 3
-        # State: u (K, s of controller time), q (K·n), setpoint (n), then
-        # [c, utime_seen, received, accepted, rejected, active, head (index of the newest)].
-        self._u, self._qb = slice(0, K), slice(K, K + K * n)
-        self._sp = slice(K + K * n, K + K * n + n)
-        self._tail = K + K * n + n
+        #: The checks and the jitter buffer (the state layout is the core's).
+        self.core = CommandGateCore(n, lower, upper, v_max, command_period_s, config, tcp=tcp,
+                                    tcp_speed_cap_m_s=tcp_speed_cap_m_s)
         self._in = self.DeclareAbstractInputPort("command_message", Value(lcmt_iiwa_command()))
-        self.DeclareDiscreteState(self._initial(np.asarray(q0, float)))
+        self.DeclareDiscreteState(self.core.initial(np.asarray(q0, float)))
         self.DeclarePeriodicDiscreteUpdateEvent(update_period_s, 0.0, self._update)
         self.DeclareVectorOutputPort("position", n, self._calc, {self.xd_ticket()})
 
-    def _initial(self, q0: np.ndarray) -> np.ndarray:
-        x = np.zeros(self._tail + 7)
-        x[self._qb] = np.tile(q0, self._K)
-        x[self._sp] = q0
-        x[self._tail + 1] = -1.0
-        x[self._tail + 6] = self._K - 1
-        return x
+    @property
+    def events(self) -> list[FaultEvent]:
+        return self.core.events
+
+    @property
+    def max_speed_ratio(self) -> float:
+        return self.core.max_speed_ratio
 
     def set_initial_position(self, root_context: Context, q0: np.ndarray) -> None:
         self.GetMyMutableContextFromRoot(root_context).SetDiscreteState(
-            self._initial(np.asarray(q0, float)))
+            self.core.initial(np.asarray(q0, float)))
 
     def counts(self, context: Context) -> dict:
-        x = self.GetMyContextFromRoot(context).get_discrete_state_vector().value()
-        d = self._tail
-        return {"received": int(x[d + 2]), "accepted": int(x[d + 3]), "rejected": int(x[d + 4]),
-                "max_speed_ratio": self.max_speed_ratio}
+        return self.core.counts(
+            self.GetMyContextFromRoot(context).get_discrete_state_vector().value())
 
     def check(self, q: np.ndarray, q_prev: np.ndarray, dt_s: float) -> str:
         """The reason ``q`` must be rejected (model convention, rad), or ``""``."""
-        for i in range(self._n):
-            if not (self._lower[i] <= q[i] <= self._upper[i]):
-                return (f"joint {i + 1} command {q[i]:.4f} rad is beyond its limits "
-                        f"[{self._lower[i]:.4f}, {self._upper[i]:.4f}] rad")
-        speed = np.abs(q - q_prev) / dt_s
-        ratio = speed / self._v_max
-        worst = int(np.argmax(ratio))
-        if ratio[worst] > 1.0 + 1e-9:
-            return (f"joint {worst + 1} would move at {speed[worst]:.3f} rad/s, above its limit "
-                    f"{self._v_max[worst]:.3f} rad/s (step {q[worst] - q_prev[worst]:+.4f} rad "
-                    f"in {dt_s * 1e3:.1f} ms)")
-        if self._tcp is not None and math.isfinite(self._tcp_cap):
-            v_tcp = float(np.linalg.norm(self._tcp(q) - self._tcp(q_prev))) / dt_s
-            if v_tcp > self._tcp_cap + 1e-9:
-                return (f"the TCP would move at {v_tcp:.3f} m/s, above the cap "
-                        f"{self._tcp_cap:.3f} m/s (step in {dt_s * 1e3:.1f} ms)")
-        self.max_speed_ratio = max(self.max_speed_ratio, float(ratio[worst]))
-        return ""
+        return self.core.check(q, q_prev, dt_s)
 
     def _calc(self, context: Context, output: BasicVector) -> None:
-        output.SetFromVector(context.get_discrete_state_vector().value()[self._sp])
-
-    def _entry(self, x: np.ndarray, i: int) -> np.ndarray:
-        n = self._n
-        return x[self._K + i * n: self._K + (i + 1) * n]
-
-    def _interpolate(self, x: np.ndarray, head: int, c: float) -> np.ndarray | None:
-        """The commands interpolated at playback time c (walking back from the newest), or
-        ``None`` if c is older than everything kept."""
-        K = self._K
-        i = head
-        if c >= x[i]:
-            return self._entry(x, i)
-        for _ in range(K - 1):
-            j = i - 1 if i > 0 else K - 1
-            if x[j] <= c:
-                w = (c - x[j]) / (x[i] - x[j]) if x[i] > x[j] else 1.0
-                qj = self._entry(x, j)
-                return qj + w * (self._entry(x, i) - qj)
-            i = j
-        return None
-
-    def _report(self, t: float, cause: str, detail: str) -> None:
-        """Log a fault; repeats of the same kind within a second are counted, not logged."""
-        kind = (cause, detail.split(" ")[0] + detail.split(" ")[-1])
-        if self._last_kind == kind and t - self._last_logged < 1.0:
-            self._repeats += 1
-            return
-        if self._repeats:
-            detail = f"{detail} ({self._repeats} similar before, not logged)"
-        self._last_kind, self._last_logged, self._repeats = kind, t, 0
-        self.events.append(FaultEvent(t, "driver", cause, detail))
-        LOGGER.warning("t = %.3f s: driver %s: %s", t, cause.replace("_", " "), detail)
-
-    def _receive(self, msg: lcmt_iiwa_command, x: np.ndarray, t: float) -> None:
-        n, d, K = self._n, self._tail, self._K
-        x[d + 1] = msg.utime
-        x[d + 2] += 1
-        u_new = msg.utime * 1e-6
-        head = int(x[d + 6])
-        u_last = x[head]
-        q, reason = decode_command(msg, n, self._fanuc)
-        restart = not x[d + 5] or u_new < u_last - self.RESTART_S
-        if q is not None and not restart and u_new <= u_last:
-            reason = (f"command utime {msg.utime} µs is not newer than the last accepted "
-                      f"one ({round(u_last * 1e6)} µs): out of order")
-        elif q is not None:
-            dt = self._period if restart else u_new - u_last
-            reason = self.check(q, x[self._sp] if restart else self._entry(x, head), dt)
-        if reason:
-            x[d + 4] += 1
-            self._report(t, "rejected_command", reason)
-            return
-        x[d + 3] += 1
-        if restart:
-            # (Re)start: the buffer holds the current setpoint up to this command.
-            x[self._u] = u_new - self._period * np.arange(K - 1, -1, -1)
-            x[self._qb] = np.tile(x[self._sp], K)
-            self._entry(x, K - 1)[:] = q
-            x[d + 6] = K - 1
-            x[d] = u_new - self._buffer
-            x[d + 5] = 1.0
-        else:
-            head = head + 1 if head < K - 1 else 0
-            x[head] = u_new
-            self._entry(x, head)[:] = q
-            x[d + 6] = head
+        output.SetFromVector(context.get_discrete_state_vector().value()[self.core.sp])
 
     def _update(self, context: Context, discrete_state: DiscreteValues) -> None:
         # The update buffer starts as a copy of the current state; change it in place.
         x = discrete_state.get_mutable_vector().get_mutable_value()
         msg: lcmt_iiwa_command = self._in.Eval(context)
-        d = self._tail
-        if not (msg.utime == 0 and msg.num_joints == 0) and msg.utime != x[d + 1]:
-            self._receive(msg, x, context.get_time())
-        if not x[d + 5] or round(context.get_time() / self._dt) % self._every:
+        if (not (msg.utime == 0 and msg.num_joints == 0)
+                and msg.utime != self.core.utime_seen(x)):
+            self.core.receive(msg, x, context.get_time())
+        if not self.core.active(x) or round(context.get_time() / self._dt) % self._every:
             return
-        dt = self._dt * self._every
-        head = int(x[d + 6])
-        newest = x[head]
-        fill = newest - x[d]
-        dev = min(max(self.GAIN * (fill - self._buffer), -self.MAX_RATE_DEVIATION),
-                  self.MAX_RATE_DEVIATION)
-        c = min(x[d] + (1.0 + dev) * dt, newest)
-        target = self._interpolate(x, head, c)
-        if target is None:
-            x[d + 5] = 0.0      # the history is exhausted: hold, restart on a reachable command
-            self._report(context.get_time(), "stream_lost",
-                         f"the playback fell more than {self.HISTORY_S:g} s behind the command "
-                         "stream; holding")
-            return
-        x[d] = c
-        v_step = self.EXECUTION_SPEED_MARGIN * self._v_max * dt
-        sp = x[self._sp]
-        step = np.clip(target - sp, -v_step, v_step)
-        if self._tcp is not None and math.isfinite(self._tcp_cap) and np.any(step):
-            # The TCP too: scale the step so that the TCP moves at most m · cap.
-            dp = float(np.linalg.norm(self._tcp(sp + step) - self._tcp(sp)))
-            allowed = self.EXECUTION_SPEED_MARGIN * self._tcp_cap * dt
-            if dp > allowed:
-                step *= allowed / dp
-        sp += step
+        self.core.play(x, context.get_time(), self._dt * self._every)
 
 
 class _Publisher(LeafSystem):
@@ -511,6 +377,30 @@ class FtPublisher(_Publisher):
         self.counts["published"] += 1
 
 
+def add_simulated_partner(builder: DiagramBuilder, station: Diagram, scenario: Scenario,
+                          planned=None, human: HumanParams | None = None) -> None:
+    """Connect the station's ``human.handle_spatial_force``: the simulated partner following
+    ``planned``'s handle path (``human``: their parameters, ``None`` = the scenario's), or no
+    force at all when ``planned`` is ``None``. Shared by ``driver-sim`` and ``fake-fanuc``."""
+    plant = get_plant(station)
+    if planned is not None:
+        robot = plant.GetModelInstanceByName(scenario.robot_model_instance)
+        handle = plant.GetFrameByName("handle", plant.GetModelInstanceByName("cowl_lip"))
+        handle_path = frame_position_path(plant, handle, planned.timed.trajectory,
+                                          model_instance=robot)
+        person = builder.AddNamedSystem("human", SimulatedHuman(
+            handle_path, human if human is not None else scenario.human))
+        builder.Connect(station.GetOutputPort("lip.handle_pose"),
+                        person.GetInputPort("handle_pose"))
+        builder.Connect(station.GetOutputPort("lip.handle_velocity"),
+                        person.GetInputPort("handle_velocity"))
+        force = person.GetOutputPort("spatial_force")
+    else:
+        force = builder.AddNamedSystem("no_partner",
+                                       ConstantVectorSource(np.zeros(6))).get_output_port()
+    builder.Connect(force, station.GetInputPort("human.handle_spatial_force"))
+
+
 def hand_guide_trajectory(demo: Demo, lead_in_s: float, tail_s: float) -> PiecewisePolynomial:
     """The scripted hand-guided motion: rest at the demo's start for ``lead_in_s``, the demo's
     joint path (cubic through its samples, re-based to start at ``lead_in_s``), then rest."""
@@ -611,21 +501,7 @@ class DriverSim:
             command = self.gate.GetOutputPort("position")
         builder.Connect(command, station.GetInputPort("robot.position_commanded"))
 
-        if hand_guide is None and partner:
-            handle = plant.GetFrameByName("handle", plant.GetModelInstanceByName("cowl_lip"))
-            handle_path = frame_position_path(plant, handle, planned.timed.trajectory,
-                                              model_instance=robot)
-            person = builder.AddNamedSystem("human", SimulatedHuman(
-                handle_path, human if human is not None else scenario.human))
-            builder.Connect(station.GetOutputPort("lip.handle_pose"),
-                            person.GetInputPort("handle_pose"))
-            builder.Connect(station.GetOutputPort("lip.handle_velocity"),
-                            person.GetInputPort("handle_velocity"))
-            force = person.GetOutputPort("spatial_force")
-        else:
-            force = builder.AddNamedSystem("no_partner",
-                                           ConstantVectorSource(np.zeros(6))).get_output_port()
-        builder.Connect(force, station.GetInputPort("human.handle_spatial_force"))
+        add_simulated_partner(builder, station, scenario, planned if partner else None, human)
 
         self.status_pub = builder.AddNamedSystem("status_publisher", StatusPublisher(
             self.lcm, cfg, n, self.faults, lower, upper, v_max))
