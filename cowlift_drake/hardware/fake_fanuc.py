@@ -1,0 +1,721 @@
+"""``cowlift fake-fanuc``: a simulated FANUC controller speaking Stream Motion and RMI.
+
+The test double of a real R-30iB Mini Plus running ``STREAM_MOTN`` (REFERENCE.md §7), on
+loopback, behind the real wire protocols (:mod:`~cowlift_drake.hardware.stream_motion` over
+UDP, :mod:`~cowlift_drake.hardware.rmi` JSON lines over TCP). The robot behind it is the
+simulated station (plant, joint driver, partner), as in ``cowlift driver-sim``.
+
+Session (one peer; the first Start fixes it, a Start from anyone else is refused and counted)::
+
+    RMI FRC_Connect → PortNumber; FRC_Initialize; FRC_Call STREAM_MOTN (reply when it ends)
+    UDP Stop (ignored while idle) · GetCapability → sampling rate, available version
+        · threshold requests → the fake's tables · Start → one status per period
+    status k (sequence_no k) ─► exactly one command with sequence_no k before status k + 1
+    is_last_command → motion ends, "in motion" clears; Stop → streaming ends;
+    FRC_Abort → the program ends (its FRC_Call reply is sent then)
+
+Every period T (``sampling_ms``, wall clock): the commands that arrived are checked — the
+sequence number must be that of the last status (a newer one or a second one: alarm MOTN-601,
+in error, not ready; one answering the status before, i.e. one period late: counted as
+``late`` and executed in this period unless the on-time one comes too, which then wins; an
+older one: dropped, counted as ``stale``), the
+joint-data field must be 0xFFFF (v3) / 1 (v1) (else alarm: the controller would read
+XYZWPR), joints finite and within the joint limits; a motion command (``do_motn_ctrl`` while
+ready) is checked against the threshold tables: per joint, with Δ over one period,
+
+    v = Δq / T,  a = Δv / T,  j = Δa / T   against   v_max, a_max, j_max (deg/s, /s², /s³)
+
+``alarm`` mode: an excess is an alarm (MOTN-721/722: in error, the robot stops where it was);
+``smooth`` mode: the command is clamped to the limits (counted). With no command for a period
+the robot **coasts** at the last commanded velocity for ``coast_s``, then stops with the ready
+bit dropped (the session must be restarted). The simulation's clock starts with the first
+motion command (the partner and the controller side start together, as with ``driver-sim``).
+
+Status: sequence number, bits (ready, command received, SYSRDY, in motion; in error,
+E-stopped; contact stop), the faceplate pose from the model's flange pose in the robot's base
+frame (X, Y, Z mm; W, P, R deg with R = Rz(R)·Ry(P)·Rx(W)), the joint angles in degrees in the
+configured J3 convention (``coupled``: J3 = q3 − q2), the safety scale (1, or
+``contact_scale`` during a contact stop), and with ``version4`` the wrist wrench (v4 packet).
+
+Injected faults (times in simulation time, from the first motion): E-stop (robot stops at
+once, E-stopped + in error, the program ends; FRC_Reset clears the error after the window),
+contact stop (robot stops, contact stop = STOP, not ready, for the window; then ready again),
+version-1-only (a v3 Start is refused with MOTN-607, counted).
+"""
+
+from __future__ import annotations
+
+import json
+import logging
+import math
+import select
+import socket
+import threading
+import time
+from dataclasses import asdict, dataclass, field
+
+import numpy as np
+from pydrake.math import RollPitchYaw
+from pydrake.systems.analysis import Simulator
+from pydrake.systems.framework import DiagramBuilder
+
+from cowlift_drake.errors import CowliftError
+from cowlift_drake.hardware import stream_motion as sm
+from cowlift_drake.hardware.driver_sim import add_simulated_partner
+from cowlift_drake.hardware.realtime import realtime_loop
+from cowlift_drake.hardware.rmi import RmiError, decode_line, encode_line
+from cowlift_drake.hardware.shaping import JerkShaper
+from cowlift_drake.planning.timing import DEFAULT_JOINT_ACCELERATION_RAD_S2
+from cowlift_drake.scenario import Scenario
+from cowlift_drake.station import MakeStation, get_plant, set_initial_configuration
+
+LOGGER = logging.getLogger("cowlift_drake.hardware.fake_fanuc")
+
+Window = tuple[float, float]
+
+
+def j3_to_wire(q_model: np.ndarray, convention: str) -> np.ndarray:
+    """Model joints (rad) → the controller's joint angles (rad) in ``convention``:
+    ``coupled``: J3 = q3 − q2; ``independent``: unchanged."""
+    out = np.array(q_model, float, copy=True)
+    if convention == "coupled":
+        out[2] -= out[1]
+    return out
+
+
+def j3_from_wire(q_wire: np.ndarray, convention: str) -> np.ndarray:
+    """The controller's joint angles (rad) in ``convention`` → model joints (rad)."""
+    out = np.array(q_wire, float, copy=True)
+    if convention == "coupled":
+        out[2] += out[1]
+    return out
+
+
+def faceplate_xyzwpr(pose) -> list[float]:
+    """A Drake ``RigidTransform`` (m) → FANUC's X, Y, Z (mm), W, P, R (deg)."""
+    rpy = RollPitchYaw(pose.rotation()).vector()
+    return [*(1000.0 * pose.translation()), *np.degrees(rpy)]
+
+
+class FlangePose:
+    """The model's flange pose in the robot's base frame, ``pose(q)`` (q: model joints, rad),
+    on a private plant context."""
+
+    def __init__(self, plant, robot):
+        self._plant, self._robot = plant, robot
+        self._context = plant.CreateDefaultContext()
+        self._flange = plant.GetFrameByName("flange", robot)
+        self._base = plant.GetFrameByName("base_link", robot)
+
+    def __call__(self, q: np.ndarray):
+        self._plant.SetPositions(self._context, self._robot, q)
+        return self._flange.CalcPose(self._context, self._base)
+
+
+def default_thresholds(v_max: np.ndarray, accel: np.ndarray) -> dict[str, np.ndarray]:
+    """The fake's limit tables (deg/s, deg/s², deg/s³): the model's speed limits, 4 × the
+    planner's default accelerations, and a jerk of 25 × that per second. A real controller's
+    tables come from its firmware and the payload schedule."""
+    a = 4.0 * np.asarray(accel, float)
+    return {"velocity": np.degrees(v_max), "acceleration": np.degrees(a),
+            "jerk": np.degrees(25.0 * a)}
+
+
+@dataclass
+class FakeOptions:
+    """How the simulated controller behaves (``cowlift fake-fanuc`` options)."""
+
+    sampling_ms: int = 4
+    j3_convention: str = "independent"
+    limit_mode: str = "alarm"
+    version1_only: bool = False
+    version4: bool = False
+    coast_s: float = 0.1
+    estop: Window | None = None
+    contact_stop: Window | None = None
+    contact_scale: float = 0.0
+
+    def __post_init__(self) -> None:
+        if self.limit_mode not in ("alarm", "smooth"):
+            raise CowliftError(f"limit mode {self.limit_mode!r}: expected alarm or smooth")
+        if self.j3_convention not in ("independent", "coupled"):
+            raise CowliftError(f"J3 convention {self.j3_convention!r}: expected independent or "
+                               "coupled")
+        if not (1 <= self.sampling_ms <= 100):
+            raise CowliftError(f"sampling rate {self.sampling_ms} ms: expected 1 to 100 ms")
+        for name in ("estop", "contact_stop"):
+            w = getattr(self, name)
+            if w is not None and not (len(w) == 2 and w[0] >= 0 and w[1] > 0):
+                raise CowliftError(f"{name}: expected (at_s ≥ 0, for_s > 0), got {w!r}")
+
+
+def _active(window: Window | None, t: float) -> bool:
+    return window is not None and window[0] <= t < window[0] + window[1]
+
+
+@dataclass
+class FakeReport:
+    """What the simulated controller saw and did (``--report``, JSON)."""
+
+    sessions: int = 0
+    status_sent: int = 0
+    commands: dict = field(default_factory=dict)
+    refused_packets: dict = field(default_factory=dict)
+    alarms: list = field(default_factory=list)
+    events: list = field(default_factory=list)
+    rmi: dict = field(default_factory=dict)
+    sim_time_s: float = 0.0
+    max_joint_speed_deg_s: list = field(default_factory=list)
+    max_jerk_ratio: float = 0.0
+    q_final_rad: list = field(default_factory=list)
+    path: list = field(default_factory=list)
+    stop_reason: str = ""
+
+
+class RmiResponder:
+    """A minimal RMI server on loopback (a thread): FRC_Connect → PortNumber (a second
+    listener), FRC_Initialize, FRC_Reset, FRC_Abort, FRC_ReadJointAngles (coupled J3, 0.001°),
+    FRC_Call (its reply is held until the program ends), FRC_Disconnect. One session at a time.
+    """
+
+    def __init__(self, controller: FakeFanuc, port: int = 0, host: str = "127.0.0.1"):
+        self._c = controller
+        self._listen = socket.create_server((host, port))
+        self._session = socket.create_server((host, 0))
+        self.port = self._listen.getsockname()[1]
+        self.session_port = self._session.getsockname()[1]
+        self._stop = False
+        self.counts: dict[str, int] = {}
+        self._pending_call: tuple[socket.socket, int] | None = None
+        self._lock = threading.Lock()
+        self._thread = threading.Thread(target=self._serve, name="rmi", daemon=True)
+        self._thread.start()
+
+    def close(self) -> None:
+        self._stop = True
+        self._thread.join(timeout=2.0)
+        self._listen.close()
+        self._session.close()
+
+    def program_ended(self) -> None:
+        """Send the held FRC_Call reply (the program ended)."""
+        with self._lock:
+            pending, self._pending_call = self._pending_call, None
+        if pending is not None:
+            conn, seq = pending
+            try:
+                conn.sendall(encode_line({"Instruction": "FRC_Call", "ErrorID": 0,
+                                          "SequenceID": seq}))
+            except OSError:
+                pass
+
+    def _count(self, name: str) -> None:
+        self.counts[name] = self.counts.get(name, 0) + 1
+
+    def _serve(self) -> None:
+        conns: dict[socket.socket, bytes] = {}
+        while not self._stop:
+            ready, _, _ = select.select([self._listen, self._session, *conns], [], [], 0.05)
+            for s in ready:
+                if s in (self._listen, self._session):
+                    conn, _ = s.accept()
+                    conns[conn] = b""
+                    continue
+                try:
+                    chunk = s.recv(4096)
+                except OSError:
+                    chunk = b""
+                if not chunk:
+                    conns.pop(s, None)
+                    s.close()
+                    continue
+                conns[s] += chunk
+                while b"\r\n" in conns[s]:
+                    line, conns[s] = conns[s].split(b"\r\n", 1)
+                    if line.strip():
+                        self._handle(s, line)
+        for s in conns:
+            s.close()
+
+    def _handle(self, conn: socket.socket, line: bytes) -> None:
+        try:
+            req = decode_line(line)
+        except RmiError:
+            self._count("malformed")
+            return
+        c = self._c
+        reply: dict | None
+        if "Communication" in req:
+            name = req["Communication"]
+            reply = {"Communication": name, "ErrorID": 0}
+            if name == "FRC_Connect":
+                reply.update(PortNumber=self.session_port, MajorVersion=1, MinorVersion=0)
+        elif "Command" in req:
+            name = req["Command"]
+            reply = {"Command": name, "ErrorID": 0}
+            if name == "FRC_Reset":
+                c.rmi_reset()
+            elif name == "FRC_Abort":
+                c.rmi_abort()
+            elif name == "FRC_ReadJointAngles":
+                q = j3_to_wire(c.measured_q(), "coupled")
+                angles = {f"J{i + 1}": round(math.degrees(x), 3) for i, x in enumerate(q)}
+                angles.update({f"J{i}": 0.0 for i in range(len(q) + 1, 10)})
+                reply.update(JointAngle=angles, TimeTag=int(time.monotonic() * 1000) & 0xFFFFFF,
+                             Group=req.get("Group", 1))
+            elif name not in ("FRC_Initialize",):
+                reply["ErrorID"] = 2556941          # Invalid RMI Command
+        elif req.get("Instruction") == "FRC_Call":
+            name = "FRC_Call"
+            seq = int(req.get("SequenceID", 0))
+            if req.get("ProgramName") != c.program:
+                reply = {"Instruction": name, "ErrorID": 2556981, "SequenceID": seq}
+            else:
+                reply = None                         # answered when the program ends
+                with self._lock:
+                    self._pending_call = (conn, seq)
+                c.rmi_call()
+        else:
+            name = "unknown"
+            reply = {"ErrorID": 2556941}
+        self._count(name)
+        if reply is not None:
+            try:
+                conn.sendall(encode_line(reply))
+            except OSError:
+                pass
+
+
+class FakeFanuc:
+    """The simulated controller (module docstring). ``planned`` gives the start configuration
+    (``q_start`` overrides it, e.g. to offset the robot from the plan's start) and the partner's
+    path (``partner=False``: no partner; then ``planned`` may be ``None`` with ``q_start``)."""
+
+    def __init__(self, scenario: Scenario, planned, options: FakeOptions | None = None, *,
+                 port: int = 0, rmi_port: int = 0, host: str = "127.0.0.1",
+                 partner: bool = True, q_start: np.ndarray | None = None):
+        self.options = opt = options if options is not None else FakeOptions()
+        self.scenario = scenario
+        self.program = scenario.hardware.fanuc.program if scenario.hardware else "STREAM_MOTN"
+        self.T = opt.sampling_ms * 1e-3
+        builder = DiagramBuilder()
+        self.station = station = builder.AddNamedSystem("station", MakeStation(scenario))
+        plant = self.plant = get_plant(station)
+        robot = self.robot = plant.GetModelInstanceByName(scenario.robot_model_instance)
+        self.n = n = plant.num_positions(robot)
+        add_simulated_partner(builder, station, scenario, planned if partner else None)
+        builder.ExportInput(station.GetInputPort("robot.position_commanded"), "position")
+        builder.ExportOutput(station.GetOutputPort("robot.position_measured"), "q")
+        builder.ExportOutput(station.GetOutputPort("ft.wrench_sensor"), "wrench")
+        self.diagram = builder.Build()
+        self.lower = plant.GetPositionLowerLimits()[:n]
+        self.upper = plant.GetPositionUpperLimits()[:n]
+        v_max = plant.GetVelocityUpperLimits()[:n]
+        accel = (np.asarray(scenario.limits.joint_acceleration_rad_s2, float)
+                 if scenario.limits.joint_acceleration_rad_s2 is not None
+                 else DEFAULT_JOINT_ACCELERATION_RAD_S2)
+        self.tables = default_thresholds(v_max, accel)
+        self.flange = FlangePose(plant, robot)
+        if planned is None and (partner or q_start is None):
+            raise CowliftError("FakeFanuc: without a planned transport give q_start and "
+                               "partner=False")
+        self.q0 = np.asarray(q_start if q_start is not None
+                             else planned.timed.trajectory.value(0).ravel(), float)
+
+        self.context = self.diagram.CreateDefaultContext()
+        set_initial_configuration(station, self.context, self.q0, scenario.robot_model_instance)
+        self._cmd_port = self.diagram.get_input_port(0)
+        self._cmd_port.FixValue(self.context, self.q0)
+        self.simulator = Simulator(self.diagram, self.context)
+        self.simulator.Initialize()
+
+        self.sock = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+        self.sock.bind((host, port))
+        self.port = self.sock.getsockname()[1]
+        self.rmi = RmiResponder(self, rmi_port, host)
+        self.report = FakeReport()
+        self.counter = sm.PacketCounter()
+        self.stop_requested = False
+        self._lock = threading.Lock()
+        # Session state.
+        self.peer = None
+        self.version = 3
+        self.program_running = False
+        self.streaming = False
+        self.seq = 0                        # sequence number of the last status sent
+        self.ready = False
+        self.in_error = False
+        self.in_motion = False
+        self.command_received = False
+        self.moving_started = False         # the simulation clock runs (first motion command)
+        self.ended = False                  # is_last received: motion ended
+        self.coasting_since: float | None = None
+        self.q_cmd = self.q0.copy()         # model convention, rad
+        self.v_cmd = np.zeros(n)
+        self.a_cmd = np.zeros(n)
+        self.got_command = False            # a command for the last status arrived
+        self.max_speed = np.zeros(n)
+        self.path: list[list[float]] = []
+        self._estop_latched = False
+        self._coasted = False
+        self._smoother: JerkShaper | None = None
+        self._late_applied = False
+        self._before_late = (self.q_cmd.copy(), self.v_cmd.copy(), self.a_cmd.copy())
+
+    # ---- RMI hooks (called from the RMI thread) ---------------------------------------------
+    def measured_q(self) -> np.ndarray:
+        with self._lock:
+            return np.array(self.plant.GetPositions(
+                self.plant.GetMyContextFromRoot(self.context), self.robot))
+
+    def rmi_call(self) -> None:
+        with self._lock:
+            self.program_running = True
+            self._event("program", f"{self.program} running")
+
+    def rmi_abort(self) -> None:
+        with self._lock:
+            self._end_program("FRC_Abort")
+
+    def rmi_reset(self) -> None:
+        with self._lock:
+            if self.in_error and not self._estop_active():
+                self.in_error = False
+                self._event("reset", "alarm cleared by FRC_Reset")
+
+    # ---- helpers --------------------------------------------------------------------------
+    def _event(self, kind: str, detail: str) -> None:
+        self.report.events.append({"t_s": round(self.sim_time(), 4), "kind": kind,
+                                   "detail": detail})
+        LOGGER.info("fake-fanuc %s: %s", kind, detail)
+
+    def _alarm(self, code: str, detail: str) -> None:
+        self.report.alarms.append({"t_s": round(self.sim_time(), 4), "code": code,
+                                   "detail": detail})
+        LOGGER.warning("fake-fanuc alarm %s: %s", code, detail)
+        self.in_error = True
+        self.ready = False
+        self.v_cmd[:] = 0.0
+        self.a_cmd[:] = 0.0
+        self.q_cmd = self._measured_unlocked()
+
+    def _count(self, key: str) -> None:
+        self.report.commands[key] = self.report.commands.get(key, 0) + 1
+
+    def _end_program(self, why: str) -> None:
+        if self.program_running:
+            self.program_running = False
+            self._event("program", f"{self.program} ended ({why})")
+            self.rmi.program_ended()
+        self.ready = False
+
+    def _measured_unlocked(self) -> np.ndarray:
+        return np.array(self.plant.GetPositions(self.plant.GetMyContextFromRoot(self.context),
+                                                self.robot))
+
+    def sim_time(self) -> float:
+        return self.context.get_time()
+
+    def _estop_active(self) -> bool:
+        return self.moving_started and _active(self.options.estop, self.sim_time())
+
+    def _contact_active(self) -> bool:
+        return self.moving_started and _active(self.options.contact_stop, self.sim_time())
+
+    # ---- packets --------------------------------------------------------------------------
+    def _handle(self, data: bytes, addr) -> None:
+        try:
+            kind = sm.packet_type(data)
+        except sm.PacketError as exc:
+            self.counter.refuse(exc)
+            return
+        if self.peer is not None and addr != self.peer:
+            self.counter.refuse(sm.PacketError("second_peer", f"packet from {addr}: the "
+                                               f"session belongs to {self.peer}"))
+            return
+        if len(data) == 8:
+            got = self.counter.decode(sm.decode_start_stop, data)
+            if got is None:
+                return
+            what, version = got
+            if what == "start":
+                self._start(version, addr)
+            else:
+                self._stop_streaming("Stop packet")
+            return
+        if kind == sm.THRESHOLD and len(data) == 16:
+            req = self.counter.decode(sm.decode_threshold_request, data)
+            if req is not None:
+                name = ("velocity", "acceleration", "jerk")[req.kind]
+                value = float(self.tables[name][req.axis - 1]) if req.axis <= self.n else 0.0
+                self.sock.sendto(sm.encode_threshold_reply(sm.ThresholdReply(
+                    req.axis, req.kind, 250, 5, [value] * sm.BINS, [value] * sm.BINS)), addr)
+            return
+        if kind in (sm.CAPABILITY_GET, sm.CAPABILITY_SET):
+            cap = self.counter.decode(sm.decode_capability, data)
+            if cap is not None:
+                self.sock.sendto(sm.encode_capability(sm.Capability(
+                    cap.kind, cap.version, cap.id, self.options.sampling_ms, cap.start_move,
+                    1 if self.options.version1_only else 3, 0)), addr)
+            return
+        cmd = self.counter.decode(sm.decode_command, data)
+        if cmd is None:
+            return
+        self._command(cmd)
+
+    def _start(self, version: int, addr) -> None:
+        if version >= 3 and self.options.version1_only:
+            self._alarm("MOTN-607", f"protocol version mismatch: Start version {version}, this "
+                        "controller speaks version 1")
+            self.counter.refuse(sm.PacketError("version", "Start version 3 on a version-1 "
+                                               "controller (MOTN-607)"))
+            return
+        if not self.program_running:
+            self.counter.refuse(sm.PacketError("field", "Start while STREAM_MOTN is not running"))
+            return
+        self.peer, self.version = addr, version
+        self.streaming = True
+        self.ready = not self.in_error
+        self.ended = False
+        self.coasting_since = None
+        self.report.sessions += 1
+        self._event("start", f"streaming to {addr[0]}:{addr[1]}, version {version}")
+
+    def _stop_streaming(self, why: str) -> None:
+        if self.streaming:
+            self._event("stop", why)
+        self.streaming = False
+        self.peer = None
+        self.ready = False
+
+    def _command(self, cmd: sm.Command) -> None:
+        self._count("received")
+        if not self.streaming:
+            self._count("ignored")
+            return
+        if cmd.sequence_no == self.seq - 1:
+            # Answers the previous status, after this period's status went out: its period
+            # coasted. Executed in this period if nothing newer came (one period late), else
+            # dropped; counted either way. (A real controller's tolerance of late packets is
+            # not documented; this fake tolerates one period to stay usable on a loaded test
+            # machine.)
+            self._count("late")
+            if self.got_command:
+                return
+            self._late_applied = True
+        elif cmd.sequence_no < self.seq:
+            self._count("stale")             # answers an older status: dropped
+            return
+        elif cmd.sequence_no != self.seq:
+            self._alarm("MOTN-601", f"command sequence_no {cmd.sequence_no}, expected "
+                        f"{self.seq} (the last status)")
+            return
+        elif self.got_command and not self._late_applied:
+            self._alarm("MOTN-601", f"a second command for status {self.seq}")
+            return
+        elif self.got_command:
+            # The on-time command after a late one in the same period: the newest wins.
+            self._late_applied = False
+            self.q_cmd, self.v_cmd, self.a_cmd = self._before_late
+        expected = sm.JOINT_DATA if cmd.version >= 3 else sm.JOINT_DATA_V1
+        if cmd.data_style != expected:
+            self._alarm("MOTN-DATA", f"command data style {cmd.data_style:#x}: the controller "
+                        f"would read XYZWPR (expected {expected:#x} for joints)")
+            return
+        self.got_command = True
+        self.command_received = True
+        if cmd.is_last:
+            self.ended = True
+            self.v_cmd[:] = 0.0
+            self.a_cmd[:] = 0.0
+            self._event("last_command", "is_last_command received: motion ends")
+        if not cmd.do_motion or not self.ready or self.ended:
+            self._count("no_motion")
+            if self.moving_started:
+                self.v_cmd[:] = 0.0        # the robot holds its last commanded position
+                self.a_cmd[:] = 0.0
+            return
+        if self._late_applied:
+            self._before_late = (self.q_cmd.copy(), self.v_cmd.copy(), self.a_cmd.copy())
+        q_wire = np.radians(cmd.joints_deg[: self.n])
+        q = j3_from_wire(q_wire, self.options.j3_convention)
+        if np.any(q < self.lower) or np.any(q > self.upper):
+            self._alarm("MOTN-LIMIT", "command beyond a joint limit")
+            return
+        T = self.T
+        v = (q - self.q_cmd) / T
+        if not self.moving_started:
+            if np.max(np.abs(q - self.q_cmd)) > 1e-6:
+                self._alarm("MOTN-START", "the first command is not the current position")
+                return
+            self.moving_started = True
+            self.simulator.ResetStatistics()
+            self._event("motion", "first motion command: the simulation starts")
+        a = (v - self.v_cmd) / T
+        j = (a - self.a_cmd) / T
+        if self._coasted:
+            # After a coasted period the interpolator re-anchors: speed is checked, the
+            # acceleration and jerk of this one step are not (documented simplification).
+            a, j = np.zeros(self.n), np.zeros(self.n)
+            self._coasted = False
+        lim_v = np.radians(self.tables["velocity"][: self.n])
+        lim_a = np.radians(self.tables["acceleration"][: self.n])
+        lim_j = np.radians(self.tables["jerk"][: self.n])
+        ratio = max(float(np.max(np.abs(v) / lim_v)), float(np.max(np.abs(a) / lim_a)),
+                    float(np.max(np.abs(j) / lim_j)))
+        self.report.max_jerk_ratio = max(self.report.max_jerk_ratio,
+                                         float(np.max(np.abs(j) / lim_j)))
+        if self.options.limit_mode == "smooth":
+            # Newer firmware: every command goes through the controller's own limited
+            # interpolation (the same tracking law as the bridge's shaper), which is the
+            # identity for a command within the limits.
+            if self._smoother is None:
+                self._smoother = JerkShaper(self.q_cmd, T, lim_v, lim_a, lim_j)
+            shaper = self._smoother
+            shaper.q, shaper.v, shaper.a = self.q_cmd.copy(), self.v_cmd.copy(), self.a_cmd.copy()
+            before = shaper.limited
+            q = shaper.step(q)
+            v, a = shaper.v.copy(), shaper.a.copy()
+            if shaper.limited > before:
+                self._count("smoothed")
+                if self.report.commands["smoothed"] <= 3:
+                    self._event("smoothed", f"command {ratio:.2f} × the tables: smoothed")
+        elif ratio > 1.0 + 1e-6:
+            worst = ("velocity" if np.max(np.abs(v) / lim_v) > 1 + 1e-6 else
+                     "acceleration" if np.max(np.abs(a) / lim_a) > 1 + 1e-6 else "jerk")
+            code = "MOTN-721" if worst == "acceleration" else "MOTN-722"
+            self._alarm(code, f"command {worst} above its limit ({ratio:.2f} × the table)")
+            return
+        self._count("accepted")
+        self.a_cmd, self.v_cmd, self.q_cmd = a, v, q
+        self.max_speed = np.maximum(self.max_speed, np.abs(v))
+        self.coasting_since = None
+
+    # ---- the period -----------------------------------------------------------------------
+    def _period_end(self) -> None:
+        """Close period k: coast or hold if needed, advance the simulation by T, send
+        status k + 1."""
+        if self.streaming and self.moving_started and not self.got_command and self.ready \
+                and not self.ended:
+            if self.coasting_since is None:
+                self.coasting_since = self.sim_time()
+                self._event("coast", "no command for the last status: coasting")
+            if self.sim_time() - self.coasting_since < self.options.coast_s:
+                self.q_cmd = self.q_cmd + self.v_cmd * self.T
+                self._coasted = True
+                self._count("coasted")
+            else:
+                self._event("stopped", f"no command for {self.options.coast_s:g} s: stopped, "
+                            "ready dropped")
+                self.ready = False
+                self.v_cmd[:] = 0.0
+                self.a_cmd[:] = 0.0
+        estop, contact = self._estop_active(), self._contact_active()
+        if estop and not self._estop_latched:
+            self._estop_latched = True
+            self._alarm("SRVO-001", "E-stop")
+            self._end_program("E-stop")
+        if not estop:
+            self._estop_latched = False
+        if contact and self.ready:
+            self._event("contact_stop", "contact stop: robot stopped")
+            self.ready = False
+            self.v_cmd[:] = 0.0
+            self.a_cmd[:] = 0.0
+            self.q_cmd = self._measured_unlocked()
+        elif (not contact and self.streaming and not self.ready and not self.in_error
+              and not self.ended and self.program_running and self.coasting_since is None):
+            if self.report.events and self.report.events[-1]["kind"] == "contact_stop":
+                self._event("contact_clear", "contact stop cleared: ready")
+            self.ready = True
+        if self.moving_started:
+            self._cmd_port.FixValue(self.context, self.q_cmd)
+            self.simulator.AdvanceTo(self.sim_time() + self.T)
+            q = self._measured_unlocked()
+            if len(self.path) == 0 or self.sim_time() - self.path[-1][0] >= 0.02 - 1e-9:
+                self.path.append([self.sim_time(), *[float(x) for x in q]])
+        self.in_motion = self.moving_started and not self.ended and bool(
+            np.any(np.abs(self.v_cmd) > 1e-9))
+        if self.streaming:
+            self.seq += 1
+            self.got_command = False
+            self._late_applied = False
+            self.sock.sendto(self._status_packet(), self.peer)
+            self.report.status_sent += 1
+
+    def _status_packet(self) -> bytes:
+        q = self._measured_unlocked()
+        pose = faceplate_xyzwpr(self.flange(q))
+        joints = np.degrees(j3_to_wire(q, self.options.j3_convention))
+        status = (int(self.ready) | int(self.command_received) << 1 | 1 << 2
+                  | int(self.in_motion) << 3)
+        robot = int(self.in_error) | int(self._estop_active()) << 2
+        contact = 2 if self._contact_active() else 0
+        scale = self.options.contact_scale if contact else 1.0
+        force = None
+        if self.options.version4:
+            w = self.diagram.GetOutputPort("wrench").Eval(self.context)
+            force = [float(x) for x in (*w[3:], *w[:3])]
+        return sm.encode_status(sm.Status(
+            self.seq, status, robot, contact, int(self.sim_time() * 1000) & 0xFFFFFFFF,
+            pose, list(joints), [0.0] * self.n, scale, force, 1 if force else None,
+            self.version))
+
+    def run(self, duration_s: float = math.inf, idle_exit_s: float | None = None) -> FakeReport:
+        """Serve until stopped, ``duration_s`` of simulation time, or (after a session) no
+        packet for ``idle_exit_s``."""
+        t0 = time.perf_counter()
+        k = 0
+        last_packet = None
+        reason = "stopped"
+        prio = self.scenario.hardware.realtime_priority if self.scenario.hardware else 0
+        rt = realtime_loop(prio)
+        rt.__enter__()
+        try:
+            while not self.stop_requested:
+                k += 1
+                deadline = t0 + k * self.T
+                while True:
+                    remaining = deadline - time.perf_counter()
+                    if remaining <= 0:
+                        break
+                    ready, _, _ = select.select([self.sock], [], [], remaining)
+                    if ready:
+                        data, addr = self.sock.recvfrom(2048)
+                        last_packet = time.perf_counter()
+                        with self._lock:
+                            self._handle(data, addr)
+                if time.perf_counter() - deadline > self.T:
+                    # Stalled for more than a period: no burst of statuses to catch up (a real
+                    # controller cannot be late); the clock restarts from now.
+                    t0, k = time.perf_counter(), 0
+                    self.report.commands["stalls"] = self.report.commands.get("stalls", 0) + 1
+                with self._lock:
+                    self._period_end()
+                if self.sim_time() >= duration_s:
+                    reason = "duration"
+                    break
+                if (idle_exit_s is not None and last_packet is not None and not self.streaming
+                        and time.perf_counter() - last_packet > idle_exit_s):
+                    reason = "idle"
+                    break
+        finally:
+            rt.__exit__(None, None, None)
+            self.rmi.close()
+            self.sock.close()
+        return self._fill(reason)
+
+    def _fill(self, reason: str) -> FakeReport:
+        r = self.report
+        r.stop_reason = reason
+        r.refused_packets = dict(self.counter.counts)
+        r.rmi = dict(self.rmi.counts)
+        r.sim_time_s = self.sim_time()
+        r.max_joint_speed_deg_s = [float(x) for x in np.degrees(self.max_speed)]
+        r.q_final_rad = [float(x) for x in self._measured_unlocked()]
+        r.path = self.path
+        return r
+
+
+def report_json(report: FakeReport) -> str:
+    return json.dumps(asdict(report))

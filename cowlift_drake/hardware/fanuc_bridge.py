@@ -1,0 +1,637 @@
+"""``cowlift fanuc-bridge``: the robot bridge to a FANUC controller over Stream Motion (J519).
+
+Replaces ``cowlift driver-sim`` between ``cowlift run --hardware`` (LCM) and a real CRX (UDP)
+or ``cowlift fake-fanuc``::
+
+    COWLIFT_COMMAND ─► CommandGateCore (checks, jitter buffer) ─► JerkShaper ─► Command (UDP)
+    Status (UDP) ─► COWLIFT_STATUS, COWLIFT_ROBOT_STATE (and COWLIFT_FT from a v4 status)
+
+Bring-up (REFERENCE.md §7, :meth:`FanucBridge.bring_up`): RMI ``FRC_Connect`` (then the port
+it names), ``FRC_Reset``, ``FRC_Call STREAM_MOTN`` **without waiting for its reply** (it may
+come only when the program ends); UDP Stop (defensive), GetCapability (the sampling rate must
+equal ``hardware.status_period_s``, else refused naming both; version 1 if that is all the
+controller has), the threshold tables (velocity, acceleration, jerk, per axis), Start; then
+every status is answered, and motion is allowed once status bit 0 (ready) has held for
+``hardware.fanuc.ready_hold_s``. The J3 convention is verified on the first status: the
+model's flange pose from the received joints (in ``hardware.fanuc.j3_convention``) must match
+the status's faceplate pose within ``pose_tolerance_mm`` / ``pose_tolerance_deg``; otherwise
+the bridge refuses and names the convention that fits.
+
+The tick (:meth:`FanucBridge.tick`, once per status, never on the bridge's own clock): the
+status with sequence number s is answered by exactly one command with sequence number s. The
+bridge's time is ``t = (s − s₀) · T`` (T = the sampling period): the gate's playback clock
+advances by ``(s − s_prev) · T``, so the command stream is timed by the controller's clock and
+local scheduling jitter never shows up as jerk. Commands carry the shaped setpoint in degrees
+(in the controller's J3 convention), the data-style field 0xFFFF, and ``do_motn_ctrl = 1`` only
+while the robot reports ready, no error, no E-stop, no contact stop, and a command stream is
+being executed.
+
+Shaping (:class:`JerkShaper`): per joint, with T the period, the command follows the gate's
+setpoint x while
+
+    |v| ≤ f · min(v_table, v_model),  |a| ≤ f · a_table,  |Δa / T| ≤ f · j_table
+
+(f = ``hardware.fanuc.shaping_fraction``; the smallest value of each table over its velocity
+bins, full payload): ``v_d = (x − q) / T``, ``a = clamp((v_d − v) / T)``, jerk-clamped, then
+``v += a T``, ``q += v T``. A feasible setpoint passes unchanged.
+
+Holds and re-sync: while motion is not possible the command is the measured position with
+``do_motn_ctrl = 0``; when it becomes possible again (contact stop cleared) and when the
+first command of a stream is farther from the robot than one period's speed but within
+``hardware.start_tolerance_rad`` (the **start splice**), the command moves from the measured
+position to the gate's setpoint at ``splice_speed_fraction`` of the model's speed limits while
+the gate's playback waits; ``COWLIFT_ROBOT_STATE`` reports motion not possible until then, so
+the controller side holds.
+
+Robot-state channel (``hardware.fanuc.robot_state_channel``, ``lcmt_robot_state``, one per
+status): ``utime`` as the status, ``joint_name`` = the flag names of
+:data:`ROBOT_STATE_FIELDS` and ``joint_position`` their values (1/0, the safety scale 0–1,
+the count of sequence gaps).
+
+Shutdown (Ctrl-C, SIGTERM, ``--duration``, no command for ``--exit-after-idle``, status lost
+or E-stop): every status is answered with ``is_last_command = 1`` at the current command
+until "in motion" clears (at most ``stop_timeout_s``), ``FRC_Abort``, Stop, RMI
+disconnect; the JSON report says what happened.
+"""
+
+from __future__ import annotations
+
+import logging
+import math
+import select
+import signal
+import socket
+import time
+from dataclasses import asdict, dataclass, field
+
+import numpy as np
+from drake import lcmt_force_torque, lcmt_iiwa_command, lcmt_robot_state
+from pydrake.lcm import DrakeLcm, DrakeLcmInterface
+from pydrake.math import RigidTransform, RollPitchYaw
+
+from cowlift_drake.errors import CowliftError
+from cowlift_drake.fileio import write_json_atomic
+from cowlift_drake.hardware import stream_motion as sm
+from cowlift_drake.hardware.command_gate import CommandGateCore
+from cowlift_drake.hardware.config import J3_CONVENTIONS, HardwareConfig, hardware_config
+from cowlift_drake.hardware.driver_sim import TcpPoint
+from cowlift_drake.hardware.fake_fanuc import (
+    FlangePose,
+    faceplate_xyzwpr,
+    j3_from_wire,
+    j3_to_wire,
+)
+from cowlift_drake.hardware.protocol import decode_command, encode_status, utime_us
+from cowlift_drake.hardware.realtime import realtime_loop
+from cowlift_drake.hardware.rmi import RmiClient
+from cowlift_drake.hardware.shaping import JerkShaper
+from cowlift_drake.hardware.watchdog import FaultEvent
+from cowlift_drake.scenario import Scenario
+from cowlift_drake.workcell import build_workcell_model
+
+LOGGER = logging.getLogger("cowlift_drake.hardware.fanuc")
+
+#: The flags of the robot-state message, in order (``joint_name`` / ``joint_position``).
+ROBOT_STATE_FIELDS = ("e_stop", "in_error", "motion_possible", "contact_stop",
+                      "safety_scale", "sequence_gaps", "ready")
+
+
+class BridgeError(CowliftError):
+    """The bridge refused to start or lost the controller (the message says why)."""
+
+
+def encode_robot_state(utime: int, flags: dict[str, float]) -> lcmt_robot_state:
+    """The robot-state message (:data:`ROBOT_STATE_FIELDS`)."""
+    msg = lcmt_robot_state()
+    msg.utime = int(utime)
+    msg.num_joints = len(ROBOT_STATE_FIELDS)
+    msg.joint_name = list(ROBOT_STATE_FIELDS)
+    msg.joint_position = [float(flags.get(k, 0.0)) for k in ROBOT_STATE_FIELDS]
+    return msg
+
+
+def decode_robot_state(msg: lcmt_robot_state) -> dict[str, float] | None:
+    """The flags of a robot-state message, or ``None`` if it is not one."""
+    if msg.num_joints != len(msg.joint_name) or msg.num_joints != len(msg.joint_position):
+        return None
+    flags = dict(zip(msg.joint_name, msg.joint_position, strict=True))
+    if not all(k in flags for k in ROBOT_STATE_FIELDS):
+        return None
+    if not all(math.isfinite(v) for v in flags.values()):
+        return None
+    return flags
+
+
+@dataclass
+class BridgeReport:
+    """What a fanuc-bridge run did (``--report``, JSON)."""
+
+    started: bool = False
+    stop_reason: str = ""
+    stop_detail: str = ""
+    sampling_rate_ms: int = 0
+    version: int = 0
+    thresholds: dict = field(default_factory=dict)
+    j3_check: dict = field(default_factory=dict)
+    statuses: int = 0
+    refused_packets: dict = field(default_factory=dict)
+    sequence_gaps: int = 0
+    sequence_errors: int = 0
+    skipped_statuses: int = 0
+    commands_sent: int = 0
+    motion_commands: int = 0
+    shaped: int = 0
+    splices: int = 0
+    gate: dict = field(default_factory=dict)
+    events: list = field(default_factory=list)
+    shutdown: dict = field(default_factory=dict)
+    wall_time_s: float = 0.0
+    latency_us: list = field(default_factory=list)
+
+
+class FanucBridge:
+    """The Stream Motion bridge (module docstring) to the controller at ``host``."""
+
+    def __init__(self, scenario: Scenario, host: str, *, port: int | None = None,
+                 rmi_port: int | None = None, lcm: DrakeLcmInterface | None = None,
+                 config: HardwareConfig | None = None, keep_latency: bool = False):
+        self.scenario = scenario
+        self.config = cfg = config if config is not None else hardware_config(scenario)
+        self.fc = fc = cfg.fanuc
+        self.host = host
+        self.port = fc.port if port is None else int(port)
+        self.rmi_port = fc.rmi_port if rmi_port is None else int(rmi_port)
+        self.T = cfg.status_period_s
+        self.lcm = lcm if lcm is not None else DrakeLcm(cfg.resolved_url())
+        #: The robot model (kept: it owns the plant the kinematics below use).
+        self.model = model = build_workcell_model(scenario.directives)
+        plant = model.plant
+        self.robot = robot = model.robot
+        self.n = n = plant.num_positions(robot)
+        lower = plant.GetPositionLowerLimits()[:n]
+        upper = plant.GetPositionUpperLimits()[:n]
+        self.v_model = plant.GetVelocityUpperLimits()[:n]
+        self.flange = FlangePose(plant, robot)
+        tcp = TcpPoint(plant, plant.GetFrameByName(
+            "tcp", plant.GetModelInstanceByName("gripper")), robot)
+        self.core = CommandGateCore(n, lower, upper, self.v_model,
+                                    scenario.simulation.controller_period_s, cfg, tcp=tcp,
+                                    tcp_speed_cap_m_s=scenario.limits.tcp_speed_cap_m_s)
+        self._messages: list[lcmt_iiwa_command] = []
+        self.lcm.Subscribe(cfg.command_channel,
+                           lambda data: self._messages.append(lcmt_iiwa_command.decode(data)))
+        self.sock = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+        self.sock.connect((host, self.port))
+        self.counter = sm.PacketCounter()
+        self.report = BridgeReport()
+        self.rmi: RmiClient | None = None
+        self.stop_requested = False
+        self.version = 3
+        self.keep_latency = keep_latency
+        self.x: np.ndarray | None = None
+        self.shaper: JerkShaper | None = None
+        self.seq0: int | None = None
+        self.seq_last: int | None = None
+        self.q_meas: np.ndarray | None = None
+        self._q_prev: np.ndarray | None = None
+        self._last_command_wall: float | None = None
+        self._splice = False
+        self._motion_possible_prev = False
+        self._ready_since: float | None = None
+        self._ready_since_seq = 0
+        self._first: sm.Status | None = None
+        self._ft_slot = -1
+        self._held_cause = ""
+
+    # ---- small helpers --------------------------------------------------------------------
+    def _event(self, t: float, cause: str, detail: str) -> None:
+        self.report.events.append(asdict(FaultEvent(round(t, 4), "fanuc", cause, detail)))
+        LOGGER.warning("t = %.3f s: fanuc %s: %s", t, cause.replace("_", " "), detail)
+
+    def _recv(self, timeout_s: float) -> bytes | None:
+        ready, _, _ = select.select([self.sock], [], [], max(timeout_s, 0.0))
+        if not ready:
+            return None
+        try:
+            return self.sock.recv(2048)
+        except OSError as exc:      # ICMP port unreachable: nobody listens
+            raise BridgeError(f"Stream Motion: {self.host}:{self.port}: {exc}") from None
+
+    def _request(self, packet: bytes, decoder, what: str):
+        """Send ``packet`` and return the first reply ``decoder`` accepts (others are counted,
+        statuses ignored); :class:`BridgeError` after ``reply_timeout_s``."""
+        self.sock.send(packet)
+        deadline = time.monotonic() + self.fc.reply_timeout_s
+        while True:
+            data = self._recv(deadline - time.monotonic())
+            if data is None:
+                raise BridgeError(f"Stream Motion: no {what} reply from {self.host}:{self.port} "
+                                  f"within {self.fc.reply_timeout_s:g} s (is STREAM_MOTN "
+                                  "running, option J519 installed?)")
+            kind = len(data) >= 8 and sm.packet_type(data)
+            if kind in (sm.STATUS, sm.STATUS_V4) or (kind == sm.STATUS_V1 and len(data) == 132):
+                continue
+            got = self.counter.decode(decoder, data)
+            if got is not None:
+                return got
+
+    def _send_command(self, seq: int, q_model: np.ndarray, motion: bool,
+                      last: bool = False) -> None:
+        joints = np.degrees(j3_to_wire(q_model, self.fc.j3_convention))
+        self.sock.send(sm.encode_command(sm.Command(
+            seq, list(joints), is_last=last, do_motion=motion, version=self.version,
+            data_style=sm.JOINT_DATA if self.version >= 3 else sm.JOINT_DATA_V1)))
+        self.report.commands_sent += 1
+        if motion:
+            self.report.motion_commands += 1
+
+    # ---- bring-up -------------------------------------------------------------------------
+    def bring_up(self) -> sm.Status:
+        """The session's start (module docstring); returns the first status."""
+        fc = self.fc
+        self.rmi = RmiClient(self.host, self.rmi_port, fc.reply_timeout_s)
+        self.rmi.connect()
+        self.rmi.reset()
+        self.rmi.call_program(fc.program)          # its reply comes when the program ends
+        self.sock.send(sm.encode_stop())
+        cap = self._request(sm.encode_capability(sm.Capability()), sm.decode_capability,
+                            "GetCapability")
+        self.report.sampling_rate_ms = cap.sampling_rate_ms
+        if abs(cap.sampling_rate_ms * 1e-3 - self.T) > 1e-9:
+            raise BridgeError(
+                f"the controller streams every {cap.sampling_rate_ms} ms but "
+                f"hardware.status_period_s is {self.T * 1e3:g} ms: set "
+                f"hardware.status_period_s: {cap.sampling_rate_ms * 1e-3:g}")
+        self.version = 1 if cap.available_version == 1 else 3
+        self.report.version = self.version
+        tables = {}
+        for kind, name in enumerate(("velocity", "acceleration", "jerk")):
+            values = []
+            for axis in range(1, self.n + 1):
+                rep = self._request(sm.encode_threshold_request(sm.ThresholdRequest(axis, kind)),
+                                    sm.decode_threshold_reply, f"threshold ({name}, J{axis})")
+                table = [x for x in rep.full_payload if x > 0] or [x for x in rep.no_payload
+                                                                    if x > 0]
+                if not table:
+                    raise BridgeError(f"the controller's {name} table for J{axis} is empty")
+                values.append(min(table))
+            tables[name] = values
+        self.report.thresholds = tables
+        f = fc.shaping_fraction
+        v_lim = f * np.minimum(np.radians(tables["velocity"]), self.v_model)
+        a_lim = f * np.radians(tables["acceleration"])
+        j_lim = f * np.radians(tables["jerk"])
+        self.sock.send(sm.encode_start(self.version))
+        first = self._wait_status(fc.reply_timeout_s, "the first status after Start")
+        self._check_j3(first)
+        q = self._measured(first)
+        self.shaper = JerkShaper(q, self.T, v_lim, a_lim, j_lim)
+        self.x = self.core.initial(q)
+        self.seq0 = first.sequence_no
+        self.seq_last = first.sequence_no - 1
+        self._q_prev = self.q_meas = q
+        self._first = first
+        self.report.started = True
+        return first
+
+    def _wait_status(self, timeout_s: float, what: str) -> sm.Status:
+        deadline = time.monotonic() + timeout_s
+        while True:
+            data = self._recv(deadline - time.monotonic())
+            if data is None:
+                raise BridgeError(f"Stream Motion: no status from {self.host}:{self.port} "
+                                  f"within {timeout_s:g} s ({what})")
+            st = self.counter.decode(sm.decode_status, data)
+            if st is not None:
+                self.report.statuses += 1
+                return st
+
+    def _measured(self, st: sm.Status, convention: str | None = None) -> np.ndarray:
+        q_wire = np.radians(np.asarray(st.joints_deg[: self.n], float))
+        return j3_from_wire(q_wire, convention or self.fc.j3_convention)
+
+    def pose_error(self, st: sm.Status, convention: str) -> tuple[float, float]:
+        """(position mm, rotation deg) between the status's faceplate pose and the model's
+        flange pose from its joints read in ``convention``."""
+        ref = np.asarray(st.position[:6], float)
+        pose = self.flange(self._measured(st, convention))
+        got = faceplate_xyzwpr(pose)
+        dp = float(np.linalg.norm(np.asarray(got[:3]) - ref[:3]))
+        r_ref = RigidTransform(RollPitchYaw(np.radians(ref[3:6])), np.zeros(3)).rotation()
+        angle = r_ref.inverse().multiply(pose.rotation()).ToAngleAxis().angle()
+        return dp, float(np.degrees(angle))
+
+    def _check_j3(self, st: sm.Status) -> None:
+        fc = self.fc
+        errors = {c: self.pose_error(st, c) for c in J3_CONVENTIONS}
+        self.report.j3_check = {c: {"position_mm": e[0], "rotation_deg": e[1]}
+                                for c, e in errors.items()}
+
+        def fits(c: str) -> bool:
+            return errors[c][0] <= fc.pose_tolerance_mm and errors[c][1] <= fc.pose_tolerance_deg
+
+        if fits(fc.j3_convention):
+            return
+        dp, dr = errors[fc.j3_convention]
+        others = [c for c in J3_CONVENTIONS if c != fc.j3_convention and fits(c)]
+        hint = (f"the convention that fits is {others[0]!r}: set hardware.fanuc.j3_convention: "
+                f"{others[0]}" if others else "no J3 convention fits: check the robot model, "
+                "the tool frame (faceplate, not TCP) and the user frame")
+        raise BridgeError(
+            f"hardware.fanuc.j3_convention: {fc.j3_convention!r} does not fit the controller: the "
+            f"model's flange pose from the received joints is {dp:.1f} mm / {dr:.2f}° from the "
+            f"status's faceplate pose (tolerance {fc.pose_tolerance_mm:g} mm / "
+            f"{fc.pose_tolerance_deg:g}°); {hint}")
+
+    # ---- the tick -------------------------------------------------------------------------
+    def motion_possible(self, st: sm.Status) -> bool:
+        return (st.ready and not st.in_error and not st.e_stopped and st.contact_stop == 0
+                and self._ready_since is not None
+                and (self.seq_last - self._ready_since_seq) * self.T >= self.fc.ready_hold_s)
+
+    def tick(self, st: sm.Status) -> None:
+        """Answer one status (module docstring)."""
+        x, core, shaper = self.x, self.core, self.shaper
+        seq = st.sequence_no
+        if seq <= self.seq_last:
+            # Not newer (replayed or reordered): answering it would break the lockstep.
+            self.report.sequence_errors += 1
+            return
+        if self._first is not None:
+            # The first answered status (the newest after the bring-up's checks): the bridge's
+            # time starts here.
+            self._first = None
+            self.seq0, self.seq_last = seq, seq - 1
+        steps = seq - self.seq_last
+        if steps > 1:
+            self.report.sequence_gaps += steps - 1
+        self.seq_last = seq
+        t = (seq - self.seq0) * self.T
+        if st.ready and self._ready_since is None:
+            self._ready_since, self._ready_since_seq = t, seq
+        elif not st.ready:
+            self._ready_since = None
+        q = self._measured(st)
+        self.q_meas = q
+        now = time.perf_counter()
+        self.lcm.HandleSubscriptions(0)
+        for msg in self._messages:
+            if self._splice_candidate(msg):
+                continue
+            core.receive(msg, x, t)
+            self._last_command_wall = now
+        self._messages.clear()
+        possible = self.motion_possible(st)
+        if possible and not self._motion_possible_prev and self.report.motion_commands:
+            self._event(t, "resume", "motion possible again: re-sync from the measured "
+                        "position")
+            self._start_splice(q)
+        if not possible and self._motion_possible_prev:
+            self._held_cause = self._cause(st)
+            self._event(t, "hold", f"robot: {self._held_cause}")
+        self._motion_possible_prev = possible
+        stream = core.active(x)
+        gap = (self._last_command_wall is not None
+               and now - self._last_command_wall > self.fc.command_timeout_s)
+        if possible and stream:
+            if self._splice:
+                target = self._splice_step(steps)
+            else:
+                core.play(x, t, self.T * steps)
+                target = shaper.step(x[core.sp], steps)
+            self._send_command(seq, target, True)
+        else:
+            shaper.reset(q)
+            self._send_command(seq, q, False)
+        self._publish(st, t, q, steps, possible and not self._splice, gap)
+
+    def _cause(self, st: sm.Status) -> str:
+        if st.e_stopped:
+            return "e_stop"
+        if st.contact_stop:
+            return "contact_stop"
+        if st.in_error:
+            return "in_error"
+        return "not_ready"
+
+    def _splice_candidate(self, msg: lcmt_iiwa_command) -> bool:
+        """A stream's first command that is farther than one period's speed from the robot
+        but within the start tolerance: make it the gate's starting point and splice."""
+        x, core = self.x, self.core
+        if core.active(x) or msg.num_joints != self.n:
+            return False
+        q, _ = decode_command(msg, self.n, self.config.fanuc_j3_convention)
+        if q is None:
+            return False
+        d = np.abs(q - x[core.sp])
+        if np.all(d <= self.v_model * self.core_period()) or np.any(
+                d > self.config.start_tolerance_rad):
+            return False
+        x[core.sp] = q
+        core.receive(msg, x, (self.seq_last - self.seq0) * self.T)
+        self._start_splice(self.q_meas)
+        self._last_command_wall = time.perf_counter()
+        self._event((self.seq_last - self.seq0) * self.T, "splice",
+                    f"first command {np.max(d) * 1e3:.1f} mrad from the robot: splicing at "
+                    f"{self.fc.splice_speed_fraction:g} × the speed limits")
+        return True
+
+    def core_period(self) -> float:
+        return self.scenario.simulation.controller_period_s
+
+    def _start_splice(self, q: np.ndarray) -> None:
+        self._splice = True
+        self.report.splices += 1
+        self.shaper.reset(q)
+
+    def _splice_step(self, steps: int) -> np.ndarray:
+        """Move the command toward the gate's (waiting) setpoint at the splice speed."""
+        target = self.x[self.core.sp]
+        sh = self.shaper
+        v = self.fc.splice_speed_fraction * self.v_model
+        step = np.clip(target - sh.q, -v * self.T * steps, v * self.T * steps)
+        sh.q = sh.q + step
+        sh.v[:] = 0.0
+        sh.a[:] = 0.0
+        if np.max(np.abs(target - sh.q)) <= 1e-9:
+            self._splice = False
+            self._event((self.seq_last - self.seq0) * self.T, "splice_done",
+                        "the command reached the controller's setpoint")
+        return sh.q
+
+    def _publish(self, st: sm.Status, t: float, q: np.ndarray, steps: int, possible: bool,
+                 gap: bool) -> None:
+        cfg = self.config
+        utime = utime_us(self.T * st.sequence_no)
+        dt = self.T * max(steps, 1)
+        v = (q - self._q_prev) / dt
+        self._q_prev = q
+        msg = encode_status(utime, q, v, self.shaper.q, cfg.fanuc_j3_convention)
+        self.lcm.Publish(cfg.status_channel, msg.encode())
+        flags = {"e_stop": float(st.e_stopped), "in_error": float(st.in_error),
+                 "motion_possible": float(possible and not gap),
+                 "contact_stop": float(st.contact_stop), "safety_scale": st.safety_scale,
+                 "sequence_gaps": float(self.report.sequence_gaps), "ready": float(st.ready)}
+        self.lcm.Publish(self.fc.robot_state_channel, encode_robot_state(utime, flags).encode())
+        slot = math.floor(t / cfg.ft_period_s + 1e-9)
+        if st.force is not None and slot != self._ft_slot:
+            self._ft_slot = slot
+            ft = lcmt_force_torque()
+            ft.timestamp = utime
+            ft.fx, ft.fy, ft.fz, ft.tx, ft.ty, ft.tz = (float(a) for a in st.force)
+            self.lcm.Publish(cfg.ft_channel, ft.encode())
+
+    # ---- running --------------------------------------------------------------------------
+    def run(self, duration_s: float | None = None, idle_exit_s: float | None = None
+            ) -> BridgeReport:
+        """Bring up, tick until a stop condition (module docstring), shut down; the report."""
+        wall0 = time.perf_counter()
+        try:
+            self.bring_up()
+            with realtime_loop(self.config.realtime_priority):
+                self._loop(duration_s, idle_exit_s)
+        except BridgeError as exc:
+            self.report.stop_reason = self.report.stop_reason or "refused"
+            self.report.stop_detail = str(exc)
+            if not self.report.started:
+                self._close()
+                raise
+        finally:
+            self.report.wall_time_s = time.perf_counter() - wall0
+        self._shutdown()
+        return self.report
+
+    def _loop(self, duration_s: float | None, idle_exit_s: float | None) -> None:
+        fc = self.fc
+        while True:
+            if self.stop_requested:
+                self.report.stop_reason = "stopped"
+                return
+            data = self._recv(fc.stream_timeout_s)
+            if data is None:
+                self.report.stop_reason = "status_lost"
+                self.report.stop_detail = (f"no status for {fc.stream_timeout_s:g} s "
+                                           f"(last sequence_no {self.seq_last})")
+                self._event((self.seq_last - self.seq0) * self.T, "status_lost",
+                            self.report.stop_detail)
+                return
+            t_rx = time.perf_counter()
+            st = self._newest_status(data)
+            if st is None:
+                continue
+            self.tick(st)
+            if self.keep_latency:
+                self.report.latency_us.append((time.perf_counter() - t_rx) * 1e6)
+            t = (self.seq_last - self.seq0) * self.T
+            if st.e_stopped:
+                self.report.stop_reason = "e_stop"
+                self.report.stop_detail = "the controller reports an E-stop"
+                if not any(e["cause"] == "e_stop" for e in self.report.events):
+                    self._event(t, "e_stop", "the controller reports an E-stop; ending")
+                self._publish_until(0.3)
+                return
+            if duration_s is not None and t >= duration_s:
+                self.report.stop_reason = "duration"
+                return
+            last = self._last_command_wall
+            if idle_exit_s is not None and last is not None and \
+                    time.perf_counter() - last > idle_exit_s:
+                self.report.stop_reason = "idle"
+                return
+
+    def _newest_status(self, data: bytes) -> sm.Status | None:
+        """The newest valid status among ``data`` and every datagram already queued: when the
+        bridge fell behind, only the newest is answered (the older ones are counted as
+        ``skipped_statuses``; answering them would be too late anyway)."""
+        newest = None
+        while data is not None:
+            st = self.counter.decode(sm.decode_status, data)
+            if st is not None:
+                self.report.statuses += 1
+                if newest is not None:
+                    self.report.skipped_statuses += 1
+                newest = st
+            data = self._recv(0.0)
+        return newest
+
+    def _publish_until(self, seconds: float) -> None:
+        """Keep answering statuses for ``seconds`` (so the controller side sees the state)."""
+        end = time.monotonic() + seconds
+        while time.monotonic() < end:
+            data = self._recv(self.fc.stream_timeout_s)
+            if data is None:
+                return
+            st = self.counter.decode(sm.decode_status, data)
+            if st is not None:
+                self.report.statuses += 1
+                self.tick(st)
+
+    def _shutdown(self) -> None:
+        """Last command, wait for "in motion" to clear, FRC_Abort, Stop (module docstring)."""
+        info = {"last_command_sent": False, "in_motion_cleared": False, "aborted": False,
+                "stop_sent": False}
+        try:
+            deadline = time.monotonic() + self.fc.stop_timeout_s
+            sent = 0
+            while time.monotonic() < deadline:
+                data = self._recv(min(self.fc.stream_timeout_s, deadline - time.monotonic()))
+                if data is None:
+                    break
+                st = self._newest_status(data)
+                if st is None:
+                    continue
+                q = self.shaper.q if self.shaper is not None else self._measured(st)
+                # Every answer carries the last-command flag until the motion has ended (one
+                # answer may be too late to count).
+                self._send_command(st.sequence_no, q, False, last=True)
+                sent += 1
+                info["last_command_sent"] = True
+                if sent > 1 and not st.in_motion:
+                    info["in_motion_cleared"] = True
+                    break
+        except (OSError, BridgeError) as exc:
+            info["error"] = str(exc)
+        self._close(info)
+        self.report.shutdown = info
+
+    def _close(self, info: dict | None = None) -> None:
+        info = info if info is not None else {}
+        if self.rmi is not None:
+            try:
+                self.rmi.abort()
+                info["aborted"] = True
+            except CowliftError as exc:
+                info["abort_error"] = str(exc)
+        try:
+            self.sock.send(sm.encode_stop(self.version))
+            info["stop_sent"] = True
+        except OSError:
+            pass
+        if self.rmi is not None:
+            self.rmi.close()
+        self.sock.close()
+        self.report.refused_packets = dict(self.counter.counts)
+        self.report.shaped = self.shaper.limited if self.shaper is not None else 0
+        if self.x is not None:
+            self.report.gate = self.core.counts(self.x)
+            self.report.events.extend(asdict(e) for e in self.core.events)
+
+
+def write_report(path, report: BridgeReport) -> None:
+    d = asdict(report)
+    if d.get("latency_us"):
+        lat = np.asarray(d["latency_us"])
+        d["latency_us"] = {"p50": float(np.percentile(lat, 50)),
+                           "p99": float(np.percentile(lat, 99)), "max": float(lat.max()),
+                           "n": int(lat.size)}
+    write_json_atomic(path, d, default=None, permissions=None)
+
+
+def install_stop_handlers(bridge: FanucBridge) -> None:
+    """SIGTERM and SIGINT end the run with the clean shutdown."""
+
+    def handler(_signum, _frame):
+        bridge.stop_requested = True
+
+    signal.signal(signal.SIGTERM, handler)
+    signal.signal(signal.SIGINT, handler)

@@ -1,0 +1,151 @@
+"""The Stream Motion path in separate processes: ``cowlift fake-fanuc`` (UDP + RMI on loopback)
+⇄ ``cowlift fanuc-bridge`` ⇄ LCM ⇄ the controller (``cowlift run --hardware``, in this process).
+
+The reference is the in-process simulation of the same transport (``run_transport``): the
+executed TCP paths are compared as curves (≤ 2 mm) and the durations within 5 %.
+"""
+
+import csv
+import json
+import time
+
+import numpy as np
+import pytest
+
+from cowlift_drake.cli import main as cowlift_main
+from cowlift_drake.execution import run_transport
+from cowlift_drake.planning.transport import TransportPlanner
+from cowlift_drake.scenario import load_scenario
+from tests.hardware.procs import (
+    REALTIME_PRIORITY,
+    SCENARIO,
+    hardware_cli,
+    read_json,
+    scenario_file,
+    spawned,
+    unique_url,
+    wait,
+    wait_for_status,
+)
+from tests.hardware.test_loopback import PATH_TOLERANCE_M, _curve_distance, _tcp
+
+
+@pytest.fixture(scope="module")
+def scenario():
+    return load_scenario(SCENARIO)
+
+
+@pytest.fixture(scope="module")
+def planned(scenario):
+    return TransportPlanner(scenario).plan(0, "dmp")
+
+
+def _start_fake(tmp_path, *extra):
+    """``cowlift fake-fanuc`` on free ports; returns (command, report path, ports file)."""
+    ports = tmp_path / "ports.json"
+    report = tmp_path / "fake.json"
+    cmd = hardware_cli("fake-fanuc", SCENARIO, "--port", "0", "--rmi-port", "0",
+                       "--ready-file", str(ports), "--report", str(report),
+                       "--exit-after-idle", "2", "--set",
+                       f"hardware.realtime_priority={REALTIME_PRIORITY}", *extra)
+    return cmd, report, ports
+
+
+def _ports(path, log, timeout_s=90.0):
+    deadline = time.monotonic() + timeout_s
+    while not path.exists():
+        if time.monotonic() > deadline:
+            raise AssertionError(f"fake-fanuc did not start:\n{log.read_text()[-3000:]}")
+        time.sleep(0.1)
+    p = json.loads(path.read_text())
+    return str(p["port"]), str(p["rmi_port"])
+
+
+def _bridge(url, ports, tmp_path, *extra):
+    report = tmp_path / "bridge.json"
+    cmd = hardware_cli("fanuc-bridge", SCENARIO, "--robot", "127.0.0.1", "--port", ports[0],
+                       "--rmi-port", ports[1], "--lcm-url", url, "--report", str(report),
+                       "--set", "hardware.fanuc.ready_hold_s=0.3",
+                       "--set", f"hardware.realtime_priority={2 * REALTIME_PRIORITY}", *extra)
+    return cmd, report
+
+
+def test_dmp_v_through_the_stream_motion_bridge_matches_the_in_process_simulation(
+        scenario, planned, tmp_path):
+    url = unique_url()
+    scenario_path = scenario_file(tmp_path, url, realtime_priority=REALTIME_PRIORITY,
+                                  status_timeout_s=0.2, ft_timeout_s=0.2)
+    fake_cmd, fake_report, ports_file = _start_fake(tmp_path, "--version4", "--limit-mode",
+                                                    "smooth")
+    fake_log, bridge_log = tmp_path / "fake.log", tmp_path / "bridge.log"
+    out = tmp_path / "out"
+    with spawned(fake_cmd, fake_log) as fake:
+        ports = _ports(ports_file, fake_log)
+        bridge_cmd, bridge_report = _bridge(url, ports, tmp_path, "--exit-after-idle", "1.0")
+        with spawned(bridge_cmd, bridge_log) as bridge:
+            wait_for_status(url, bridge_log)
+            rc = cowlift_main(["run", str(scenario_path), "--hardware", "--mode", "dmp_v",
+                               "--transport", "1", "--out", str(out), "--quiet", "--no-html"])
+            assert wait(bridge, bridge_log, 30) == 0, bridge_log.read_text()[-3000:]
+        assert wait(fake, fake_log, 30) == 0, fake_log.read_text()[-3000:]
+    assert rc == 0
+    folder = out / "section_1_dmp_v_hardware"
+    summary = json.loads((folder / "summary.json").read_text())
+    with open(folder / "log.csv") as f:
+        rows = list(csv.DictReader(f))
+    hw_log = {k: np.array([float(r[k]) for r in rows]) for k in rows[0]}
+
+    ref = run_transport(scenario, planned, "dmp_v").summary
+    assert summary["completed"] and ref["completed"]
+    assert abs(summary["duration_s"] - ref["duration_s"]) <= 0.05 * ref["duration_s"], (
+        summary["duration_s"], ref["duration_s"])
+    sim = run_transport(scenario, planned, "dmp_v").log
+    dist = max(_curve_distance(_tcp(hw_log), _tcp(sim)), _curve_distance(_tcp(sim), _tcp(hw_log)))
+    assert dist <= PATH_TOLERANCE_M, dist
+
+    bridge = read_json(bridge_report)
+    assert bridge["started"] and bridge["stop_reason"] == "idle"
+    assert bridge["sampling_rate_ms"] == 4 and bridge["version"] == 3
+    assert bridge["j3_check"]["independent"]["position_mm"] < 0.1
+    assert bridge["gate"]["rejected"] == 0 and bridge["gate"]["accepted"] > 1000
+    assert bridge["motion_commands"] > 0.5 * summary["duration_s"] / 0.004
+    assert bridge["refused_packets"] == {} and bridge["sequence_errors"] == 0
+    shutdown = bridge["shutdown"]
+    assert shutdown["last_command_sent"] and shutdown["in_motion_cleared"]
+    assert shutdown["aborted"] and shutdown["stop_sent"]
+    fake = read_json(fake_report)
+    assert fake["alarms"] == [] and fake["sessions"] == 1
+    assert fake["rmi"]["FRC_Call"] == 1 and fake["rmi"]["FRC_Abort"] == 1
+    kinds = [e["kind"] for e in fake["events"]]
+    assert kinds.index("last_command") < kinds.index("stop")
+    # The commands the fake executed stayed within its speed table (the model's limits).
+    assert all(v <= lim + 1e-6 for v, lim in zip(fake["max_joint_speed_deg_s"],
+                                                   [80, 80, 120, 180, 180, 180], strict=True))
+
+
+def _refused(tmp_path, fake_extra, bridge_extra=()):
+    """Run a bridge against a fake that should make it refuse; (exit status, its log)."""
+    fake_cmd, _, ports_file = _start_fake(tmp_path, "--human", "none", *fake_extra)
+    fake_log, bridge_log = tmp_path / "fake.log", tmp_path / "bridge.log"
+    with spawned(fake_cmd, fake_log):
+        ports = _ports(ports_file, fake_log)
+        bridge_cmd, _ = _bridge(unique_url(), ports, tmp_path, "--duration", "1",
+                                *bridge_extra)
+        with spawned(bridge_cmd, bridge_log) as bridge:
+            rc = wait(bridge, bridge_log, 90)
+    return rc, bridge_log.read_text()
+
+
+def test_the_wrong_j3_convention_is_refused_naming_the_one_that_fits(tmp_path):
+    rc, log = _refused(tmp_path, ["--j3", "coupled"])
+    assert rc == 2, log
+    line = next(x for x in log.splitlines() if "error:" in x)
+    assert "hardware.fanuc.j3_convention: 'independent' does not fit" in line
+    assert "the convention that fits is 'coupled'" in line
+
+
+def test_a_sampling_rate_other_than_the_status_period_is_refused_naming_both(tmp_path):
+    rc, log = _refused(tmp_path, ["--sampling-ms", "8"])
+    assert rc == 2, log
+    line = next(x for x in log.splitlines() if "error:" in x)
+    assert "streams every 8 ms but hardware.status_period_s is 4 ms" in line
