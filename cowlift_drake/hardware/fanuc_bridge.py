@@ -394,7 +394,9 @@ class FanucBridge:
         gap = (self._last_command_wall is not None
                and now - self._last_command_wall > self.fc.command_timeout_s)
         if possible and stream:
-            if self._splice:
+            if self.report.motion_commands == 0:
+                target = shaper.q.copy()         # the first motion command: where it is
+            elif self._splice:
                 target = self._splice_step(steps)
             else:
                 core.play(x, t, self.T * steps)
@@ -443,21 +445,26 @@ class FanucBridge:
         self._splice = True
         self.report.splices += 1
         self.shaper.reset(q)
+        self._v_lim_full = self.shaper.v_lim.copy()
+        self.shaper.v_lim = np.minimum(self._v_lim_full,
+                                       self.fc.splice_speed_fraction * self.v_model)
+
+    #: The splice ends when the command is this close to the gate's setpoint (rad) and this
+    #: slow (rad/s).
+    SPLICE_DONE_RAD, SPLICE_DONE_RAD_S = 1e-6, 1e-4
 
     def _splice_step(self, steps: int) -> np.ndarray:
-        """Move the command toward the gate's (waiting) setpoint at the splice speed."""
+        """Move the command toward the gate's (waiting) setpoint, shaped, at the splice speed."""
         target = self.x[self.core.sp]
         sh = self.shaper
-        v = self.fc.splice_speed_fraction * self.v_model
-        step = np.clip(target - sh.q, -v * self.T * steps, v * self.T * steps)
-        sh.q = sh.q + step
-        sh.v[:] = 0.0
-        sh.a[:] = 0.0
-        if np.max(np.abs(target - sh.q)) <= 1e-9:
+        q = sh.step(target, steps)
+        if (np.max(np.abs(target - q)) <= self.SPLICE_DONE_RAD
+                and np.max(np.abs(sh.v)) <= self.SPLICE_DONE_RAD_S):
+            sh.v_lim = self._v_lim_full
             self._splice = False
             self._event((self.seq_last - self.seq0) * self.T, "splice_done",
                         "the command reached the controller's setpoint")
-        return sh.q
+        return q
 
     def _publish(self, st: sm.Status, t: float, q: np.ndarray, steps: int, possible: bool,
                  gap: bool) -> None:

@@ -149,3 +149,52 @@ def test_a_sampling_rate_other_than_the_status_period_is_refused_naming_both(tmp
     assert rc == 2, log
     line = next(x for x in log.splitlines() if "error:" in x)
     assert "streams every 8 ms but hardware.status_period_s is 4 ms" in line
+
+
+def test_a_start_offset_of_15_mrad_is_spliced_not_rejected(scenario, tmp_path):
+    """The robot stands 15 mrad (J1) from the plan's start; a controller (this process) sends
+    the plan's start. The bridge moves there at the splice speed, shaped, then follows."""
+    from drake import lcmt_robot_state
+    from pydrake.lcm import DrakeLcm
+
+    from cowlift_drake.hardware.fanuc_bridge import decode_robot_state
+    from cowlift_drake.hardware.protocol import encode_command
+
+    q_plan = TransportPlanner(scenario).query(0).q_start
+    url = unique_url()
+    fake_cmd, fake_report, ports_file = _start_fake(tmp_path, "--human", "none",
+                                                    "--start-offset", "0.015")
+    fake_log, bridge_log = tmp_path / "fake.log", tmp_path / "bridge.log"
+    lcm = DrakeLcm(url)
+    states = []
+    lcm.Subscribe("COWLIFT_ROBOT_STATE",
+                  lambda d: states.append(decode_robot_state(lcmt_robot_state.decode(d))))
+    with spawned(fake_cmd, fake_log) as fake:
+        ports = _ports(ports_file, fake_log)
+        bridge_cmd, bridge_report = _bridge(url, ports, tmp_path, "--exit-after-idle", "0.5")
+        with spawned(bridge_cmd, bridge_log) as bridge:
+            wait_for_status(url, bridge_log)
+            t0 = time.monotonic()
+            k = 0
+            while time.monotonic() - t0 < 2.5:          # 2.5 s of commands at the plan's start
+                lcm.Publish("COWLIFT_COMMAND", encode_command(k * 4000, q_plan, True).encode())
+                k += 1
+                end = t0 + k * 0.004
+                while time.monotonic() < end:
+                    lcm.HandleSubscriptions(1)
+            assert wait(bridge, bridge_log, 30) == 0, bridge_log.read_text()[-3000:]
+        assert wait(fake, fake_log, 30) == 0, fake_log.read_text()[-3000:]
+    bridge = read_json(bridge_report)
+    fake = read_json(fake_report)
+    assert bridge["gate"]["rejected"] == 0 and bridge["splices"] == 1, bridge["events"]
+    causes = [e["cause"] for e in bridge["events"]]
+    assert "splice" in causes and "splice_done" in causes
+    splice = next(e for e in bridge["events"] if e["cause"] == "splice")
+    assert "15.0 mrad from the robot" in splice["detail"]
+    assert fake["alarms"] == []
+    # The robot reached the plan's start, no faster than the splice speed (0.1 × 80 °/s on J1).
+    assert np.max(np.abs(np.array(fake["q_final_rad"]) - q_plan)) < 1e-3
+    assert fake["max_joint_speed_deg_s"][0] <= 0.1 * 80.0 + 1e-6
+    # Motion was reported impossible during the splice, possible after it.
+    possible = [s["motion_possible"] for s in states if s is not None]
+    assert 0.0 in possible and possible[-1] == 1.0

@@ -1,0 +1,83 @@
+"""Stream Motion bridge pieces without processes: the shaper, the robot-state encoding, the RMI
+client against the fake's RMI responder (real TCP on loopback)."""
+
+import socket
+
+import numpy as np
+import pytest
+
+from cowlift_drake.hardware.fanuc_bridge import (
+    ROBOT_STATE_FIELDS,
+    decode_robot_state,
+    encode_robot_state,
+)
+from cowlift_drake.hardware.rmi import RmiClient, RmiError, decode_line, encode_line
+from cowlift_drake.hardware.shaping import JerkShaper
+
+T = 0.004
+V, A, J = np.array([1.4]), np.array([9.0]), np.array([225.0])
+
+
+def _diffs(q):
+    v = np.diff(q) / T
+    a = np.diff(v) / T
+    return v, a, np.diff(a) / T
+
+
+def test_a_feasible_setpoint_passes_the_shaper_unchanged():
+    sh = JerkShaper(np.zeros(1), T, V, A, J)
+    t = np.arange(0.0, 2.0, T)
+    x = 0.15 * (1 - np.cos(np.pi * t / 2.0))
+    out = np.array([sh.step(np.array([xi]))[0] for xi in x])
+    np.testing.assert_allclose(out, x, atol=1e-12)
+    assert sh.limited == 0
+
+
+def test_a_step_is_shaped_within_speed_acceleration_and_jerk_and_settles():
+    sh = JerkShaper(np.zeros(1), T, V, A, J)
+    out = np.concatenate([[0.0], [sh.step(np.array([0.1]))[0] for _ in range(750)]])
+    v, a, j = _diffs(out)
+    assert np.max(np.abs(v)) <= V[0] + 1e-9
+    assert np.max(np.abs(a)) <= A[0] + 1e-6
+    assert np.max(np.abs(j)) <= J[0] + 1e-3
+    assert abs(out[-1] - 0.1) < 1e-5 and np.max(out) - 0.1 < 0.01
+    assert sh.limited > 0
+
+
+def test_skipped_periods_are_coasted_at_the_last_velocity():
+    sh = JerkShaper(np.zeros(1), T, V, A, J)
+    for k in range(1, 50):
+        sh.step(np.array([0.1 * k * T]))
+    q, v = sh.q.copy(), sh.v.copy()
+    sh.step(np.array([0.1 * 52 * T]), steps=3)          # two periods not answered
+    # Two coasted periods at v, then one regular step at the new speed.
+    np.testing.assert_allclose(sh.q, q + 2 * v * T + sh.v * T, atol=1e-12)
+    assert abs(sh.v[0] - v[0]) < A[0] * T + 1e-12
+
+
+def test_robot_state_round_trip_and_refusal():
+    flags = {"e_stop": 1.0, "in_error": 1.0, "motion_possible": 0.0, "contact_stop": 2.0,
+             "safety_scale": 0.5, "sequence_gaps": 3.0, "ready": 0.0}
+    msg = encode_robot_state(1234, flags)
+    assert list(msg.joint_name) == list(ROBOT_STATE_FIELDS)
+    back = decode_robot_state(type(msg).decode(msg.encode()))
+    assert back == flags
+    msg.joint_position = msg.joint_position[:-1]
+    msg.num_joints -= 1
+    msg.joint_name = msg.joint_name[:-1]
+    assert decode_robot_state(msg) is None
+
+
+def test_rmi_lines_are_json_with_crlf():
+    assert encode_line({"Command": "FRC_Abort"}) == b'{"Command":"FRC_Abort"}\r\n'
+    assert decode_line(b'{"ErrorID":0}') == {"ErrorID": 0}
+    with pytest.raises(RmiError, match="malformed"):
+        decode_line(b"{nope")
+
+
+def test_rmi_client_fails_clearly_without_a_controller():
+    with socket.socket() as s:          # a port nobody listens on
+        s.bind(("127.0.0.1", 0))
+        port = s.getsockname()[1]
+    with pytest.raises(RmiError, match=f"cannot connect to 127.0.0.1:{port}"):
+        RmiClient("127.0.0.1", port, timeout_s=0.5).connect()
