@@ -198,3 +198,59 @@ def test_a_start_offset_of_15_mrad_is_spliced_not_rejected(scenario, tmp_path):
     # Motion was reported impossible during the splice, possible after it.
     possible = [s["motion_possible"] for s in states if s is not None]
     assert 0.0 in possible and possible[-1] == 1.0
+
+
+def test_contact_stop_holds_and_resumes_and_an_e_stop_ends_the_session(scenario, tmp_path):
+    """A contact stop (0.5 s into the motion, for 0.4 s) holds the robot and is reported; when
+    it clears, the bridge re-syncs from the measured position and resumes. An E-stop (at 2 s)
+    ends the session: reported by both sides, clean shutdown."""
+    from drake import lcmt_robot_state
+    from pydrake.lcm import DrakeLcm
+
+    from cowlift_drake.hardware.fanuc_bridge import decode_robot_state
+    from cowlift_drake.hardware.protocol import encode_command
+
+    q0 = TransportPlanner(scenario).query(0).q_start
+    url = unique_url()
+    fake_cmd, fake_report, ports_file = _start_fake(tmp_path, "--human", "none",
+                                                    "--contact-stop", "0.5:0.4",
+                                                    "--estop", "2.0:1.0",
+                                                    "--limit-mode", "smooth")
+    fake_log, bridge_log = tmp_path / "fake.log", tmp_path / "bridge.log"
+    lcm = DrakeLcm(url)
+    states = []
+    lcm.Subscribe("COWLIFT_ROBOT_STATE",
+                  lambda d: states.append(decode_robot_state(lcmt_robot_state.decode(d))))
+    with spawned(fake_cmd, fake_log) as fake:
+        ports = _ports(ports_file, fake_log)
+        bridge_cmd, bridge_report = _bridge(url, ports, tmp_path)
+        with spawned(bridge_cmd, bridge_log) as bridge:
+            wait_for_status(url, bridge_log)
+            t0 = time.monotonic()
+            k = 0
+            # A slow J6 motion (0.05 rad/s) from the start, until the bridge ends.
+            while bridge.poll() is None and time.monotonic() - t0 < 20:
+                q = q0 + np.r_[0, 0, 0, 0, 0, 0.05 * min(k * 0.004, 1.0)]
+                lcm.Publish("COWLIFT_COMMAND", encode_command(k * 4000, q, True).encode())
+                k += 1
+                end = t0 + k * 0.004
+                while time.monotonic() < end:
+                    lcm.HandleSubscriptions(1)
+            assert wait(bridge, bridge_log, 30) == 0, bridge_log.read_text()[-3000:]
+        assert wait(fake, fake_log, 30) == 0, fake_log.read_text()[-3000:]
+    bridge = read_json(bridge_report)
+    fake = read_json(fake_report)
+    details = [(e["cause"], e["detail"]) for e in bridge["events"]]
+    causes = [c for c, _ in details]
+    assert ("hold", "robot: contact_stop") in details, details
+    assert causes.index("hold") < causes.index("resume") < causes.index("splice_done")
+    assert "e_stop" in causes and bridge["stop_reason"] == "e_stop"
+    assert bridge["shutdown"]["aborted"] and bridge["shutdown"]["stop_sent"]
+    assert bridge["gate"]["rejected"] == 0
+    kinds = [e["kind"] for e in fake["events"]]
+    assert "contact_stop" in kinds and "contact_clear" in kinds
+    assert [a["code"] for a in fake["alarms"]] == ["SRVO-001"]
+    # The controller side saw the causes on the robot-state channel.
+    seen = [s for s in states if s is not None]
+    assert any(s["contact_stop"] == 2.0 and s["motion_possible"] == 0.0 for s in seen)
+    assert any(s["e_stop"] == 1.0 and s["in_error"] == 1.0 for s in seen)
