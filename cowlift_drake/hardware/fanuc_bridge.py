@@ -201,6 +201,7 @@ class FanucBridge:
         self._ready_since_seq = 0
         self._first: sm.Status | None = None
         self._ft_slot = -1
+        self._t_rx: float | None = None
         self._held_cause = ""
 
     # ---- small helpers --------------------------------------------------------------------
@@ -241,6 +242,10 @@ class FanucBridge:
         self.sock.send(sm.encode_command(sm.Command(
             seq, list(joints), is_last=last, do_motion=motion, version=self.version,
             data_style=sm.JOINT_DATA if self.version >= 3 else sm.JOINT_DATA_V1)))
+        if self.keep_latency and self._t_rx is not None:
+            # Status received → its command sent (the publications on LCM come after).
+            self.report.latency_us.append((time.perf_counter() - self._t_rx) * 1e6)
+            self._t_rx = None
         self.report.commands_sent += 1
         if motion:
             self.report.motion_commands += 1
@@ -522,13 +527,11 @@ class FanucBridge:
                 self._event((self.seq_last - self.seq0) * self.T, "status_lost",
                             self.report.stop_detail)
                 return
-            t_rx = time.perf_counter()
+            self._t_rx = time.perf_counter()
             st = self._newest_status(data)
             if st is None:
                 continue
             self.tick(st)
-            if self.keep_latency:
-                self.report.latency_us.append((time.perf_counter() - t_rx) * 1e6)
             t = (self.seq_last - self.seq0) * self.T
             if st.e_stopped:
                 self.report.stop_reason = "e_stop"

@@ -254,3 +254,32 @@ def test_contact_stop_holds_and_resumes_and_an_e_stop_ends_the_session(scenario,
     seen = [s for s in states if s is not None]
     assert any(s["contact_stop"] == 2.0 and s["motion_possible"] == 0.0 for s in seen)
     assert any(s["e_stop"] == 1.0 and s["in_error"] == 1.0 for s in seen)
+
+
+def test_a_version_1_controller_is_driven_in_version_1_and_a_second_peer_is_refused(tmp_path):
+    import socket
+
+    from cowlift_drake.hardware import stream_motion as sm
+
+    url = unique_url()
+    fake_cmd, fake_report, ports_file = _start_fake(tmp_path, "--human", "none",
+                                                    "--version1-only")
+    fake_log, bridge_log = tmp_path / "fake.log", tmp_path / "bridge.log"
+    with spawned(fake_cmd, fake_log) as fake:
+        ports = _ports(ports_file, fake_log)
+        bridge_cmd, bridge_report = _bridge(url, ports, tmp_path, "--duration", "1.5")
+        with spawned(bridge_cmd, bridge_log) as bridge:
+            wait_for_status(url, bridge_log)
+            with socket.socket(socket.AF_INET, socket.SOCK_DGRAM) as intruder:
+                intruder.sendto(sm.encode_start(1), ("127.0.0.1", int(ports[0])))
+                intruder.settimeout(0.3)
+                with pytest.raises(TimeoutError):      # nothing is streamed to it
+                    intruder.recv(2048)
+            assert wait(bridge, bridge_log, 60) == 0, bridge_log.read_text()[-3000:]
+        assert wait(fake, fake_log, 30) == 0, fake_log.read_text()[-3000:]
+    bridge = read_json(bridge_report)
+    fake = read_json(fake_report)
+    assert bridge["started"] and bridge["version"] == 1 and bridge["refused_packets"] == {}
+    assert fake["sessions"] == 1 and fake["alarms"] == []
+    assert fake["refused_packets"].get("second_peer", 0) >= 1
+    assert bridge["shutdown"]["stop_sent"] and bridge["shutdown"]["aborted"]

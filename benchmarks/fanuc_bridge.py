@@ -1,0 +1,180 @@
+"""Benchmark: the Stream Motion bridge's status → command latency, beside a bare echo loop.
+
+Against ``cowlift fake-fanuc`` (a subprocess, no partner, on loopback) at 8 ms and 4 ms:
+
+- the bridge: :class:`~cowlift_drake.hardware.fanuc_bridge.FanucBridge` in this process, with
+  a controller side (a thread of this process) publishing a constant command at the start
+  position every 4 ms on LCM, so every status goes through the whole tick (LCM receive, the
+  gate's checks and playback, shaping, the command, three LCM publications);
+- the peer, under the same load (the same fake, right after): a bare loop doing the same
+  bring-up (RMI, Start) that answers every status with a command echoing its sequence number
+  and position, and nothing else.
+
+Latency: from the return of the status's ``recv`` to the return of the command's ``send``
+(``time.perf_counter``), per answered status: p50, p99, max (ms); the bridge publishes on LCM
+after the send. Sequence errors and late
+commands are the fake's counts (``stale`` / ``late`` commands, MOTN-601 alarms) and the side's
+own (statuses skipped because a newer one was queued).
+
+Run: ``PYTHONPATH=. .venv/bin/python benchmarks/fanuc_bridge.py [--periods 10000]`` (about
+2 × 10⁴ × (8 + 4) ms ≈ 4 min); writes ``benchmarks/results/fanuc_bridge.json``.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import subprocess
+import sys
+import tempfile
+import threading
+import time
+from pathlib import Path
+
+import numpy as np
+
+ROOT = Path(__file__).resolve().parents[1]
+sys.path.insert(0, str(ROOT))
+
+from cowlift_drake.hardware import stream_motion as sm  # noqa: E402
+from cowlift_drake.hardware.rmi import RmiClient  # noqa: E402
+from cowlift_drake.paths import DEFAULT_SCENARIO  # noqa: E402
+
+
+def _fake(period_ms: int, tmp: Path):
+    ports = tmp / f"ports_{period_ms}.json"
+    report = tmp / f"fake_{period_ms}.json"
+    cmd = [sys.executable, "-m", "cowlift_drake.cli", "fake-fanuc", str(DEFAULT_SCENARIO),
+           "--human", "none", "--port", "0", "--rmi-port", "0", "--ready-file", str(ports),
+           "--report", str(report), "--sampling-ms", str(period_ms), "--quiet"]
+    proc = subprocess.Popen(cmd, cwd=ROOT)
+    while not ports.exists():
+        if proc.poll() is not None:
+            raise SystemExit("fake-fanuc did not start")
+        time.sleep(0.1)
+    p = json.loads(ports.read_text())
+    return proc, p["port"], p["rmi_port"], report
+
+
+def _stats(lat_s: list[float]) -> dict:
+    a = np.asarray(lat_s) * 1e3
+    return {"n": int(a.size), "p50_ms": float(np.percentile(a, 50)),
+            "p99_ms": float(np.percentile(a, 99)), "max_ms": float(a.max())}
+
+
+def run_bridge(period_ms: int, periods: int, port: int, rmi_port: int, url: str) -> dict:
+    from pydrake.lcm import DrakeLcm
+
+    from cowlift_drake.hardware.fanuc_bridge import FanucBridge
+    from cowlift_drake.hardware.protocol import encode_command
+    from cowlift_drake.planning.transport import TransportPlanner
+    from cowlift_drake.scenario import load_scenario
+
+    T = period_ms * 1e-3
+    scenario = load_scenario(DEFAULT_SCENARIO, overrides=[
+        f'hardware.lcm_url="{url}"', f"hardware.status_period_s={T}",
+        "hardware.fanuc.ready_hold_s=0.3"])
+    q0 = TransportPlanner(scenario).query(0).q_start
+    bridge = FanucBridge(scenario, "127.0.0.1", port=port, rmi_port=rmi_port,
+                         keep_latency=True)
+    stop = threading.Event()
+
+    def controller():
+        lcm = DrakeLcm(url)
+        k, t0 = 0, time.perf_counter()
+        while not stop.is_set():
+            lcm.Publish("COWLIFT_COMMAND", encode_command(k * 4000, q0, True).encode())
+            k += 1
+            time.sleep(max(0.0, t0 + k * 0.004 - time.perf_counter()))
+
+    th = threading.Thread(target=controller, daemon=True)
+    th.start()
+    report = bridge.run(duration_s=periods * T)
+    stop.set()
+    th.join()
+    return {"latency": _stats([x * 1e-6 for x in report.latency_us]),
+            "skipped_statuses": report.skipped_statuses,
+            "sequence_errors": report.sequence_errors,
+            "motion_commands": report.motion_commands, "gate": report.gate}
+
+
+def run_peer(period_ms: int, periods: int, port: int, rmi_port: int) -> dict:
+    import select
+    import socket
+
+    rmi = RmiClient("127.0.0.1", rmi_port)
+    rmi.connect()
+    rmi.call_program("STREAM_MOTN")
+    sock = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+    sock.connect(("127.0.0.1", port))
+    sock.send(sm.encode_capability(sm.Capability()))     # as the bridge: a reply, then Start
+    select.select([sock], [], [], 2.0)
+    sm.decode_capability(sock.recv(2048))
+    time.sleep(0.2)
+    sock.send(sm.encode_start())
+    lat, skipped, answered = [], 0, 0
+    while answered < periods:
+        ready, _, _ = select.select([sock], [], [], 1.0)
+        if not ready:
+            break
+        data = sock.recv(2048)
+        t_rx = time.perf_counter()
+        while True:                          # the newest queued status, as the bridge does
+            r, _, _ = select.select([sock], [], [], 0)
+            if not r:
+                break
+            data = sock.recv(2048)
+            skipped += 1
+            t_rx = time.perf_counter()
+        st = sm.decode_status(data)
+        sock.send(sm.encode_command(sm.Command(st.sequence_no, st.joints_deg,
+                                               do_motion=st.ready)))
+        lat.append(time.perf_counter() - t_rx)
+        answered += 1
+    rmi.abort()
+    sock.send(sm.encode_stop())
+    rmi.close()
+    return {"latency": _stats(lat), "skipped_statuses": skipped}
+
+
+def main() -> int:
+    parser = argparse.ArgumentParser(description=__doc__.split("\n")[0])
+    parser.add_argument("--periods", type=int, default=10000)
+    parser.add_argument("--rates-ms", type=int, nargs="+", default=[8, 4])
+    parser.add_argument("--out", type=Path, default=ROOT / "benchmarks/results/fanuc_bridge.json")
+    args = parser.parse_args()
+    results = {}
+    with tempfile.TemporaryDirectory() as tmp:
+        tmp = Path(tmp)
+        for i, period in enumerate(args.rates_ms):
+            row = {}
+            for side in ("bridge", "peer"):
+                (tmp / side).mkdir(exist_ok=True)
+                proc, port, rmi_port, fake_report = _fake(period, tmp / side)
+                try:
+                    if side == "bridge":
+                        url = f"udpm://239.241.129.92:{24100 + i}?ttl=0"
+                        row[side] = run_bridge(period, args.periods, port, rmi_port, url)
+                    else:
+                        row[side] = run_peer(period, args.periods, port, rmi_port)
+                finally:
+                    time.sleep(0.5)
+                    proc.terminate()
+                    proc.wait(timeout=30)
+                fake = json.loads(fake_report.read_text())
+                c = fake["commands"]
+                row[side]["fake"] = {"late": c.get("late", 0), "stale": c.get("stale", 0),
+                                     "coasted": c.get("coasted", 0),
+                                     "stalls": c.get("stalls", 0),
+                                     "alarms": [a["code"] for a in fake["alarms"]]}
+            row["p99_ratio"] = row["bridge"]["latency"]["p99_ms"] / row["peer"]["latency"][
+                "p99_ms"]
+            results[f"{period}ms"] = row
+            print(json.dumps({f"{period}ms": row}, indent=1), flush=True)
+    args.out.parent.mkdir(parents=True, exist_ok=True)
+    args.out.write_text(json.dumps(results, indent=1))
+    return 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())
