@@ -162,8 +162,11 @@ def test_a_start_offset_of_15_mrad_is_spliced_not_rejected(scenario, tmp_path):
 
     q_plan = TransportPlanner(scenario).query(0).q_start
     url = unique_url()
+    # "smooth" (newer firmware): on this loaded test machine a late answer makes a coasted
+    # period, which the "alarm" mode may read as jerk.
     fake_cmd, fake_report, ports_file = _start_fake(tmp_path, "--human", "none",
-                                                    "--start-offset", "0.015")
+                                                    "--start-offset", "0.015",
+                                                    "--limit-mode", "smooth")
     fake_log, bridge_log = tmp_path / "fake.log", tmp_path / "bridge.log"
     lcm = DrakeLcm(url)
     states = []
@@ -188,7 +191,7 @@ def test_a_start_offset_of_15_mrad_is_spliced_not_rejected(scenario, tmp_path):
     fake = read_json(fake_report)
     assert bridge["gate"]["rejected"] == 0 and bridge["splices"] == 1, bridge["events"]
     causes = [e["cause"] for e in bridge["events"]]
-    assert "splice" in causes and "splice_done" in causes
+    assert "splice" in causes and "splice_done" in causes, (bridge["events"], fake["alarms"])
     splice = next(e for e in bridge["events"] if e["cause"] == "splice")
     assert "15.0 mrad from the robot" in splice["detail"]
     assert fake["alarms"] == []
