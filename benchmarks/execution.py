@@ -21,7 +21,7 @@ import time
 
 import numpy as np
 from pydrake.multibody.parsing import Parser
-from pydrake.multibody.plant import AddMultibodyPlant, MultibodyPlantConfig
+from pydrake.multibody.plant import AddMultibodyPlant
 from pydrake.systems.analysis import Simulator
 from pydrake.systems.framework import DiagramBuilder
 from pydrake.systems.primitives import TrajectorySource
@@ -38,8 +38,7 @@ from cowlift_drake.workcell import process_workcell_directives
 
 def bare_plant_rtf(scenario, q0, duration_s: float) -> float:
     builder = DiagramBuilder()
-    plant, _ = AddMultibodyPlant(MultibodyPlantConfig(
-        time_step=scenario.simulation.time_step_s, discrete_contact_approximation="lagged"),
+    plant, _ = AddMultibodyPlant(scenario.plant,
         builder)
     process_workcell_directives(plant, Parser(plant), scenario.directives)
     plant.Finalize()

@@ -30,7 +30,7 @@ from collections.abc import Callable
 from dataclasses import dataclass, field
 
 import numpy as np
-from pydrake.systems.analysis import Simulator
+from pydrake.systems.analysis import ApplySimulatorConfig, Simulator, SimulatorConfig
 from pydrake.systems.framework import DiagramBuilder, LeafSystem
 from pydrake.systems.primitives import ConstantVectorSource
 
@@ -331,6 +331,18 @@ class TransportRun:
     monitored_peak_m_s: tuple[float, float] = (math.nan, math.nan)
 
 
+def make_simulator(diagram, context, config: SimulatorConfig, *,
+                   realtime: bool = False) -> Simulator:
+    """A :class:`Simulator` for ``diagram`` configured by the scenario's ``simulator:`` section
+    (Drake's ``ApplySimulatorConfig``). ``realtime``: a process that talks to hardware (or
+    stands in for it) runs at a real-time rate of 1.0, whatever the section says."""
+    simulator = Simulator(diagram, context)
+    ApplySimulatorConfig(config, simulator)
+    if realtime:
+        simulator.set_target_realtime_rate(1.0)
+    return simulator
+
+
 def run_transport(
     scenario: Scenario,
     planned: PlannedTransport,
@@ -355,8 +367,7 @@ def run_transport(
     context = loop.diagram.CreateDefaultContext()
     set_initial_configuration(loop.station, context, planned.timed.trajectory.value(0).ravel(),
                               scenario.robot_model_instance)
-    simulator = Simulator(loop.diagram, context)
-    simulator.set_target_realtime_rate(0.0)
+    simulator = make_simulator(loop.diagram, context, scenario.simulator)
     limit = scenario.simulation.duration_limit_s
     if meshcat is not None:
         meshcat.StartRecording(set_visualizations_while_recording=False)

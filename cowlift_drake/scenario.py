@@ -34,6 +34,8 @@ from dataclasses import dataclass, field
 from pathlib import Path
 
 from pydrake.multibody.parsing import ModelDirective
+from pydrake.multibody.plant import MultibodyPlantConfig
+from pydrake.systems.analysis import GetIntegrationSchemes, SimulatorConfig
 
 from cowlift_drake.errors import CowliftError, ScenarioError
 from cowlift_drake.hardware.config import HardwareConfig, validate_hardware_config
@@ -149,19 +151,22 @@ class DriverConfig:
 
 @dataclass
 class SimulationConfig:
-    """Simulation settings: plant step, controller period (250 Hz default), duration limit.
+    """Loop settings: controller period (250 Hz default), scaling period, duration limit.
 
-    The plant step defaults to the controller period (4 ms): the joint PD is implicit in Drake's
-    SAP solver, so a stiff position loop stays stable at that step, and the tracking error
-    (≈ 2 mrad at the joints) is the same as with 1 ms while the simulation runs ~3× faster.
+    The plant's own settings (its discrete step among them) are the ``plant:`` section, Drake's
+    ``MultibodyPlantConfig``; the simulator's, the ``simulator:`` section (``SimulatorConfig``).
 
     ``scaling_period_s`` (10 ms) is the period of the velocity-scaling law (force → σ, on the
     simulated and on the real robot): the FT 300 streams at 100 Hz, so each reading is used once;
     the trajectory source still advances ``s`` every controller period with the latest σ (held
     between samples of the law).
+
+    ``time_step_s`` is the former name of ``plant.time_step``, still read from older scenario
+    files: :func:`load_scenario` moves it into ``plant.time_step`` (refusing a file that gives
+    both with different values) and leaves it ``None``, so the plant step has one home.
     """
 
-    time_step_s: float = 0.004
+    time_step_s: float | None = None
     controller_period_s: float = 0.004
     scaling_period_s: float = 0.01
     duration_limit_s: float = 60.0
@@ -201,6 +206,22 @@ class Scenario:
     collision: CollisionConfig = field(default_factory=CollisionConfig)
     driver: DriverConfig = field(default_factory=DriverConfig)
     simulation: SimulationConfig = field(default_factory=SimulationConfig)
+    #: The simulated robot's plant (Drake's ``MultibodyPlantConfig``, applied by
+    #: ``AddMultibodyPlant``; the simulated station and ``driver-sim``). A ``plant:`` section
+    #: changes only the keys it gives. Scenario defaults: ``time_step: 0.004`` (the controller
+    #: period: the joint PD is implicit in Drake's SAP solver, so the stiff position loop is
+    #: stable at that step, and the tracking error, ≈ 2 mrad at the joints, is the same as with
+    #: 1 ms while the simulation runs ~3× faster) and ``discrete_contact_approximation:
+    #: lagged``; the rest Drake's defaults. The step must be discrete (> 0) and the
+    #: approximation one of SAP's (``sap``, ``similar``, ``lagged``), which the implicit joint PD
+    #: needs.
+    plant: MultibodyPlantConfig = field(default_factory=lambda: MultibodyPlantConfig(
+        time_step=0.004, discrete_contact_approximation="lagged"))
+    #: The simulator (Drake's ``SimulatorConfig``, applied with ``ApplySimulatorConfig``; the
+    #: defaults are Drake's). ``cowlift run`` simulates as fast as it can unless
+    #: ``target_realtime_rate`` is set; processes that talk to hardware (``run --hardware``,
+    #: ``driver-sim``, the bridges) always run at 1.0 (real time), whatever it says.
+    simulator: SimulatorConfig = field(default_factory=SimulatorConfig)
     #: The paper's velocity scaling law σ = 1/(1 + exp(−m f·t̂)) and its documented options.
     #: Scenario default: σ slew-limited to 2.5 /s (= TCP acceleration 0.5 m/s² / nominal speed
     #: 0.20 m/s, so σ alone never asks for more than the TCP acceleration limit) and ρ low-passed
@@ -298,6 +319,7 @@ FIELD_RANGES: dict[str, Range] = {
     "driver.kd": _NONNEG,
     # simulation (s)
     "simulation.time_step_s": _period(0.01, "the stiff joint driver is tested up to 4 ms"),
+    # plant.* and simulator.* (Drake structs) are checked by _check_drake_sections
     "simulation.controller_period_s": _period(0.1),
     "simulation.scaling_period_s": _period(0.1),
     "simulation.duration_limit_s": _period(3600.0),
@@ -428,6 +450,60 @@ def _check_speed_limits(s: Scenario) -> None:
         )
 
 
+#: Plant step range (s): discrete (the implicit joint PD needs SAP), at most 10 ms (the stiff
+#: joint driver is tested up to 4 ms).
+PLANT_TIME_STEP_RANGE = _period(0.01, "a discrete step; the stiff joint driver is tested up to 4 ms")
+#: Discrete contact approximations that support the implicit joint PD (Drake's SAP family).
+SAP_APPROXIMATIONS = ("sap", "similar", "lagged")
+
+
+def _check_drake_sections(s: Scenario) -> None:
+    """``plant:`` and ``simulator:`` values Drake would only refuse when the diagram is built
+    or the simulator configured (or not at all)."""
+    problem = PLANT_TIME_STEP_RANGE.error(s.plant.time_step)
+    if problem:
+        raise ValueError(f"plant.time_step: {problem}")
+    if s.plant.discrete_contact_approximation not in SAP_APPROXIMATIONS:
+        raise ValueError(
+            f"plant.discrete_contact_approximation: {s.plant.discrete_contact_approximation!r}: "
+            f"expected one of {list(SAP_APPROXIMATIONS)} (the joint driver's implicit PD needs "
+            "Drake's SAP solver)"
+        )
+    for name in ("penetration_allowance", "stiction_tolerance", "sap_near_rigid_threshold"):
+        problem = _NONNEG.error(getattr(s.plant, name))
+        if problem:
+            raise ValueError(f"plant.{name}: {problem}")
+    sim = s.simulator
+    if sim.integration_scheme not in GetIntegrationSchemes():
+        raise ValueError(
+            f"simulator.integration_scheme: {sim.integration_scheme!r}: expected one of "
+            f"{GetIntegrationSchemes()}"
+        )
+    for name, rule in (("max_step_size", _POS), ("accuracy", _POS),
+                       ("target_realtime_rate", _NONNEG), ("start_time", _NONNEG)):
+        problem = rule.error(getattr(sim, name))
+        if problem:
+            raise ValueError(f"simulator.{name}: {problem}")
+
+
+def fold_legacy_time_step(s: Scenario) -> None:
+    """Move the former ``simulation.time_step_s`` into ``plant.time_step`` (in place).
+
+    Refused when the plant section gives another step too (which one would win is a guess)."""
+    legacy = s.simulation.time_step_s
+    if legacy is None:
+        return
+    default = Scenario.__dataclass_fields__["plant"].default_factory().time_step
+    if s.plant.time_step not in (default, legacy):
+        raise ValueError(
+            f"simulation.time_step_s: {legacy} s and plant.time_step: {s.plant.time_step} s "
+            "both give the plant step; keep plant.time_step only (simulation.time_step_s is "
+            "its former name)"
+        )
+    s.plant.time_step = float(legacy)
+    s.simulation.time_step_s = None
+
+
 def validate_scenario(s: Scenario, n_joints: int = 6) -> None:
     """Check values the schema cannot (ranges, lengths, relations, files); raise
     ``ValueError("<field.path>: ...")``.
@@ -455,6 +531,11 @@ def validate_scenario(s: Scenario, n_joints: int = 6) -> None:
     _vector(s.driver.kd, n_joints, "driver.kd")
     _vector(s.safety.tracking_error_rad, n_joints, "safety.tracking_error_rad")
     check_ranges(s, FIELD_RANGES)
+    if s.simulation.time_step_s is not None:
+        raise ValueError(
+            "simulation.time_step_s: the former name of plant.time_step; set plant.time_step "
+            "(load_scenario moves it from older files)"
+        )
     if s.dmp.formulation not in ("paper", "robust"):
         raise ValueError(
             f"dmp.formulation: expected 'paper' or 'robust', got {s.dmp.formulation!r}"
@@ -485,6 +566,7 @@ def validate_scenario(s: Scenario, n_joints: int = 6) -> None:
                 raise ValueError(f"{where}.{end}: give a frame, an xyz position or both")
 
     _check_speed_limits(s)
+    _check_drake_sections(s)
 
     vs = s.velocity_scaling
     if vs.deadband_N >= vs.force_limit_N:
@@ -554,6 +636,8 @@ def load_scenario(filename: str | Path, *, overrides: Overrides | None = None) -
         raise ScenarioError(f"{path}: directives: expected at least one model directive")
     _resolve_directive_files(scenario)
     try:
+        check_ranges(scenario.simulation, FIELD_RANGES, "simulation")
+        fold_legacy_time_step(scenario)
         validate_scenario(scenario)
         _check_robot_instance(scenario)
     except ValueError as exc:

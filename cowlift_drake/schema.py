@@ -572,6 +572,8 @@ def build_from_schema(value: Any, schema: Any, path: str, base: Any = None) -> A
         return float(value)
     if _is_drake_struct(schema):
         try:
+            if isinstance(base, schema):   # keys not given keep the section's default
+                return yaml_load_typed(schema=schema, data=yaml_dump(value), defaults=base)
             return yaml_load_typed(schema=schema, data=yaml_dump(value))
         except Exception as exc:
             raise ValueError(f"{path}: {exc}") from None

@@ -14,7 +14,7 @@ The simulated diagram::
                                         └─► ft_sensor (FtSensorModel) ─► ft.wrench_sensor,
                                                                  ft.fault, watchdog.fault
 
-The simulated robot is a discrete ``MultibodyPlant`` (time step ``simulation.time_step_s``) whose
+The simulated robot is a discrete ``MultibodyPlant`` (the scenario's ``plant:`` section, Drake's ``MultibodyPlantConfig``; step 4 ms) whose
 joint actuators have implicit PD gains (``driver.kp``/``driver.kd``; stiff, like an industrial
 position controller), fed with ``[q_c, q̇_c]`` where q̇_c is the discrete derivative of the command
 at the controller period, plus a gravity feed-forward ``u = −τ_g(q)`` (Drake's
@@ -35,6 +35,7 @@ studies inject sensor faults through it. ``watchdog.fault`` is 0 unless a schedu
 
 from __future__ import annotations
 
+import copy
 from collections.abc import Sequence
 
 import numpy as np
@@ -42,7 +43,6 @@ from pydrake.geometry import Meshcat, MeshcatVisualizer, MeshcatVisualizerParams
 from pydrake.multibody.parsing import Parser
 from pydrake.multibody.plant import (
     AddMultibodyPlant,
-    MultibodyPlantConfig,
 )
 from pydrake.multibody.tree import JointActuatorIndex, JointIndex, PdControllerGains
 from pydrake.systems.controllers import InverseDynamics
@@ -94,10 +94,9 @@ def _tool_weld(plant, sensor_frame, scenario: Scenario):
 
 def add_scene(builder: DiagramBuilder, scenario: Scenario, time_step_s: float | None = None):
     """Add plant + scene graph with the scenario's directives; return (plant, scene_graph)."""
-    config = MultibodyPlantConfig(
-        time_step=scenario.simulation.time_step_s if time_step_s is None else time_step_s,
-        discrete_contact_approximation="lagged",
-    )
+    config = copy.copy(scenario.plant)
+    if time_step_s is not None:
+        config.time_step = time_step_s
     plant, scene_graph = AddMultibodyPlant(config, builder)
     process_workcell_directives(plant, Parser(plant), scenario.directives)
     return plant, scene_graph

@@ -38,7 +38,12 @@ collision:
   env_padding_m: 0.05       # safety margin to the scene for every plan (DMP and BiTRRT)
 
 simulation:
-  time_step_s: 0.004
   controller_period_s: 0.004
   scaling_period_s: 0.01    # velocity-scaling law at the FT 300 rate (100 Hz)
   duration_limit_s: 60.0
+
+# Drake's MultibodyPlantConfig for the simulated robot (keys not given keep the scenario's
+# defaults: a 4 ms discrete step with SAP's 'lagged' contact approximation).
+plant:
+  time_step: 0.004
+  discrete_contact_approximation: lagged

@@ -38,7 +38,6 @@ import numpy as np
 from drake import lcmt_iiwa_command
 from pydrake.common.value import Value
 from pydrake.lcm import DrakeLcm, DrakeLcmInterface
-from pydrake.systems.analysis import Simulator
 from pydrake.systems.framework import (
     BasicVector,
     Context,
@@ -54,6 +53,7 @@ from pydrake.trajectories import PiecewisePolynomial
 
 from cowlift_drake.demo import Demo
 from cowlift_drake.errors import CowliftError
+from cowlift_drake.execution import make_simulator
 from cowlift_drake.fileio import write_json_atomic
 from cowlift_drake.hardware.config import HardwareConfig, hardware_config
 from cowlift_drake.hardware.protocol import (
@@ -604,8 +604,8 @@ class DriverSim:
                 "tcp", plant.GetModelInstanceByName("gripper")), robot)
             self.gate = builder.AddNamedSystem("command_gate", DriverCommandGate(
                 self.q0, lower, upper, v_max, period, cfg,
-                update_period_s=min(scenario.simulation.time_step_s, cfg.lcm_poll_period_s),
-                playback_period_s=scenario.simulation.time_step_s, tcp=tcp,
+                update_period_s=min(scenario.plant.time_step, cfg.lcm_poll_period_s),
+                playback_period_s=scenario.plant.time_step, tcp=tcp,
                 tcp_speed_cap_m_s=scenario.limits.tcp_speed_cap_m_s))
             builder.Connect(sub.get_output_port(), self.gate.GetInputPort("command_message"))
             command = self.gate.GetOutputPort("position")
@@ -637,7 +637,7 @@ class DriverSim:
         builder.Connect(station.GetOutputPort("tcp.velocity"),
                         self.status_pub.GetInputPort("tcp_velocity"))
         self.ft_pub = builder.AddNamedSystem("ft_publisher", FtPublisher(
-            self.lcm, cfg, self.faults, scenario.simulation.time_step_s))
+            self.lcm, cfg, self.faults, scenario.plant.time_step))
         # The reading of the sensor model inside the simulated station (scenario ft_sensor).
         builder.Connect(station.GetOutputPort("ft.wrench_sensor"),
                         self.ft_pub.GetInputPort("wrench"))
@@ -691,8 +691,8 @@ class DriverSim:
                                   self.scenario.robot_model_instance)
         if self.gate is not None:
             self.gate.set_initial_position(context, self.q0)
-        simulator = Simulator(self.diagram, context)
-        simulator.set_target_realtime_rate(1.0)
+        simulator = make_simulator(self.diagram, context, self.scenario.simulator,
+                                   realtime=True)   # the robot's stand-in runs in real time
         reason = {"value": "duration"}
 
         def monitor(_root) -> EventStatus:

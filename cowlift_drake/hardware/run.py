@@ -17,10 +17,9 @@ from contextlib import closing
 from dataclasses import dataclass, field
 
 import numpy as np
-from pydrake.systems.analysis import Simulator
 
 from cowlift_drake.errors import CowliftError, ScenarioError
-from cowlift_drake.execution import Progress, TransportRun
+from cowlift_drake.execution import Progress, TransportRun, make_simulator
 from cowlift_drake.hardware.config import hardware_config
 from cowlift_drake.hardware.protocol import decode_ft, decode_status
 from cowlift_drake.hardware.realtime import realtime_loop
@@ -127,8 +126,7 @@ def run_hardware_transport(
     loop = build_transport_diagram(scenario, planned, mode, meshcat=meshcat, hardware=True)
     context = loop.diagram.CreateDefaultContext()
     freeze_kinematic_plant(loop.station, context)
-    simulator = Simulator(loop.diagram, context)
-    simulator.set_target_realtime_rate(1.0)
+    simulator = make_simulator(loop.diagram, context, scenario.simulator, realtime=True)
     watchdog = get_watchdog(loop.station)
     outbox = get_outbox(loop.station)
     interrupted = False
