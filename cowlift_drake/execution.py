@@ -237,6 +237,11 @@ def build_transport_diagram(
     ft_reading = station.GetOutputPort("ft.wrench_sensor")
     ft_fault = station.GetOutputPort("ft.fault")
     mass, p_SCm = payload_in_sensor_frame(plant, sensor_frame)
+    measured = scenario.wrench_compensation   # measured payload (calibrate-ft), if given
+    if measured.payload_mass_kg is not None:
+        mass = float(measured.payload_mass_kg)
+    if measured.payload_com_m is not None:
+        p_SCm = np.asarray(measured.payload_com_m, dtype=float)
     comp = builder.AddNamedSystem("wrench_compensation", WrenchCompensation(
         payload_mass_kg=mass, p_SCm_S=p_SCm, bias=scenario.wrench_compensation.bias,
         support_force_W_N=scenario.wrench_compensation.support_force_W_N,

@@ -50,6 +50,14 @@ class FtSensorParams:
     """Parameters of :class:`FtSensorModel`; defaults are the Robotiq FT 300's figures.
 
     ``torque_noise_Nm`` (0.005 N·m) is an assumption of the same relative size as the force noise.
+
+    Simulation truth for ``cowlift calibrate-ft`` (what a real sensor has and nobody knows until
+    it is calibrated; defaults: none, so the reading is the model's sensor-frame wrench):
+
+    - ``offset`` ([0]*6, ``[τ; f]`` N·m and N): the sensor's true bias, in its physical frame.
+    - ``mounting_rpy_deg`` ([0, 0, 0]): the true rotation of the physical sensor frame P in the
+      model's sensor frame S (roll, pitch, yaw in degrees, as ``hardware.ft300.mounting_rpy_deg``):
+      the physical sensor reads ``R_SPᵀ w_S``.
     """
 
     period_s: float = 0.01
@@ -61,6 +69,7 @@ class FtSensorParams:
     torque_range_Nm: float = 30.0
     offset: list[float] = field(default_factory=lambda: [0.0] * 6)
     seed: int = 0
+    mounting_rpy_deg: list[float] = field(default_factory=lambda: [0.0, 0.0, 0.0])
 
 
 #: Half the weight of the paper's 6 kg cowl-lip section (N): the person's share.

@@ -172,7 +172,14 @@ class SimulationConfig:
 class WrenchCompensationConfig:
     """What is removed from the wrist reading before it reaches the sigmoid.
 
-    The payload (gripper + part: mass and centre of mass) is taken from the robot model.
+    The payload (gripper + part: mass and centre of mass) is taken from the robot model unless
+    measured values are given (``cowlift calibrate-ft`` writes them):
+
+    - ``payload_mass_kg`` (``None``: the model's gripper + part mass): the measured mass the
+      sensor carries, kg.
+    - ``payload_com_m`` (``None``: the model's): its measured centre of mass in the model's
+      sensor frame, m. Each of the two falls back to the model on its own.
+
     ``support_force_W_N`` is the share of the part's weight the partner is expected to carry
     (world frame, N; default half of the 6 kg lip, upward): a force they apply, but not an intent
     to move. ``bias`` is the sensor's tare ([τ; f] in the sensor frame, N·m and N).
@@ -180,6 +187,8 @@ class WrenchCompensationConfig:
 
     support_force_W_N: list[float] = field(default_factory=lambda: [0.0, 0.0, 29.43])
     bias: list[float] = field(default_factory=lambda: [0.0] * 6)
+    payload_mass_kg: float | None = None
+    payload_com_m: list[float] | None = None
 
 
 @dataclass
@@ -315,6 +324,10 @@ FIELD_RANGES: dict[str, Range] = {
     # wrench_compensation (N; [τ; f] in N·m and N)
     "wrench_compensation.support_force_W_N": Range(length=3),
     "wrench_compensation.bias": Range(length=6),
+    "wrench_compensation.payload_mass_kg": Range(lo=0.0, lo_strict=True, hi=100.0,
+                                                 why="what a wrist sensor can carry"),
+    "wrench_compensation.payload_com_m": Range(lo=-1.0, hi=1.0, length=3,
+                                               why="within 1 m of the sensor"),
     # human (see HumanParams: rates 1, s, m, N/m, N·s/m, N, Hz)
     "human.pace": _NONNEG,
     "human.ready_time_s": _NONNEG,
@@ -343,6 +356,8 @@ FIELD_RANGES: dict[str, Range] = {
     "ft_sensor.torque_range_Nm": _POS,
     "ft_sensor.offset": Range(length=6),
     "ft_sensor.seed": _SEED,
+    "ft_sensor.mounting_rpy_deg": Range(lo=-180.0, hi=180.0, length=3,
+                                        why="roll, pitch, yaw in degrees"),
     # hardware (see HardwareConfig: s, fraction, N, N·m, rad)
     "hardware.status_period_s": _period(1.0),
     "hardware.ft_period_s": _period(1.0),

@@ -106,11 +106,14 @@ def add_scene(builder: DiagramBuilder, scenario: Scenario, time_step_s: float | 
 def make_ft_model(scenario: Scenario, ft_model: FtModelArg = None):
     """The simulated station's sensor model: ``ft_model`` itself if it is a system, else the
     scenario's :class:`FtSensorModel` with the fault schedule ``ft_model`` (``None``: none)."""
+    # What the bridge would apply to the reading: the calibrated mounting (docs/hardware.md).
+    reported = scenario.hardware.ft300.mounting_rpy_deg
     if ft_model is None:
-        return FtSensorModel.from_params(scenario.ft_sensor)
+        return FtSensorModel.from_params(scenario.ft_sensor, reported_rpy_deg=reported)
     if isinstance(ft_model, System):
         return ft_model
-    return FtSensorModel.from_params(scenario.ft_sensor, faults=tuple(ft_model))
+    return FtSensorModel.from_params(scenario.ft_sensor, faults=tuple(ft_model),
+                                     reported_rpy_deg=reported)
 
 
 def MakeStation(

@@ -62,6 +62,7 @@ def base_scenario() -> Scenario:
     t.pick.xyz, t.pick.rpy_deg = [0.0] * 3, [0.0] * 3
     t.place.xyz, t.place.rpy_deg = [0.0] * 3, [0.0] * 3
     s.limits.joint_acceleration_rad_s2 = [5.0] * 6
+    s.wrench_compensation.payload_com_m = [0.0, 0.0, 0.1]   # optional list: give it items
     validate_scenario(s)
     return s
 

@@ -13,6 +13,7 @@ from collections.abc import Sequence
 from dataclasses import asdict, dataclass
 
 import numpy as np
+from pydrake.math import RollPitchYaw
 from pydrake.systems.framework import Context, DiscreteValues, LeafSystem
 
 from cowlift_drake.errors import CowliftError
@@ -62,6 +63,26 @@ class SensorFault:
         return self.start_s - 1e-9 <= t_s < self.start_s + self.duration_s - 1e-9
 
 
+def _rotation_or_none(rpy_deg: Sequence[float], name: str,
+                      transpose: bool = False) -> list[list[float]] | None:
+    """``R(rpy)`` (or its transpose) as nested lists; ``None`` for the identity (all zero)."""
+    rpy = np.asarray(rpy_deg, dtype=float).reshape(-1)
+    if rpy.shape != (3,) or not np.all(np.isfinite(rpy)):
+        raise CowliftError(f"FtSensorModel: {name} must be 3 finite numbers, got {rpy_deg!r}")
+    if not np.any(rpy):
+        return None
+    R = RollPitchYaw(np.radians(rpy)).ToRotationMatrix().matrix()
+    return (R.T if transpose else R).tolist()
+
+
+def _rotate_wrench(R: list[list[float]], w: Sequence[float]) -> list[float]:
+    """``[R τ; R f]`` of a ``[τ; f]`` wrench, on plain floats."""
+    out = []
+    for k in (0, 3):
+        out += [R[j][0] * w[k] + R[j][1] * w[k + 1] + R[j][2] * w[k + 2] for j in range(3)]
+    return out
+
+
 class FtSensorModel(LeafSystem):
     """Sampled, noisy, quantized, saturating force/torque sensor (``[τ; f]``, N·m and N).
 
@@ -72,7 +93,17 @@ class FtSensorModel(LeafSystem):
         y_i ← resolution_i · round(y_i / resolution_i)                 (quantization)
         y_i ← clip(y_i, −range_i, +range_i)                            (saturation)
 
-    and the output holds ``y`` until the next sample (zero-order hold). ``saturated`` is 1.0 when a
+    and the output holds ``y`` until the next sample (zero-order hold).
+
+    Mounting (simulation truth and the bridge's correction; both off by default, and then the
+    stages below are skipped, so the numbers are those of a sensor without them): the physical
+    sensor frame P is rotated by ``R_SP = R(mounting_rpy_deg)`` in the model's sensor frame S,
+    so the sensor measures ``w_P = R_SPᵀ w`` (torque and force each) and the offset, noise,
+    quantization and saturation above apply to ``w_P``, in P. What leaves the model is what
+    ``cowlift ft300-bridge`` publishes: ``y = R(reported_rpy_deg) · y_P`` (the scenario's
+    ``hardware.ft300.mounting_rpy_deg``, the calibrated mounting); a correct calibration makes
+    the two rotations cancel. ``R(rpy) = R_z(yaw) R_y(pitch) R_x(roll)`` (Drake's
+    ``RollPitchYaw``). ``saturated`` is 1.0 when a
     component reached its range in the last sample (or the true input was non-finite, in which case
     the reading is NaN, as a broken link would give). The noise of sample ``k`` comes from a
     counter-based generator keyed by ``(seed, k)`` (:class:`~._noise.IndexedNoise`), so a
@@ -114,6 +145,8 @@ class FtSensorModel(LeafSystem):
         offset: Sequence[float] = (0.0,) * 6,
         seed: int = 0,
         faults: Sequence[SensorFault] = (),
+        mounting_rpy_deg: Sequence[float] = (0.0, 0.0, 0.0),
+        reported_rpy_deg: Sequence[float] = (0.0, 0.0, 0.0),
     ):
         super().__init__()
         checks = (
@@ -135,6 +168,8 @@ class FtSensorModel(LeafSystem):
             raise CowliftError(f"FtSensorModel: offset must be 6 finite numbers, got {offset!r}")
         if int(seed) != seed or seed < 0:
             raise CowliftError(f"FtSensorModel: seed must be an integer ≥ 0, got {seed!r}")
+        self._R_mount = _rotation_or_none(mounting_rpy_deg, "mounting_rpy_deg", transpose=True)
+        self._R_report = _rotation_or_none(reported_rpy_deg, "reported_rpy_deg")
         self._period = float(period_s)
         # Per component (torques, then forces), as plain floats for the sample loop.
         self._offset_list = off.tolist()
@@ -161,9 +196,11 @@ class FtSensorModel(LeafSystem):
         self.DeclareStateOutputPort("watchdog_fault", self._watchdog)
 
     @classmethod
-    def from_params(cls, params: FtSensorParams,
-                    faults: Sequence[SensorFault] = ()) -> FtSensorModel:
-        return cls(**asdict(params), faults=faults)
+    def from_params(cls, params: FtSensorParams, faults: Sequence[SensorFault] = (),
+                    reported_rpy_deg: Sequence[float] = (0.0, 0.0, 0.0)) -> FtSensorModel:
+        """The model of ``params``; ``reported_rpy_deg``: the bridge's mounting correction
+        (``hardware.ft300.mounting_rpy_deg``)."""
+        return cls(**asdict(params), faults=faults, reported_rpy_deg=reported_rpy_deg)
 
     @property
     def faults(self) -> tuple[SensorFault, ...]:
@@ -183,6 +220,8 @@ class FtSensorModel(LeafSystem):
         w = [float(x) for x in wrench_true]
         if not all(math.isfinite(x) for x in w):
             return np.full(6, np.nan), True
+        if self._R_mount is not None:
+            w = _rotate_wrench(self._R_mount, w)
         n = self._gen(int(k)).tolist() if self._noisy else [0.0] * 6
         y = []
         saturated = False
@@ -196,6 +235,8 @@ class FtSensorModel(LeafSystem):
                 saturated = True
                 v = lim if v > 0 else -lim
             y.append(v)
+        if self._R_report is not None:
+            y = _rotate_wrench(self._R_report, y)
         return np.array(y), saturated
 
     def _update(self, context: Context, discrete_state: DiscreteValues) -> None:

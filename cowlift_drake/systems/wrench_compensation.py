@@ -227,6 +227,11 @@ class WrenchCompensation(LeafSystem):
         self.DeclareVectorOutputPort("wrench_world", 6, self._calc_wrench, inputs)
         self.DeclareVectorOutputPort("force_world", 3, self._calc_force, inputs)
 
+    @property
+    def payload(self) -> tuple[float, np.ndarray]:
+        """The payload removed: mass (kg) and centre of mass in S (m)."""
+        return self._mass, self._p_SCm_S.copy()
+
     def compensate(self, reading: np.ndarray, R_WS: np.ndarray) -> np.ndarray:
         """The human's ``[τ_W; f_W]`` (6) from a reading (6, in S) and the rotation ``R_WS``."""
         # Plain floats: on 3-vectors numpy's per-call overhead is most of the cost.
