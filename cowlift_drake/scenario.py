@@ -382,6 +382,18 @@ FIELD_RANGES: dict[str, Range] = {
     "hardware.status_step_allowance_rad": Range(lo=0.0, hi=0.05),
     "hardware.ft300.mounting_rpy_deg": Range(lo=-180.0, hi=180.0, length=3,
                                              why="roll, pitch, yaw in degrees"),
+    # hardware.gripper (see GripperConfig: bit/s, register values 0–255, mm, s)
+    "hardware.gripper.baudrate": Range(lo=1200, hi=4_000_000, integer=True,
+                                       why="a serial baud rate"),
+    "hardware.gripper.slave_id": Range(lo=1, hi=247, integer=True, why="a Modbus slave id"),
+    "hardware.gripper.modbus_timeout_s": Range(lo=0.001, hi=10.0),
+    "hardware.gripper.speed": Range(lo=0, hi=255, integer=True, why="a register byte"),
+    "hardware.gripper.force": Range(lo=0, hi=255, integer=True, why="a register byte"),
+    "hardware.gripper.stroke_mm": Range(lo=1.0, hi=1000.0),
+    "hardware.gripper.activation_timeout_s": Range(lo=0.1, hi=60.0),
+    "hardware.gripper.motion_timeout_s": Range(lo=0.1, hi=60.0),
+    "hardware.gripper.status_period_s": _period(1.0),
+    "hardware.gripper.grasp_timeout_s": Range(lo=0.1, hi=120.0),
     # safety: the protective stop on the measured motion (systems/protective_stop.py)
     "safety.tracking_error_rad": Range(lo=0.0, hi=0.5, lo_strict=True,
                                        why="a bound on a joint's tracking error (rad)"),

@@ -11,6 +11,8 @@ Sub-commands (each documented by ``cowlift <cmd> --help``), one module each:
   and the teaching session.
 - ``cowlift calibrate-ft SCENARIO [--check]`` (:mod:`.calibrate`): the wrist sensor's bias,
   mounting and payload from static poses, or a check of them.
+- ``cowlift gripper-bridge SCENARIO --port ...``, ``cowlift gripper-sim`` (:mod:`.gripper`):
+  the 2F-140 gripper behind its LCM channels, and its simulated double on a pseudo-terminal.
 - ``cowlift study STUDY.yaml`` (:mod:`.study`): a simulated user study and its report.
 - ``cowlift analyze physio|questionnaire ...`` (:mod:`.analyze`): the human-side evaluation.
 
@@ -44,7 +46,7 @@ EXIT_INTERRUPTED = 130
 
 def build_parser() -> tuple[argparse.ArgumentParser, dict[str, Handler]]:
     """The ``cowlift`` parser and the handler of each sub-command."""
-    from cowlift_drake.cli import analyze, calibrate, dmp, hardware, plan, run, study
+    from cowlift_drake.cli import analyze, calibrate, dmp, gripper, hardware, plan, run, study
 
     parser = argparse.ArgumentParser(
         prog="cowlift",
@@ -58,6 +60,7 @@ def build_parser() -> tuple[argparse.ArgumentParser, dict[str, Handler]]:
     run.add_run_parser(sub, handlers)
     hardware.add_hardware_commands(sub, handlers)
     calibrate.add_calibrate_parser(sub, handlers)
+    gripper.add_gripper_commands(sub, handlers)
     study.add_study_parser(sub, handlers)
     analyze.add_analyze_parser(sub, handlers)
     return parser, handlers

@@ -42,6 +42,54 @@ class Ft300Config:
 
 
 @dataclass
+class GripperConfig:
+    """The Robotiq 2F-140 gripper (``cowlift gripper-bridge``, docs/hardware.md; REFERENCE §7).
+
+    Serial line (Modbus RTU, 8N1):
+
+    - ``port`` (``""``): the serial device (e.g. ``/dev/ttyUSB1``); ``--port`` overrides it, and
+      one of the two must name it.
+    - ``baudrate`` (115200 bit/s, the gripper's default), ``slave_id`` (9, its default).
+    - ``modbus_timeout_s`` (0.2 s): how long a Modbus request waits for its answer.
+
+    Motion (register values 0–255, as the gripper takes them):
+
+    - ``speed`` (128): finger speed request (0 = slowest, 255 = fastest; on a 2F-140 about
+      30–250 mm/s).
+    - ``force`` (128): grip force request (0 = lowest, 255 = highest; about 10–125 N).
+    - ``stroke_mm`` (140 mm): the opening at position 0 (fully open); position 255 is closed,
+      and an opening ``w`` maps to position ``255 · (1 − w / stroke_mm)``.
+
+    Timing and channels:
+
+    - ``activation_timeout_s`` (5 s): the activation (rACT 0 then 1) must report gSTA = 3
+      within this, or the bridge gives up.
+    - ``motion_timeout_s`` (5 s): a grasp or release must end (fingers stopped) within this.
+    - ``status_period_s`` (0.02 s = 50 Hz): how often the bridge polls the status and
+      publishes it.
+    - ``command_channel`` (``COWLIFT_GRIPPER_COMMAND``, ``lcmt_schunk_wsg_command``, controller
+      → bridge), ``status_channel`` (``COWLIFT_GRIPPER_STATUS``, ``lcmt_schunk_wsg_status``,
+      bridge → controller).
+    - ``grasp_timeout_s`` (10 s): how long the controller waits for a grasp or a release to be
+      reported (the bridge's motion timeout plus the round trip).
+    """
+
+    port: str = ""
+    baudrate: int = 115200
+    slave_id: int = 9
+    modbus_timeout_s: float = 0.2
+    speed: int = 128
+    force: int = 128
+    stroke_mm: float = 140.0
+    activation_timeout_s: float = 5.0
+    motion_timeout_s: float = 5.0
+    status_period_s: float = 0.02
+    command_channel: str = "COWLIFT_GRIPPER_COMMAND"
+    status_channel: str = "COWLIFT_GRIPPER_STATUS"
+    grasp_timeout_s: float = 10.0
+
+
+@dataclass
 class HardwareConfig:
     """How the controller talks to a robot bridge over LCM (``cowlift run --hardware``) and how
     ``cowlift driver-sim`` / ``cowlift record-demo`` behave.
@@ -139,6 +187,8 @@ class HardwareConfig:
     driver_buffer_s: float = 0.02
     #: The real FT 300 (``cowlift ft300-bridge``).
     ft300: Ft300Config = field(default_factory=Ft300Config)
+    #: The Robotiq 2F-140 gripper (``cowlift gripper-bridge``).
+    gripper: GripperConfig = field(default_factory=GripperConfig)
 
     def resolved_url(self) -> str:
         """The LCM URL to use (``lcm_url``, else ``$LCM_DEFAULT_URL``, else the default)."""
@@ -175,8 +225,11 @@ def validate_hardware_config(cfg: HardwareConfig, where: str = "hardware",
     ``stream_give_up_s``."""
     check_local_url(cfg.resolved_url(), cfg.allow_remote, f"{where}.lcm_url")
     channels = {}
-    for name in ("command_channel", "status_channel", "ft_channel"):
-        value = getattr(cfg, name)
+    named = [(name, getattr(cfg, name)) for name in ("command_channel", "status_channel",
+                                                     "ft_channel")]
+    named += [(f"gripper.{name}", getattr(cfg.gripper, name))
+              for name in ("command_channel", "status_channel")]
+    for name, value in named:
         if not isinstance(value, str) or not _CHANNEL_RE.match(value):
             raise ScenarioError(
                 f"{where}.{name}: {value!r}: expected a non-empty channel name of letters, "
@@ -234,6 +287,13 @@ def validate_hardware_config(cfg: HardwareConfig, where: str = "hardware",
         raise ScenarioError(
             f"{where}.status_timeout_s: {cfg.status_timeout_s} s must exceed "
             f"{where}.status_period_s = {cfg.status_period_s} s, or every message is stale"
+        )
+    grip = cfg.gripper
+    if grip.grasp_timeout_s <= grip.motion_timeout_s:
+        raise ScenarioError(
+            f"{where}.gripper.grasp_timeout_s: {grip.grasp_timeout_s} s must exceed "
+            f"{where}.gripper.motion_timeout_s = {grip.motion_timeout_s} s (the controller "
+            "waits for the bridge's motion plus the round trip)"
         )
     if cfg.ft_timeout_s <= cfg.ft_period_s:
         raise ScenarioError(

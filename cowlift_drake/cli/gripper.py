@@ -1,0 +1,125 @@
+"""``cowlift gripper-bridge SCENARIO --port ...`` (the 2F-140 behind the gripper's LCM channels)
+and ``cowlift gripper-sim`` (a simulated 2F-140 as a Modbus RTU server on a pseudo-terminal)."""
+
+from __future__ import annotations
+
+import argparse
+import json
+import signal
+import time
+from pathlib import Path
+
+from cowlift_drake.cli._common import add_scenario_arguments, load_scenario_arg
+from cowlift_drake.errors import CowliftError
+
+
+def _stop_on_signals(obj) -> None:
+    def handler(_signum, _frame):
+        obj.stop_requested = True
+
+    signal.signal(signal.SIGTERM, handler)
+    signal.signal(signal.SIGINT, handler)
+
+
+def cmd_gripper_bridge(args: argparse.Namespace) -> int:
+    from cowlift_drake.fileio import write_json_atomic
+    from cowlift_drake.hardware.config import hardware_config
+    from cowlift_drake.hardware.gripper_bridge import GripperBridge
+
+    overrides = [f"hardware.lcm_url={json.dumps(args.lcm_url)}"] if args.lcm_url else []
+    scenario = load_scenario_arg(args, overrides)
+    cfg = hardware_config(scenario)
+    port = args.port or cfg.gripper.port
+    if not port:
+        raise CowliftError(f"{scenario.source}: hardware.gripper.port is empty and no --port "
+                           "was given: expected the gripper's serial device")
+    log = (lambda text: None) if args.quiet else (lambda text: print(text, flush=True))
+    bridge = GripperBridge(cfg.gripper, port, lcm_url=cfg.resolved_url(), log=log)
+    _stop_on_signals(bridge)
+    report = bridge.run(duration_s=args.duration)
+    if args.report:
+        write_json_atomic(args.report, vars(report))
+    log(f"gripper-bridge: stopped ({report.commands} commands, {report.statuses} status "
+        f"messages, {len(report.faults)} faults)")
+    return 0
+
+
+def cmd_gripper_sim(args: argparse.Namespace) -> int:
+    from cowlift_drake.fileio import write_text_atomic
+    from cowlift_drake.hardware.gripper_sim import (
+        GripperServer,
+        GripperSimParams,
+        SimulatedGripper,
+    )
+
+    params = GripperSimParams(object_present=args.object == "present",
+                              object_position=args.object_position, fault=args.fault,
+                              fault_code=args.fault_code,
+                              activation_time_s=args.activation_time)
+    gripper = SimulatedGripper(params)
+    server = GripperServer(gripper, slave_id=args.slave_id, baudrate=args.baudrate).start()
+    _stop_on_signals(server)
+    server.stop_requested = False
+    try:
+        if args.port_file:
+            write_text_atomic(args.port_file, server.client_port + "\n")
+        print(f"gripper-sim: serving a simulated 2F-140 (slave {args.slave_id}, object "
+              f"{args.object}{', fault ' + args.fault if args.fault else ''}) on "
+              f"{server.client_port}", flush=True)
+        t0 = time.monotonic()
+        while not server.stop_requested:
+            if args.duration is not None and time.monotonic() - t0 >= args.duration:
+                break
+            time.sleep(0.05)
+    finally:
+        server.stop()
+    print(f"gripper-sim: stopped after {len(gripper.commands)} commands", flush=True)
+    return 0
+
+
+def _fault_code(text: str) -> int:
+    try:
+        value = int(text, 0)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"expected a fault code (e.g. 0x0E), got {text!r}"
+                                         ) from None
+    if not 1 <= value <= 255:
+        raise argparse.ArgumentTypeError(f"expected a fault code in 1..255, got {text!r}")
+    return value
+
+
+def add_gripper_commands(subparsers, handlers: dict) -> None:
+    """Add ``gripper-bridge`` and ``gripper-sim`` to ``subparsers``; register their handlers."""
+    p = subparsers.add_parser(
+        "gripper-bridge", help="the Robotiq 2F-140 (Modbus RTU) behind the gripper LCM channels",
+        description="Open the gripper's serial port, activate it, then forward commands from "
+        "hardware.gripper.command_channel and publish its status on "
+        "hardware.gripper.status_channel (docs/hardware.md).")
+    add_scenario_arguments(p, "scenario YAML (hardware.gripper, LCM settings)")
+    p.add_argument("--port", help="serial device (overrides hardware.gripper.port)")
+    p.add_argument("--lcm-url", help="override hardware.lcm_url")
+    p.add_argument("--duration", type=float, metavar="S", help="stop after S seconds")
+    p.add_argument("--report", type=Path, help="write a JSON report here at exit")
+    p.add_argument("--quiet", action="store_true", help="no event lines")
+    handlers["gripper-bridge"] = cmd_gripper_bridge
+
+    p = subparsers.add_parser(
+        "gripper-sim", help="a simulated 2F-140: Modbus RTU server on a pseudo-terminal",
+        description="Serve a simulated Robotiq 2F-140 with pymodbus's serial server on a "
+        "pseudo-terminal and print the device to open (the test double of gripper-bridge).")
+    p.add_argument("--object", choices=("present", "absent"), default="present",
+                   help="whether the fingers close on an object (present)")
+    p.add_argument("--object-position", type=int, default=180,
+                   help="position (counts, 0 open … 255 closed) where they meet it (180)")
+    p.add_argument("--fault", choices=("activation", "motion"),
+                   help="inject a fault at the activation or 0.1 s into the next move")
+    p.add_argument("--fault-code", type=_fault_code, default=0x0E,
+                   help="gFLT of the injected fault (0x0E, overcurrent)")
+    p.add_argument("--activation-time", type=float, default=0.3,
+                   help="how long the activation takes (s, 0.3)")
+    p.add_argument("--slave-id", type=int, default=9, help="Modbus slave id (9)")
+    p.add_argument("--baudrate", type=int, default=115200, help="baud rate (115200)")
+    p.add_argument("--port-file", type=Path, help="also write the device path to this file")
+    p.add_argument("--duration", type=float, metavar="S", help="stop after S seconds")
+    handlers["gripper-sim"] = cmd_gripper_sim
+
