@@ -60,6 +60,13 @@ def cmd_gripper_sim(args: argparse.Namespace) -> int:
     server = GripperServer(gripper, slave_id=args.slave_id, baudrate=args.baudrate).start()
     _stop_on_signals(server)
     server.stop_requested = False
+
+    def toggle(_signum, _frame):   # SIGUSR1: the object is put in / taken out of the fingers
+        params.object_present = not params.object_present
+        print(f"gripper-sim: object {'present' if params.object_present else 'absent'}",
+              flush=True)
+
+    signal.signal(signal.SIGUSR1, toggle)
     try:
         if args.port_file:
             write_text_atomic(args.port_file, server.client_port + "\n")
@@ -106,7 +113,8 @@ def add_gripper_commands(subparsers, handlers: dict) -> None:
     p = subparsers.add_parser(
         "gripper-sim", help="a simulated 2F-140: Modbus RTU server on a pseudo-terminal",
         description="Serve a simulated Robotiq 2F-140 with pymodbus's serial server on a "
-        "pseudo-terminal and print the device to open (the test double of gripper-bridge).")
+        "pseudo-terminal and print the device to open (the test double of gripper-bridge). "
+        "SIGUSR1 toggles whether an object is between the fingers.")
     p.add_argument("--object", choices=("present", "absent"), default="present",
                    help="whether the fingers close on an object (present)")
     p.add_argument("--object-position", type=int, default=180,

@@ -258,8 +258,17 @@ def cmd_run_hardware(args: argparse.Namespace) -> int:
     bar = TransportProgress(f"{planned.query.name} {args.mode} (hw)",
                             enabled=False if args.quiet else None)
     try:
-        run = run_hardware_transport(scenario, planned, args.mode, meshcat=meshcat,
-                                     progress=bar)
+        if getattr(args, "gripper", False):
+            from cowlift_drake.hardware.gripper_link import GripperLink
+            from cowlift_drake.hardware.run import run_gripper_transport
+
+            run = run_gripper_transport(
+                scenario, planned, args.mode, GripperLink(hardware_config(scenario)),
+                log=lambda text: print(f"hardware: {text}", file=sys.stderr, flush=True),
+                meshcat=meshcat, progress=bar)
+        else:
+            run = run_hardware_transport(scenario, planned, args.mode, meshcat=meshcat,
+                                         progress=bar)
     finally:
         bar.close()
     run.summary = summarize_hardware(run, scenario)

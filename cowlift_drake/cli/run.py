@@ -35,6 +35,11 @@ def cmd_run(args: argparse.Namespace) -> int:
 
     if args.graphviz is not None:
         return write_graphviz(args)
+    if args.gripper and not args.hardware:
+        from cowlift_drake.errors import CowliftError
+
+        raise CowliftError("--gripper needs --hardware (the simulated part is held by the "
+                           "model)")
     if args.hardware:
         from cowlift_drake.cli.hardware import cmd_run_hardware
 
@@ -123,6 +128,10 @@ def add_run_parser(sub, handlers: dict) -> None:
     p.add_argument("--quiet", action="store_true", help="no progress bar")
     p.add_argument("--hardware", action="store_true",
                    help="run the controller side against an LCM robot bridge")
+    p.add_argument("--gripper", action="store_true",
+                   help="with --hardware: grasp at the pick and release at the place through "
+                        "'cowlift gripper-bridge'; a grasp without an object refuses the "
+                        "transport")
     p.add_argument("--graphviz", type=Path, metavar="FILE",
                    help="write the transport loop's diagram (Graphviz DOT; the first selected "
                         "transport) to FILE and exit without running")

@@ -7,9 +7,12 @@ and activates the gripper (rACT 0 then 1, until gSTA = 3 within
 Then, every ``hardware.gripper.status_period_s``, it takes the newest command that arrived (if
 any) and sends it as a move request (opening → rPR, force → rFR, the scenario's speed), reads
 the status (FC03) and publishes it. A move that has not stopped within
-``hardware.gripper.motion_timeout_s``, a gripper fault (gFLT ≠ 0) or a lost serial answer is
-reported once on the log and published as a NaN opening (what the controller refuses on);
-the bridge keeps running (a fault is cleared by restarting it, which re-activates).
+``hardware.gripper.motion_timeout_s`` (until the next command), a gripper fault (gFLT ≠ 0,
+while the gripper reports it) or :data:`COMM_FAILURES` serial requests in a row without an
+answer (until one is answered again) is reported once on the log and published as a NaN
+opening (what the controller refuses on); the bridge keeps running. Commands that arrive
+during a fault are dropped (logged); a gripper fault is cleared by restarting the bridge, which
+re-activates the gripper.
 """
 
 from __future__ import annotations
@@ -36,6 +39,10 @@ from cowlift_drake.hardware.robotiq import (
     Robotiq2F140,
     fault_text,
 )
+
+#: Serial requests in a row without an answer before the bridge reports a fault (one lost
+#: answer, e.g. noise on the line, is retried at the next period).
+COMM_FAILURES = 3
 
 
 @dataclass
@@ -73,10 +80,12 @@ class GripperBridge:
 
     def _set_fault(self, text: str) -> None:
         if text != self._fault:
-            self._fault = text
             if text:
                 self.report.faults.append(text)
                 self.log(f"gripper-bridge: FAULT: {text}")
+            else:
+                self.log(f"gripper-bridge: fault cleared ({self._fault})")
+            self._fault = text
 
     def _send(self, client: Robotiq2F140, cmd: lcmt_schunk_wsg_command) -> None:
         cfg = self.cfg
@@ -96,7 +105,9 @@ class GripperBridge:
     def _publish(self, status: GripperStatus | None, t0: float) -> None:
         cfg = self.cfg
         utime = int((time.monotonic() - t0) * 1e6)
-        if status is None or self._fault or not status.activated:
+        if status is None and not self._fault:
+            return   # a lost answer: nothing new to say (the fault follows if it persists)
+        if self._fault or status is None or not status.activated:
             msg = encode_status(utime, math.nan, 0.0, 0.0)
         else:
             moving = status.moving
@@ -124,24 +135,39 @@ class GripperBridge:
             t0 = time.monotonic()
             next_t = t0
             was_held = status.object_held
+            failures, comm_error, motion_fault = 0, "", ""
             while not self.stop_requested:
                 if duration_s is not None and time.monotonic() - t0 >= duration_s:
                     break
+                cmd = None
                 try:
-                    if self._pending is not None and not self._fault:
+                    if self._pending is not None:
                         cmd, self._pending = self._pending, None
-                        self._send(client, cmd)
+                        if self._fault:
+                            self.log(f"gripper-bridge: dropped a command during the fault "
+                                     f"({self._fault})")
+                        else:
+                            self._send(client, cmd)
+                            motion_fault = ""
+                        cmd = None
                     status = client.read_status()
+                    failures = 0
                 except GripperError as exc:
-                    self._set_fault(str(exc))
-                    status = None
+                    failures, comm_error, status = failures + 1, str(exc), None
+                    if cmd is not None and self._pending is None:
+                        self._pending = cmd   # not sent: again at the next period
+                if status is not None and (self._request is not None and status.moving and
+                                           time.monotonic() - self._move_started
+                                           > cfg.motion_timeout_s):
+                    motion_fault = f"the fingers did not stop within {cfg.motion_timeout_s:g} s"
+                if status is not None and status.fault:
+                    self._set_fault(f"gripper fault {fault_text(status.fault)}")
+                elif failures >= COMM_FAILURES:
+                    self._set_fault(f"{COMM_FAILURES} or more requests in a row without an "
+                                    f"answer: {comm_error}")
+                elif failures == 0:
+                    self._set_fault(motion_fault)
                 if status is not None:
-                    if status.fault:
-                        self._set_fault(f"gripper fault {fault_text(status.fault)}")
-                    elif (self._request is not None and status.moving
-                          and time.monotonic() - self._move_started > cfg.motion_timeout_s):
-                        self._set_fault(f"the fingers did not stop within "
-                                        f"{cfg.motion_timeout_s:g} s")
                     held = status.object_held and not status.moving
                     if held and not was_held:
                         self.report.objects_detected += 1

@@ -8,6 +8,13 @@ protocol of :mod:`cowlift_drake.hardware.protocol` (``cowlift driver-sim``, or a
 controller). Before moving it waits for the bridge's first status and FT messages and refuses to
 start unless the robot is at the plan's start. Outputs are those of the simulated run (``log.csv``,
 ``summary.json``, plots) plus ``faults.csv`` (time, source, cause, detail of every fault).
+
+With the gripper (:func:`run_gripper_transport`, ``cowlift run --hardware --gripper``) a
+transport is three steps, in order: **grasp** at the pick (close through ``cowlift
+gripper-bridge``; success = the fingers stopped on an object), **carry** (the closed loop above)
+and **release** at the place (open). The robot must be at the plan's start before the grasp,
+and a grasp that reports no object refuses the transport (:class:`GraspRefused`: the robot
+does not move; the fingers are opened again). A carry that did not complete is not followed by a release: the part stays held.
 """
 
 from __future__ import annotations
@@ -43,12 +50,19 @@ class BridgeError(CowliftError):
     """The robot bridge is absent, or the robot is not where the plan starts."""
 
 
+class GraspRefused(CowliftError):
+    """The grasp at the pick did not report an object: the transport is refused."""
+
+
 @dataclass
 class HardwareRun(TransportRun):
     """A transport run against a robot bridge: the simulated run's fields plus the fault log,
     the watchdog's counters and the command timing."""
 
     faults: list[FaultEvent] = field(default_factory=list)
+    #: The gripper steps of :func:`run_gripper_transport`, in order: ``{"step", "wall_s",
+    #: "detail"}`` (empty without the gripper).
+    steps: list[dict] = field(default_factory=list)
     counters: dict = field(default_factory=dict)
     timing: dict = field(default_factory=dict)
     #: (wall, controller time) of every command publication: ``time.perf_counter`` (s) and s.
@@ -211,6 +225,89 @@ def run_hardware_transport(
     )
 
 
+def check_robot_at_start(scenario: Scenario, planned: PlannedTransport) -> None:
+    """Wait (``hardware.connect_timeout_s``) for one status from the robot bridge and refuse,
+    with :class:`BridgeError`, unless the robot is within ``hardware.start_tolerance_rad`` of
+    the plan's start: what the closed loop checks too, here before the gripper moves."""
+    from drake import lcmt_iiwa_status
+    from pydrake.lcm import DrakeLcm
+
+    cfg = hardware_config(scenario)
+    lcm = DrakeLcm(cfg.resolved_url())
+    got: list = []
+    lcm.Subscribe(cfg.status_channel, got.append)
+    deadline = time.monotonic() + cfg.connect_timeout_s
+    while not got:
+        if time.monotonic() > deadline:
+            raise BridgeError(
+                f"no status message on {cfg.status_channel!r} ({cfg.resolved_url()}) within "
+                f"{cfg.connect_timeout_s:g} s: is the robot bridge (e.g. 'cowlift driver-sim') "
+                "running?")
+        while lcm.HandleSubscriptions(0) > 0:
+            pass
+        time.sleep(0.005)
+    n = len(planned.query.q_start)
+    decoded, reason = decode_status(lcmt_iiwa_status.decode(got[-1]), n,
+                                    cfg.fanuc_j3_convention)
+    if decoded is None:
+        raise BridgeError(f"the bridge's status message is malformed: {reason}")
+    q0 = planned.timed.trajectory.value(0).ravel()
+    err = np.abs(decoded.q - q0)
+    worst = int(np.argmax(err))
+    if err[worst] > cfg.start_tolerance_rad:
+        raise BridgeError(
+            f"transport {planned.query.name!r}: the robot is not at the start of the plan: joint "
+            f"{worst + 1} is at {decoded.q[worst]:.4f} rad, the plan starts at {q0[worst]:.4f} "
+            f"rad (|Δ| = {err[worst]:.4f} > hardware.start_tolerance_rad = "
+            f"{cfg.start_tolerance_rad:g}); move the robot there first")
+
+
+def run_gripper_transport(
+    scenario: Scenario,
+    planned: PlannedTransport,
+    mode: str,
+    gripper,
+    *,
+    log=None,
+    **kwargs,
+) -> HardwareRun:
+    """Grasp, carry, release (module docstring). ``gripper``: a
+    :class:`~cowlift_drake.hardware.gripper_link.GripperLink`; ``log(text)`` gets one line per
+    step; ``kwargs`` go to :func:`run_hardware_transport`. Raises :class:`GraspRefused` if the
+    grasp reports no object, :class:`BridgeError` if the robot is not at the start, and
+    :class:`~cowlift_drake.hardware.robotiq.GripperError` if the gripper does not answer."""
+    say = log or (lambda text: None)
+    steps: list[dict] = []
+    name = planned.query.name
+
+    def step(kind: str, detail: str) -> None:
+        steps.append({"step": kind, "wall_s": time.time(), "detail": detail})
+        say(f"{name}: {kind}: {detail}")
+
+    check_robot_at_start(scenario, planned)
+    grasp = gripper.grasp()
+    if not grasp.object_detected:
+        step("grasp", f"no object (fingers closed to {grasp.state.opening_mm:.1f} mm)")
+        opened = gripper.release()   # ready for the next attempt
+        step("release", f"opened to {opened.state.opening_mm:.1f} mm after the failed grasp")
+        raise GraspRefused(
+            f"transport {name!r}: the grasp at the pick reported no object (the fingers closed "
+            f"to {grasp.state.opening_mm:.1f} mm); refusing to move it")
+    step("grasp", f"object held at {grasp.state.opening_mm:.1f} mm, {grasp.state.force_N:.0f} N "
+         f"({grasp.duration_s:.2f} s)")
+    step("carry", f"{mode} along the checked plan ({planned.duration_s:.2f} s nominal)")
+    run = run_hardware_transport(scenario, planned, mode, **kwargs)
+    run.steps = steps
+    if not run.completed:
+        step("release", f"skipped: the carry did not complete ({run.end_reason}); the part "
+             "stays held")
+        return run
+    step("carry", f"completed in {run.duration_s:.2f} s")
+    release = gripper.release()
+    step("release", f"opened to {release.state.opening_mm:.1f} mm ({release.duration_s:.2f} s)")
+    return run
+
+
 def summarize_hardware(run: HardwareRun, scenario: Scenario) -> dict:
     """The simulated run's summary (:func:`cowlift_drake.execution.summarize`) plus hardware
     fields: fault counts by cause, message counters and command period jitter (ms)."""
@@ -230,6 +327,8 @@ def summarize_hardware(run: HardwareRun, scenario: Scenario) -> dict:
         "command_jitter_ms": run.timing,
         "held_s": _held_time(run),
     }
+    if run.steps:
+        summary["hardware"]["gripper_steps"] = run.steps
     return summary
 
 
