@@ -225,10 +225,9 @@ def run_hardware_transport(
     )
 
 
-def check_robot_at_start(scenario: Scenario, planned: PlannedTransport) -> None:
-    """Wait (``hardware.connect_timeout_s``) for one status from the robot bridge and refuse,
-    with :class:`BridgeError`, unless the robot is within ``hardware.start_tolerance_rad`` of
-    the plan's start: what the closed loop checks too, here before the gripper moves."""
+def read_robot_position(scenario: Scenario, n_joints: int) -> np.ndarray:
+    """Wait (``hardware.connect_timeout_s``) for one status from the robot bridge and return
+    its measured joint positions (rad, model convention); :class:`BridgeError` if none."""
     from drake import lcmt_iiwa_status
     from pydrake.lcm import DrakeLcm
 
@@ -246,18 +245,26 @@ def check_robot_at_start(scenario: Scenario, planned: PlannedTransport) -> None:
         while lcm.HandleSubscriptions(0) > 0:
             pass
         time.sleep(0.005)
-    n = len(planned.query.q_start)
-    decoded, reason = decode_status(lcmt_iiwa_status.decode(got[-1]), n,
+    decoded, reason = decode_status(lcmt_iiwa_status.decode(got[-1]), n_joints,
                                     cfg.fanuc_j3_convention)
     if decoded is None:
         raise BridgeError(f"the bridge's status message is malformed: {reason}")
+    return decoded.q
+
+
+def check_robot_at_start(scenario: Scenario, planned: PlannedTransport) -> None:
+    """Refuse, with :class:`BridgeError`, unless the robot (:func:`read_robot_position`) is
+    within ``hardware.start_tolerance_rad`` of the plan's start: what the closed loop checks
+    too, here before the gripper moves."""
+    cfg = hardware_config(scenario)
+    q = read_robot_position(scenario, len(planned.query.q_start))
     q0 = planned.timed.trajectory.value(0).ravel()
-    err = np.abs(decoded.q - q0)
+    err = np.abs(q - q0)
     worst = int(np.argmax(err))
     if err[worst] > cfg.start_tolerance_rad:
         raise BridgeError(
             f"transport {planned.query.name!r}: the robot is not at the start of the plan: joint "
-            f"{worst + 1} is at {decoded.q[worst]:.4f} rad, the plan starts at {q0[worst]:.4f} "
+            f"{worst + 1} is at {q[worst]:.4f} rad, the plan starts at {q0[worst]:.4f} "
             f"rad (|Δ| = {err[worst]:.4f} > hardware.start_tolerance_rad = "
             f"{cfg.start_tolerance_rad:g}); move the robot there first")
 
