@@ -59,7 +59,6 @@ def cmd_gripper_sim(args: argparse.Namespace) -> int:
     gripper = SimulatedGripper(params)
     server = GripperServer(gripper, slave_id=args.slave_id, baudrate=args.baudrate).start()
     _stop_on_signals(server)
-    server.stop_requested = False
 
     def toggle(_signum, _frame):   # SIGUSR1: the object is put in / taken out of the fingers
         params.object_present = not params.object_present

@@ -221,6 +221,9 @@ class GripperServer:
         self._ready = threading.Event()
         self._thread: threading.Thread | None = None
         self._error: BaseException | None = None
+        self._stopping = False
+        #: Set (e.g. by a signal handler) to ask the process serving this server to stop.
+        self.stop_requested = False
 
     async def _action(self, function_code, start_address, address, count, registers,
                       set_values):

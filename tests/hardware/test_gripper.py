@@ -37,6 +37,8 @@ from tests.hardware.procs import (
 )
 
 SPEED, FORCE = 255, 100
+#: Modbus answer timeout of the tests (s): generous, the server shares a loaded machine.
+TIMEOUT_S = 1.0
 
 
 def test_register_codec_matches_the_documented_bytes():
@@ -72,7 +74,7 @@ def server_factory():
 
 def test_activation_close_on_an_object_and_open_over_the_pty(server_factory):
     server = server_factory(object_present=True, object_position=180)
-    with Robotiq2F140(server.client_port) as gripper:
+    with Robotiq2F140(server.client_port, timeout_s=TIMEOUT_S) as gripper:
         before = gripper.read_status()
         assert not before.act and before.sta == 0
         status = gripper.activate(timeout_s=5.0)
@@ -90,7 +92,7 @@ def test_activation_close_on_an_object_and_open_over_the_pty(server_factory):
 
 def test_close_without_an_object_reaches_the_request(server_factory):
     server = server_factory(object_present=False)
-    with Robotiq2F140(server.client_port) as gripper:
+    with Robotiq2F140(server.client_port, timeout_s=TIMEOUT_S) as gripper:
         gripper.activate()
         closed = gripper.close_fingers(speed=SPEED, force=FORCE)
         assert not closed.object_detected and closed.status.obj == OBJ_AT_REQUEST
@@ -101,16 +103,16 @@ def test_close_without_an_object_reaches_the_request(server_factory):
 
 def test_faults_are_reported_with_their_code(server_factory):
     server = server_factory(fault="activation", fault_code=0x0D, activation_time_s=0.05)
-    with Robotiq2F140(server.client_port) as gripper, pytest.raises(
+    with Robotiq2F140(server.client_port, timeout_s=TIMEOUT_S) as gripper, pytest.raises(
             GripperError, match=r"activation failed: fault 0x0D \(activation fault\)"):
         gripper.activate(timeout_s=5.0)
     server = server_factory(fault="motion", fault_code=0x0E)
-    with Robotiq2F140(server.client_port) as gripper:
+    with Robotiq2F140(server.client_port, timeout_s=TIMEOUT_S) as gripper:
         gripper.activate()
         with pytest.raises(GripperError, match=r"fault 0x0E \(overcurrent\) while moving"):
             gripper.close_fingers(speed=SPEED, force=FORCE)
     server = server_factory()
-    with Robotiq2F140(server.client_port) as gripper:
+    with Robotiq2F140(server.client_port, timeout_s=TIMEOUT_S) as gripper:
         # A move request before the activation completed: rACT 1 starts it, rGTO is refused.
         gripper.write_command(encode_command(act=False))
         with pytest.raises(GripperError, match=r"fault 0x05 \(action delayed"):
@@ -131,7 +133,7 @@ def test_gripper_bridge_process_answers_grasp_and_release(tmp_path, server_facto
     (GripperLink) in this one: a grasp reports the object, a release opens; with the object
     taken away, a grasp reports none."""
     url = unique_url()
-    scenario = scenario_file(tmp_path, url)
+    scenario = scenario_file(tmp_path, url, gripper=f"{{modbus_timeout_s: {TIMEOUT_S}}}")
     server = server_factory(object_present=True)
     log = tmp_path / "bridge.log"
     report = tmp_path / "bridge.json"
@@ -162,7 +164,7 @@ def test_gripper_bridge_process_answers_grasp_and_release(tmp_path, server_facto
 
 def test_gripper_bridge_refuses_without_a_port_and_stops_on_a_faulted_gripper(
         tmp_path, server_factory, capsys):
-    scenario = scenario_file(tmp_path, unique_url())
+    scenario = scenario_file(tmp_path, unique_url(), gripper=f"{{modbus_timeout_s: {TIMEOUT_S}}}")
     assert main(["gripper-bridge", str(scenario)]) == 2
     assert "hardware.gripper.port is empty" in capsys.readouterr().err
     server = server_factory(fault="activation", fault_code=0x0D, activation_time_s=0.05)

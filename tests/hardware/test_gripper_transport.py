@@ -43,7 +43,8 @@ def test_grasp_carry_release_in_order_and_no_object_refuses(tmp_path, capsys):
     url = unique_url()
     # As in test_loopback: relaxed stream timeouts, this shared VM stalls for tens of ms.
     scenario = scenario_file(tmp_path, url, realtime_priority=REALTIME_PRIORITY,
-                             status_timeout_s=0.2, ft_timeout_s=0.2)
+                             status_timeout_s=0.2, ft_timeout_s=0.2,
+                             gripper="{modbus_timeout_s: 1.0}")
     port_file = tmp_path / "gripper.port"
     driver_report = tmp_path / "driver.json"
     driver = hardware_cli("driver-sim", SCENARIO, "--transport", "1", "--mode", "dmp",
