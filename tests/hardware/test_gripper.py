@@ -28,6 +28,7 @@ from cowlift_drake.hardware.robotiq import (
     encode_status,
 )
 from tests.hardware.procs import (
+    SCENARIO,
     hardware_cli,
     read_json,
     scenario_file,
@@ -170,3 +171,8 @@ def test_gripper_bridge_refuses_without_a_port_and_stops_on_a_faulted_gripper(
     server = server_factory(fault="activation", fault_code=0x0D, activation_time_s=0.05)
     assert main(["gripper-bridge", str(scenario), "--port", server.client_port]) == 2
     assert "activation failed: fault 0x0D" in capsys.readouterr().err
+
+
+def test_run_gripper_needs_hardware(capsys):
+    assert main(["run", SCENARIO, "--gripper"]) == 2
+    assert "--gripper needs --hardware" in capsys.readouterr().err
