@@ -28,12 +28,11 @@ from dataclasses import dataclass
 
 import numpy as np
 import yaml
-from pydrake.systems.analysis import Simulator
 from pydrake.systems.framework import BasicVector, Context, DiagramBuilder, LeafSystem
 from pydrake.systems.primitives import ConstantVectorSource
 
 from cowlift_drake.errors import CowliftError, PlanningError
-from cowlift_drake.execution import payload_in_sensor_frame
+from cowlift_drake.execution import make_simulator, payload_in_sensor_frame
 from cowlift_drake.fileio import write_text_atomic
 from cowlift_drake.ft_fit import AXES, FtCalibration, check_residuals, fit_calibration
 from cowlift_drake.planning.timing import TimedPath
@@ -208,8 +207,7 @@ def record_simulated(scenario: Scenario, plan: PosePlan, *, settle_s: float = 0.
     diagram = builder.Build()
     context = diagram.CreateDefaultContext()
     set_initial_configuration(station, context, plan.base, scenario.robot_model_instance)
-    simulator = Simulator(diagram, context)
-    simulator.set_target_realtime_rate(0.0)
+    simulator = make_simulator(diagram, context, scenario.simulator)
     simulator.Initialize()
     station_context = station.GetMyContextFromRoot(context)
     period = scenario.ft_sensor.period_s
