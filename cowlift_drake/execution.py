@@ -171,6 +171,7 @@ def build_transport_diagram(
     hardware: bool = False,
     protective_stop: ProtectiveStop | None = None,
     ft_model: FtModelArg = None,
+    robot_stream: LeafSystem | None = None,
 ) -> TransportLoop:
     """Assemble station + trajectory source + sensing + velocity scaling + simulated human.
 
@@ -190,6 +191,12 @@ def build_transport_diagram(
     ``protective_stop``: the monitor on the measured motion; default
     :func:`make_protective_stop` of the scenario. It is always in the loop: a caller may pass
     another instance (e.g. an instrumented subclass), never none.
+
+    ``robot_stream``: optional, a system with the inputs of
+    :class:`~cowlift_drake.systems.robot_stream.RobotStreamPublisher` (``sigma``, ``rho``,
+    ``tcp_velocity``, ``progress``), wired to the σ the trajectory source receives, the
+    sigmoid's ρ, the station's TCP velocity and the source's progress (the lab session's 100 Hz
+    LSL robot stream). Off by default; a publish-only system changes none of the loop's numbers.
     """
     planner, scaled = parse_mode(mode)
     if planned.planner != planner:
@@ -291,6 +298,13 @@ def build_transport_diagram(
                         station.GetInputPort("human.handle_spatial_force"))
         human_force = person.GetOutputPort("force")
 
+    if robot_stream is not None:
+        stream = builder.AddNamedSystem("robot_stream", robot_stream)
+        builder.Connect(sigma_port, stream.GetInputPort("sigma"))
+        builder.Connect(sigmoid.GetOutputPort("rho"), stream.GetInputPort("rho"))
+        builder.Connect(station.GetOutputPort("tcp.velocity"), stream.GetInputPort("tcp_velocity"))
+        builder.Connect(source.GetOutputPort("progress"), stream.GetInputPort("progress"))
+
     logger = RunLogger(builder, sim.log_period_s, plant, robot, tcp_frame)
     for signal, src in (
         ("s", source.GetOutputPort("s")), ("progress", source.GetOutputPort("progress")),
@@ -342,6 +356,7 @@ def run_transport(
     settle_s: float = 0.2,
     protective_stop: ProtectiveStop | None = None,
     ft_model: FtModelArg = None,
+    robot_stream: LeafSystem | None = None,
 ) -> TransportRun:
     """Simulate one transport in ``mode`` until the trajectory is done (plus ``settle_s``), a
     protective stop has brought the robot to rest (plus ``settle_s``), or
@@ -349,9 +364,11 @@ def run_transport(
 
     ``progress(fraction, t_s)``: called every :data:`ADVANCE_CHUNK_S` of simulated time with
     the nominal progress s/T in [0, 1] and the simulated time (s).
-    ``ft_model``: the station's sensor model or a fault schedule (see :func:`MakeStation`)."""
+    ``ft_model``: the station's sensor model or a fault schedule (see :func:`MakeStation`).
+    ``robot_stream``: an optional publisher of the loop's state (:func:`build_transport_diagram`)."""
     loop = build_transport_diagram(scenario, planned, mode, human=human, meshcat=meshcat,
-                                   protective_stop=protective_stop, ft_model=ft_model)
+                                   protective_stop=protective_stop, ft_model=ft_model,
+                                   robot_stream=robot_stream)
     context = loop.diagram.CreateDefaultContext()
     set_initial_configuration(loop.station, context, planned.timed.trajectory.value(0).ravel(),
                               scenario.robot_model_instance)

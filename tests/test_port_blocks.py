@@ -291,6 +291,11 @@ def _ft_publisher():
     return FtPublisher(_lcm(), HardwareConfig(), WireFaults(), 0.001), {}
 
 
+def _robot_stream_publisher():
+    from cowlift_drake.systems.robot_stream import RobotStreamPublisher
+    return RobotStreamPublisher(lambda sample: None, 0.01), {}
+
+
 #: Class name → a factory returning ``(system with every optional port, placeholder values)``.
 CONSTRUCTED = {
     "ScaledTrajectorySource": _scaled_trajectory_source,
@@ -316,6 +321,7 @@ CONSTRUCTED = {
     "_Publisher": _publisher,
     "StatusPublisher": _status_publisher,
     "FtPublisher": _ft_publisher,
+    "RobotStreamPublisher": _robot_stream_publisher,
 }
 
 

@@ -106,6 +106,7 @@ def run_hardware_transport(
     meshcat=None,
     progress: Progress | None = None,
     settle_s: float = 0.2,
+    robot_stream=None,
 ) -> HardwareRun:
     """Execute one planned transport against the robot bridge, in real time.
 
@@ -119,12 +120,15 @@ def run_hardware_transport(
 
     ``progress(fraction, t_s)`` is called between the 50 ms chunks of the real-time loop
     (:func:`~cowlift_drake.execution.advance_until_done`), never inside one: keep it cheap.
+    ``robot_stream``: an optional publisher of the loop's state (the lab session's LSL robot
+    stream, see :func:`~cowlift_drake.execution.build_transport_diagram`).
     """
     from cowlift_drake.execution import advance_until_done, build_transport_diagram
 
     refuse_simulation_only(scenario)
     cfg = hardware_config(scenario)
-    loop = build_transport_diagram(scenario, planned, mode, meshcat=meshcat, hardware=True)
+    loop = build_transport_diagram(scenario, planned, mode, meshcat=meshcat, hardware=True,
+                                   robot_stream=robot_stream)
     context = loop.diagram.CreateDefaultContext()
     freeze_kinematic_plant(loop.station, context)
     simulator = Simulator(loop.diagram, context)

@@ -1,0 +1,114 @@
+"""The lab session's Lab Streaming Layer outlets: the marker stream and the 100 Hz robot stream.
+
+Streams (names are defaults; a session may rename them, e.g. to keep two rehearsals apart):
+
+==================  =========  ========  =================  =========  ==========================
+name                type       channels  format             rate       content
+==================  =========  ========  =================  =========  ==========================
+``cowlift-markers`` ``Markers`` 1        string             irregular  :mod:`cowlift_drake.markers`
+``cowlift-robot``   ``Robot``   4        float32            100 Hz     σ, ρ [N], TCP speed [m/s],
+                                                                       progress s/T
+==================  =========  ========  =================  =========  ==========================
+
+Every sample is stamped with the LSL clock (``pylsl.local_clock()``, s, the host's monotonic
+clock): a marker with the instant the session acted (taken by the caller, or at the push), a robot
+sample by liblsl at the push, which happens inside the controller's publish event
+(:class:`~cowlift_drake.systems.robot_stream.RobotStreamPublisher`) — the moment the controller
+acts. A recorder (LabRecorder, ``cowlift record-lsl``) stores the stamps and the clock offsets
+between hosts, so EEG, EDA and robot share one clock in the XDF file.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Sequence
+
+from cowlift_drake.errors import CowliftError
+from cowlift_drake.markers import format_marker
+from cowlift_drake.systems.robot_stream import CHANNELS as ROBOT_CHANNELS
+
+MARKER_STREAM = "cowlift-markers"
+MARKER_TYPE = "Markers"
+ROBOT_STREAM = "cowlift-robot"
+ROBOT_TYPE = "Robot"
+#: Nominal rate of the robot stream (Hz): one sample per scaling period of 10 ms.
+ROBOT_RATE_HZ = 100.0
+
+
+class LslError(CowliftError):
+    """pylsl is missing or an LSL stream could not be opened or found."""
+
+
+def import_pylsl():
+    """``pylsl`` (the optional extra ``lab``), or :class:`LslError` saying how to install it."""
+    try:
+        import pylsl
+    except (ImportError, RuntimeError) as exc:   # RuntimeError: pylsl without liblsl
+        raise LslError("LSL streams need the optional extra 'lab' (pip install "
+                       f"'cowlift-drake[lab]', which installs pylsl and pyxdf): {exc}") from None
+    return pylsl
+
+
+def local_clock() -> float:
+    """The LSL clock (s)."""
+    return import_pylsl().local_clock()
+
+
+def stream_info(name: str, stream_type: str, channels: Sequence[tuple[str, str]],
+                rate_hz: float, channel_format: str, source_id: str, kind: str = ""):
+    """A ``pylsl.StreamInfo`` with ``desc/channels/channel`` (label, unit, type) per channel and
+    ``desc/manufacturer = cowlift_drake``."""
+    pylsl = import_pylsl()
+    fmt = {"string": pylsl.cf_string, "float32": pylsl.cf_float32,
+           "double64": pylsl.cf_double64}[channel_format]
+    info = pylsl.StreamInfo(name, stream_type, len(channels), rate_hz, fmt, source_id)
+    desc = info.desc()
+    desc.append_child_value("manufacturer", "cowlift_drake")
+    chans = desc.append_child("channels")
+    for label, unit in channels:
+        ch = chans.append_child("channel")
+        ch.append_child_value("label", label)
+        ch.append_child_value("unit", unit)
+        ch.append_child_value("type", kind or stream_type)
+    return info
+
+
+class MarkerOutlet:
+    """The irregular-rate string stream of session markers (:mod:`cowlift_drake.markers`)."""
+
+    def __init__(self, name: str = MARKER_STREAM, source_id: str = "cowlift-markers"):
+        pylsl = import_pylsl()
+        self._clock = pylsl.local_clock
+        self.outlet = pylsl.StreamOutlet(stream_info(
+            name, MARKER_TYPE, [("marker", "")], pylsl.IRREGULAR_RATE, "string", source_id))
+
+    def push(self, kind: str, time_s: float | None = None, **fields: object) -> tuple[str, float]:
+        """Push the marker ``kind key=value ...`` stamped ``time_s`` (default: now, LSL clock);
+        return the marker string and its stamp (s)."""
+        text = format_marker(kind, **fields)
+        stamp = self._clock() if time_s is None else float(time_s)
+        self.outlet.push_sample([text], stamp)
+        return text, stamp
+
+    def have_consumers(self) -> bool:
+        """Whether a recorder is connected."""
+        return bool(self.outlet.have_consumers())
+
+
+class RobotOutlet:
+    """The 100 Hz float stream of the loop's σ, ρ, TCP speed and progress.
+
+    :meth:`sink` is the :class:`~cowlift_drake.systems.robot_stream.RobotStreamPublisher`'s sink:
+    one ``push_sample`` per call with time stamp 0, which liblsl replaces by ``local_clock()`` at
+    the push (one C call, no Python clock read).
+    """
+
+    def __init__(self, name: str = ROBOT_STREAM, source_id: str = "cowlift-robot",
+                 rate_hz: float = ROBOT_RATE_HZ):
+        pylsl = import_pylsl()
+        self.outlet = pylsl.StreamOutlet(stream_info(
+            name, ROBOT_TYPE, ROBOT_CHANNELS, rate_hz, "float32", source_id))
+        self._push = self.outlet.push_sample
+
+    def sink(self, sample: Sequence[float]) -> None:
+        """Push one sample ``[σ, ρ, ‖v‖, s/T]`` stamped now."""
+        self._push(sample)
