@@ -11,6 +11,7 @@ Sub-commands (each documented by ``cowlift <cmd> --help``), one module each:
   and the teaching session.
 - ``cowlift study STUDY.yaml`` (:mod:`.study`): a simulated user study and its report.
 - ``cowlift analyze physio|questionnaire ...`` (:mod:`.analyze`): the human-side evaluation.
+- ``cowlift record-lsl`` (:mod:`.lab`): record LSL streams to XDF.
 
 Every command that reads a scenario takes ``--set key.path=value`` (repeatable; see
 :func:`cowlift_drake.scenario.load_scenario`).
@@ -42,7 +43,7 @@ EXIT_INTERRUPTED = 130
 
 def build_parser() -> tuple[argparse.ArgumentParser, dict[str, Handler]]:
     """The ``cowlift`` parser and the handler of each sub-command."""
-    from cowlift_drake.cli import analyze, dmp, hardware, plan, run, study
+    from cowlift_drake.cli import analyze, dmp, hardware, lab, plan, run, study
 
     parser = argparse.ArgumentParser(
         prog="cowlift",
@@ -57,6 +58,7 @@ def build_parser() -> tuple[argparse.ArgumentParser, dict[str, Handler]]:
     hardware.add_hardware_commands(sub, handlers)
     study.add_study_parser(sub, handlers)
     analyze.add_analyze_parser(sub, handlers)
+    lab.add_lab_commands(sub, handlers)
     return parser, handlers
 
 

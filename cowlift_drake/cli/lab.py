@@ -1,0 +1,75 @@
+"""The lab session's commands: ``cowlift record-lsl`` (an XDF recorder of LSL streams) and
+``cowlift session`` (a participant's whole protocol, :mod:`cowlift_drake.lab.session`)."""
+
+from __future__ import annotations
+
+import argparse
+import signal
+import threading
+from pathlib import Path
+
+from cowlift_drake.errors import CowliftError
+
+
+def quiet_liblsl(args: argparse.Namespace) -> None:
+    """liblsl's INFO lines on stderr are noise for users (as Drake's, ``quiet_libraries``):
+    keep its errors only, unless ``--debug`` or a liblsl config file (``LSLAPICFG``) is given."""
+    import os
+
+    if getattr(args, "debug", False) or "LSLAPICFG" in os.environ:
+        return
+    from cowlift_drake.hardware.lsl import import_pylsl
+
+    import_pylsl().set_config_content("[log]\nlevel = -2\n")
+
+
+def cmd_record_lsl(args: argparse.Namespace) -> int:
+    """Record the named LSL streams to ``--out`` until SIGINT/SIGTERM or ``--duration-s``."""
+    from cowlift_drake.hardware.lsl_record import record_xdf
+
+    quiet_liblsl(args)
+    if args.duration_s is not None and not args.duration_s > 0:
+        raise CowliftError(f"--duration-s {args.duration_s:g}: expected a duration > 0 s")
+    if not str(args.out).endswith(".xdf"):
+        raise CowliftError(f"--out {args.out}: expected a file name ending in .xdf")
+    stop = threading.Event()
+    previous = {sig: signal.signal(sig, lambda *_: stop.set())
+                for sig in (signal.SIGINT, signal.SIGTERM)}
+    try:
+        summary = record_xdf(args.out, args.stream, duration_s=args.duration_s, stop=stop,
+                             resolve_timeout_s=args.resolve_timeout_s,
+                             on_ready=lambda: print(f"recording {', '.join(args.stream)} to "
+                                                    f"{args.out}", flush=True))
+    finally:
+        for sig, handler in previous.items():
+            signal.signal(sig, handler)
+    counts = ", ".join(f"{name}: {n} samples" for name, n in summary.samples.items())
+    print(f"wrote {summary.path} ({summary.duration_s:.1f} s; {counts})")
+    return 0
+
+
+def add_lab_commands(sub, handlers: dict) -> None:
+    """Add ``record-lsl`` (and ``session``) to ``sub``."""
+    from cowlift_drake.hardware.lsl import MARKER_STREAM, ROBOT_STREAM
+
+    rec = sub.add_parser(
+        "record-lsl", help="record LSL streams to an XDF file",
+        description="Record LSL streams (resolved by name) to an XDF 1.0 file, with the clock "
+                    "offsets pyxdf synchronises with; stops on Ctrl-C/SIGTERM or after "
+                    "--duration-s. The file appears only when the recording ended.")
+    rec.add_argument("--out", type=Path, required=True, metavar="FILE.xdf")
+    rec.add_argument("--stream", action="append", metavar="NAME",
+                     help=f"a stream's name (repeatable; default {MARKER_STREAM}, "
+                          f"{ROBOT_STREAM})")
+    rec.add_argument("--duration-s", type=float, default=None,
+                     help="stop after this many seconds (default: on Ctrl-C/SIGTERM)")
+    rec.add_argument("--resolve-timeout-s", type=float, default=30.0,
+                     help="wait this long for every stream to appear (default 30)")
+    rec.set_defaults(stream_default=[MARKER_STREAM, ROBOT_STREAM])
+    handlers["record-lsl"] = _record_lsl_with_defaults
+
+
+def _record_lsl_with_defaults(args: argparse.Namespace) -> int:
+    if not args.stream:
+        args.stream = list(args.stream_default)
+    return cmd_record_lsl(args)
