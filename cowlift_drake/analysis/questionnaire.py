@@ -180,6 +180,22 @@ def _parse_int(text: str, lo: int, hi: int, prefix: str) -> int:
     raise AnalysisError(f"{prefix} = {text!r} is not an integer in {lo}–{hi} ({reason})")
 
 
+def parse_likert(text: str, prefix: str) -> int:
+    """A Likert answer 1–7 as typed (the file reader's rule); :class:`AnalysisError` naming
+    ``prefix`` otherwise."""
+    return _parse_int(text, 1, LIKERT_MAX, prefix)
+
+
+def parse_velocity(text: str, prefix: str) -> int:
+    """A velocity answer (a category of :data:`VELOCITY_CATEGORIES` or 1–5) → its index 1–5."""
+    return _parse_velocity(text, prefix)
+
+
+def parse_rank(text: str, n_modes: int, prefix: str) -> int:
+    """A rank position 1–``n_modes`` as typed."""
+    return _parse_int(text, 1, n_modes, prefix)
+
+
 def _parse_velocity(text: str, prefix: str) -> int:
     if _key(text) in _VELOCITY_LOOKUP:
         return _VELOCITY_LOOKUP[_key(text)]

@@ -8,6 +8,7 @@ import signal
 import threading
 from pathlib import Path
 
+from cowlift_drake.cli._common import add_set_argument
 from cowlift_drake.errors import CowliftError
 
 
@@ -48,9 +49,43 @@ def cmd_record_lsl(args: argparse.Namespace) -> int:
     return 0
 
 
+def cmd_session(args: argparse.Namespace) -> int:
+    """Run (or resume) a participant's session."""
+    from cowlift_drake.lab.protocol import load_protocol
+    from cowlift_drake.lab.session import Session
+
+    quiet_liblsl(args)
+    if args.hardware and args.simulate:
+        raise CowliftError("--hardware and --simulate: choose one")
+    if (args.repeat is None) != (args.reason is None):
+        raise CowliftError("--repeat STEP and --reason TEXT go together")
+    protocol = load_protocol(args.session, out=args.out)
+    session = Session(protocol, args.participant, hardware=args.hardware,
+                      scenario_overrides=args.overrides or None)
+    return session.run(repeat=args.repeat, reason=args.reason, simulate=not args.hardware)
+
+
 def add_lab_commands(sub, handlers: dict) -> None:
-    """Add ``record-lsl`` (and ``session``) to ``sub``."""
+    """Add ``record-lsl`` and ``session`` to ``sub``."""
     from cowlift_drake.hardware.lsl import MARKER_STREAM, ROBOT_STREAM
+
+    ses = sub.add_parser(
+        "session", help="run a participant's lab session (protocol, markers over LSL)",
+        description="Run a participant's protocol (SESSION.yaml, docs/session.md) step by "
+                    "step; an interrupted session resumes at the next undone step.")
+    ses.add_argument("session", type=Path, metavar="SESSION.yaml")
+    ses.add_argument("--participant", required=True, metavar="ID")
+    how = ses.add_mutually_exclusive_group()
+    how.add_argument("--hardware", action="store_true",
+                     help="the real cell: record-demo and run --hardware (bridges running)")
+    how.add_argument("--simulate", action="store_true",
+                     help="the dry run (default): simulated partner, synthetic EEG/EDA on LSL")
+    ses.add_argument("--repeat", metavar="STEP", help="repeat a completed step on purpose")
+    ses.add_argument("--reason", metavar="TEXT", help="why the step is repeated (logged)")
+    ses.add_argument("--out", type=Path, metavar="DIR",
+                     help="participants' folders (default: the session file's 'out')")
+    add_set_argument(ses)
+    handlers["session"] = cmd_session
 
     rec = sub.add_parser(
         "record-lsl", help="record LSL streams to an XDF file",
