@@ -30,8 +30,22 @@ def add_analyze_parser(subparsers, handlers: dict | None = None) -> None:
                  " Wilcoxon signed-rank for θ/α), or one for all; both are always tabulated")
     phys = sub.add_parser("physio", help="EDA (SCL) and EEG (θ/α) per transport mode",
                           description="INPUTS: study folders with recordings.csv and phases.csv "
-                                      "(format: docs/analysis.md).")
-    phys.add_argument("inputs", nargs="+", type=Path, metavar="INPUTS")
+                                      "(format: docs/analysis.md), or --xdf FILE... (XDF "
+                                      "recordings with the session markers, docs/session.md).")
+    phys.add_argument("inputs", nargs="*", type=Path, metavar="INPUTS")
+    phys.add_argument("--xdf", nargs="+", type=Path, metavar="FILE",
+                      help="XDF recordings (one participant each): EEG, EDA and the markers")
+    phys.add_argument("--eeg-stream", default=None,
+                      help="XDF: the EEG stream's name (default: the stream of type EEG)")
+    phys.add_argument("--eda-stream", default=None,
+                      help="XDF: the EDA stream's name (default: the stream of type EDA)")
+    phys.add_argument("--marker-stream", default="cowlift-markers",
+                      help="XDF: the marker stream's name (default cowlift-markers; '' = the "
+                           "stream of type Markers)")
+    phys.add_argument("--no-clock-sync", action="store_true",
+                      help="XDF: do not apply the recorded clock offsets (pyxdf)")
+    phys.add_argument("--no-dejitter", action="store_true",
+                      help="XDF: keep the recorded time stamps (no pyxdf dejittering)")
     phys.add_argument("--out", type=Path, required=True, metavar="DIR")
     phys.add_argument("--test", choices=TEST_CHOICES, default="paper", help=test_help)
     phys.add_argument("--signals", default=",".join(SIGNALS),
@@ -66,7 +80,20 @@ def cmd_analyze(args) -> int:
             signals=tuple(s.strip() for s in args.signals.split(",") if s.strip()),
             eda_channel=args.eda_channel, eeg_channels=channels,
             welch_window_s=args.welch_window_s, welch_overlap=args.welch_overlap)
-        results = analyze_physio(load_study(args.inputs), config)
+        if bool(args.inputs) == bool(args.xdf):
+            raise CowliftError("analyze physio: give study folders or --xdf FILE..., not both "
+                               "or neither")
+        if args.xdf:
+            from cowlift_drake.analysis.xdf import XdfStreams, load_xdf_study
+
+            study = load_xdf_study(args.xdf, XdfStreams(
+                eeg_stream=args.eeg_stream, eda_stream=args.eda_stream,
+                marker_stream=args.marker_stream or None,
+                synchronize_clocks=not args.no_clock_sync,
+                dejitter_timestamps=not args.no_dejitter), config.signals)
+        else:
+            study = load_study(args.inputs)
+        results = analyze_physio(study, config)
         report = write_physio_report(results, args.out, args.test, args.example_subject)
     elif args.analyze_command == "questionnaire":
         report = write_questionnaire_report(read_questionnaire(args.inputs), args.out, args.test)

@@ -14,14 +14,15 @@ from cowlift_drake.errors import CowliftError
 
 def quiet_liblsl(args: argparse.Namespace) -> None:
     """liblsl's INFO lines on stderr are noise for users (as Drake's, ``quiet_libraries``):
-    keep its errors only, unless ``--debug`` or a liblsl config file (``LSLAPICFG``) is given."""
+    keep fatal errors only (a recorder's inlets report every outlet that ends as an error),
+    unless ``--debug`` or a liblsl config file (``LSLAPICFG``) is given."""
     import os
 
     if getattr(args, "debug", False) or "LSLAPICFG" in os.environ:
         return
     from cowlift_drake.hardware.lsl import import_pylsl
 
-    import_pylsl().set_config_content("[log]\nlevel = -2\n")
+    import_pylsl().set_config_content("[log]\nlevel = -3\n")
 
 
 def cmd_record_lsl(args: argparse.Namespace) -> int:
