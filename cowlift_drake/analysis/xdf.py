@@ -76,12 +76,12 @@ def _find(path: Path, streams: list[dict], name: str | None, kind: str, what: st
     names = [_info(s, "name") for s in streams]
     if name is not None:
         hits = [s for s in streams if _info(s, "name") == name]
-        label = f"stream {name!r}"
+        label = f"named {name!r}"
     else:
         hits = [s for s in streams if _info(s, "type").lower() == kind.lower()]
-        label = f"a stream of type {kind!r}"
+        label = f"of type {kind!r}"
     if len(hits) != 1:
-        problem = "no" if not hits else f"{len(hits)} streams for"
+        problem = "no stream" if not hits else f"{len(hits)} streams"
         raise AnalysisError(f"{path}: {problem} {label} ({what}; streams: "
                             f"{', '.join(names) or 'none'}); name it in the analysis options")
     return hits[0]
