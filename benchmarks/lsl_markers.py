@@ -9,8 +9,11 @@ mode ``dmp_v``, ``--duration-s`` of controller time):
    every ``--marker-every`` ticks, a ``transport_start`` marker stamped ``local_clock()`` at the
    moment it acts. The controller's clock of tick k is ``c_k = c_0 + t_k`` (LSL time of the
    real-time start plus the controller time t_k). An inlet receives the markers; the error is
-   ``stamp_received + time_correction − c_k``. Reported: p50, p99, max of |error| (target p99 ≤
-   1 ms), and the push-to-receive change of the stamp (expected 0: LSL carries stamps exactly).
+   ``stamp_received + time_correction − c_k``: it includes how late the loop runs behind its
+   real-time schedule. Also against the instant the tick actually started (``local_clock()`` read
+   first thing in the tick): the stamping delay inside the tick. Reported: p50, p99, max of
+   |error| (target p99 ≤ 1 ms), the push-to-receive change of the stamp (expected 0: LSL carries
+   stamps exactly) and the real-time rate the loop achieved.
 2. **Cost of the robot stream per tick.** (a) instrumented: CPU time (``time.thread_time``) spent
    in the robot sample's push per tick, against the loop's CPU per scaling tick (main thread CPU
    over the run ÷ ticks) in the same real-time run; (b) A/B: the same transport at full speed
@@ -50,6 +53,7 @@ class MarkingPublisher(LeafSystem):
     def __init__(self, robot: RobotOutlet, markers: MarkerOutlet, period_s: float, every: int):
         super().__init__()
         self._robot, self._markers, self._every = robot, markers, every
+        self._clock = import_pylsl().local_clock
         for name, size in (("sigma", 1), ("rho", 1), ("tcp_velocity", 6), ("progress", 1)):
             self.DeclareVectorInputPort(name, size)
         self.DeclareDiscreteState(1)   # as RobotStreamPublisher: at the start of the tick
@@ -60,6 +64,7 @@ class MarkingPublisher(LeafSystem):
         self.marks: list[tuple[float, float]] = []
 
     def _publish(self, context, discrete_state) -> EventStatus:
+        acted = self._clock()   # the controller acts: its tick starts now (LSL clock)
         c0 = time.thread_time()
         v = self.get_input_port(2).Eval(context)
         sample = [float(self.get_input_port(0).Eval(context)[0]),
@@ -73,7 +78,7 @@ class MarkingPublisher(LeafSystem):
         self.push_cpu_s += c2 - c1
         if self.ticks % self._every == 0:
             _, stamp = self._markers.push("transport_start", mode="dmp_v", trial=self.ticks)
-            self.marks.append((context.get_time(), stamp))
+            self.marks.append((context.get_time(), stamp, acted))
         self.ticks += 1
         return EventStatus.Succeeded()
 
@@ -101,7 +106,7 @@ def realtime_run(scenario, planned, every: int) -> dict:
     sim.AdvanceTo(scenario.simulation.duration_limit_s)
     loop_cpu = time.thread_time() - cpu0
     correction = inlet.time_correction(timeout=5.0)
-    marks = {round(t / scenario.simulation.scaling_period_s): (t, s) for t, s in pub.marks}
+    marks = {round(m[0] / scenario.simulation.scaling_period_s): m for m in pub.marks}
     received = {}
     deadline = time.monotonic() + 10.0
     while len(received) < len(marks) and time.monotonic() < deadline:
@@ -115,12 +120,18 @@ def realtime_run(scenario, planned, every: int) -> dict:
     pushed = np.array([marks[k][1] for k in keys])
     ctrl = np.array([c0 + marks[k][0] for k in keys])
     err = np.abs(stamps + correction - ctrl)
+    acted = np.array([marks[k][2] for k in keys])
+    err_tick = np.abs(stamps + correction - acted)
     ticks = pub.ticks
     return {
         "markers": len(keys), "markers_pushed": len(pub.marks),
         "marker_error_ms": {"p50": 1e3 * float(np.percentile(err, 50)),
                             "p99": 1e3 * float(np.percentile(err, 99)),
                             "max": 1e3 * float(np.max(err))},
+        "marker_error_vs_tick_start_ms": {
+            "p50": 1e3 * float(np.percentile(err_tick, 50)),
+            "p99": 1e3 * float(np.percentile(err_tick, 99)),
+            "max": 1e3 * float(np.max(err_tick))},
         "stamp_change_push_to_receive_s": float(np.max(np.abs(stamps - pushed))),
         "time_correction_s": float(correction),
         "ticks": ticks,
@@ -164,9 +175,12 @@ def main() -> None:
     result = {"machine": machine(), "args": vars(args), "realtime": rt, "ab": ab}
     path = write_json("lsl_markers.json", result)
     e = rt["marker_error_ms"]
-    print(f"markers: {rt['markers']} of {rt['markers_pushed']}; |stamp − controller clock| "
-          f"p50 {e['p50']:.3f} ms, p99 {e['p99']:.3f} ms, max {e['max']:.3f} ms; stamp change "
-          f"push→receive {rt['stamp_change_push_to_receive_s']:.1e} s")
+    e2 = rt["marker_error_vs_tick_start_ms"]
+    print(f"markers: {rt['markers']} of {rt['markers_pushed']}; |stamp − controller schedule "
+          f"c0 + t_k| p50 {e['p50']:.3f} ms, p99 {e['p99']:.3f} ms, max {e['max']:.3f} ms; "
+          f"|stamp − tick start| p50 {e2['p50']:.3f} ms, p99 {e2['p99']:.3f} ms; stamp change "
+          f"push→receive {rt['stamp_change_push_to_receive_s']:.1e} s; real-time rate "
+          f"{rt['real_time_rate_achieved']:.3f}")
     print(f"robot stream: push {rt['robot_push_cpu_us_per_tick']:.1f} µs + reading its inputs "
           f"{rt['robot_inputs_eval_cpu_us_per_tick']:.1f} µs CPU per tick vs loop "
           f"{rt['loop_cpu_us_per_tick']:.1f} µs per tick = "

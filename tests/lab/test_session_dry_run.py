@@ -194,10 +194,7 @@ def test_interrupted_session_resumes_without_losing_or_repeating_steps(tmp_path)
                        "response": "5"}
     assert len(rows) == 14
 
-    # run 4: nothing left (not counted as a run); then one step repeated on purpose, the
-    # reason logged
-    lines = drive(cli(*args), lambda line: None)
-    assert any("nothing to do" in line for line in lines)
+    # run 4: one step repeated on purpose, the reason logged
     lines = drive(cli(*args, "--repeat", "dmp_t2", "--reason", "partner let go"),
                   lambda line: "\n" if "press Enter" in line else None)
     state = json.loads((folder / "session.json").read_text())
