@@ -359,7 +359,10 @@ class Session:
         scenario = self.scenario()
         planned = self._plan(step.mode)
         last = max(s.trial for s in steps if s.kind == "transport" and s.mode == step.mode)
-        self._confirm(f"step {step.id}: transport {step.trial} of {last} in mode {step.mode}")
+        where = (" (the robot at the plan's start: run --hardware refuses to start elsewhere)"
+                 if self.hardware else "")
+        self._confirm(f"step {step.id}: transport {step.trial} of {last} in mode {step.mode}"
+                      f"{where}")
         if step.trial == 1:
             self.markers.push("mode_start", mode=step.mode)
         stream = (RobotStreamPublisher(self.robot.sink, scenario.simulation.scaling_period_s)

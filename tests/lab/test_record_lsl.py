@@ -111,3 +111,19 @@ def test_recorder_stops_on_sigterm(tmp_path):
     assert proc.returncode == 0, stderr
     streams, _ = pyxdf.load_xdf(str(out))
     assert [x[0] for x in streams[0]["time_series"]] == ["rest_start"]
+
+
+def test_record_xdf_stops_after_its_duration(tmp_path):
+    from cowlift_drake.hardware.lsl_record import record_xdf
+
+    name = unique("cowlift-markers")
+    markers = MarkerOutlet(name, source_id=name)
+    out = tmp_path / "d.xdf"
+    t0 = time.monotonic()
+    summary = record_xdf(out, [name], duration_s=1.0, offset_interval_s=0.3,
+                         on_ready=lambda: markers.push("rest_start"))
+    assert 1.0 <= time.monotonic() - t0 < 30.0
+    assert summary.samples == {name: 1} and summary.path == out
+    streams, _ = pyxdf.load_xdf(str(out))
+    assert [x[0] for x in streams[0]["time_series"]] == ["rest_start"]
+    assert len(streams[0]["clock_times"]) >= 3   # start, every 0.3 s, end
