@@ -171,6 +171,11 @@ class Session:
         state = self._load_or_create_state()
         order = state["order"]
         steps = protocol_steps(self.protocol, order)
+        if [s.id for s in steps] != state["steps"]:
+            raise SessionError(
+                f"{self.folder / SESSION_FILE}: this participant's steps {state['steps']} are not "
+                f"those {self.protocol.source} gives now ({[s.id for s in steps]}); the session "
+                "file changed since the session started")
         by_id = {s.id: s for s in steps}
         if repeat is not None:
             self._move_aside(state, by_id, repeat, reason)

@@ -104,3 +104,13 @@ def test_end_of_input_is_an_error():
     with pytest.raises(SessionError, match="input ended"):
         ask_mode_questionnaire("P1", "DMP", Terminal(io.StringIO("5\n"), io.StringIO()).ask,
                                print)
+
+
+def test_a_changed_session_file_is_refused_on_resume(tmp_path):
+    p = load_protocol(_write(tmp_path, modes=["dmp"]))
+    term = Terminal(io.StringIO(""), io.StringIO())
+    with pytest.raises(SessionError, match="not complete yet"):
+        Session(p, "P2", terminal=term).run(repeat="rest", reason="x")   # state written
+    changed = load_protocol(_write(tmp_path, modes=["dmp"], transports_per_mode=2))
+    with pytest.raises(SessionError, match="the session file changed"):
+        Session(changed, "P2", terminal=term).run()
