@@ -36,9 +36,68 @@ class Ft300Config:
       model's sensor frame (roll, pitch, yaw about the model frame's x, y, z, degrees). A reading
       ``w_S`` in the physical frame reaches the controller as ``R(rpy) · w_S`` (force and torque
       each). ``cowlift calibrate-ft`` measures it.
+
+    Serial link and Modbus RTU (the FT 300's datasheet values are the defaults):
+
+    - ``port`` (``/dev/ttyUSB0``): the serial device of the RS-485 USB adapter (``--port``
+      overrides it; a stable ``/dev/serial/by-id/...`` link survives a replug).
+    - ``baud`` (19200 bit/s, 8N1) and ``slave_id`` (9): the sensor's Modbus RTU settings.
+    - ``modbus_timeout_s`` (0.2 s): how long a Modbus reply may take (a 13-byte reply takes
+      6.8 ms at 19200 bit/s).
+
+    Stream supervision (``cowlift ft300-bridge``):
+
+    - ``frame_timeout_s`` (0.05 s): no valid frame for this long is a *gap*: the bridge stops
+      publishing (the controller's FT watchdog, ``hardware.ft_timeout_s``, holds the robot)
+      and restarts the stream.
+    - ``start_timeout_s`` (0.5 s): after the start-stream write, the first valid frame must come
+      within this, else the attempt failed.
+    - ``stop_burst_bytes`` (50): the 0xFF bytes that stop a running stream, and
+      ``stop_silence_s`` (0.1 s): the silence after them that means it stopped (the ROS driver
+      uses 80 ms).
+    - ``restart_attempts`` (2): stream restarts on the open port before the port is closed and
+      reopened.
+    - ``backoff_initial_s`` (0.1 s) doubling up to ``backoff_max_s`` (2 s): the wait before each
+      reopen of the port after a failure (a hang-up, an unplugged adapter).
+    - ``latency_timer_ms`` (1 ms; 0 = leave it): the USB adapter's latency timer the bridge
+      tries to set. Its usual default of 16 ms delivers the 100 Hz frames in bursts.
+    - ``reanchor_threshold_s`` (0.025 s): a frame's sample-clock stamp (a fixed 10 ms per frame
+      from an anchor on the host clock) that is further than this from the host clock at its
+      arrival (sensor clock drift, lost frames) re-anchors the stamps. Must exceed the latency
+      timer's bursts (16 ms).
     """
 
     mounting_rpy_deg: list[float] = field(default_factory=lambda: [0.0, 0.0, 0.0])
+    port: str = "/dev/ttyUSB0"
+    baud: int = 19200
+    slave_id: int = 9
+    modbus_timeout_s: float = 0.2
+    frame_timeout_s: float = 0.05
+    start_timeout_s: float = 0.5
+    stop_burst_bytes: int = 50
+    stop_silence_s: float = 0.1
+    restart_attempts: int = 2
+    backoff_initial_s: float = 0.1
+    backoff_max_s: float = 2.0
+    latency_timer_ms: int = 1
+    reanchor_threshold_s: float = 0.025
+
+
+def validate_ft300_config(cfg: Ft300Config, where: str = "hardware.ft300") -> None:
+    """Relations between the :class:`Ft300Config` fields (their ranges are in
+    ``scenario.FIELD_RANGES``); raise :class:`ScenarioError` naming ``<where>.<field>``."""
+    if not isinstance(cfg.port, str) or not cfg.port.strip():
+        raise ScenarioError(f"{where}.port: expected a serial device path, got {cfg.port!r}")
+    if cfg.backoff_max_s < cfg.backoff_initial_s:
+        raise ScenarioError(
+            f"{where}.backoff_max_s: {cfg.backoff_max_s} s must be at least "
+            f"{where}.backoff_initial_s = {cfg.backoff_initial_s} s"
+        )
+    if cfg.start_timeout_s < cfg.frame_timeout_s:
+        raise ScenarioError(
+            f"{where}.start_timeout_s: {cfg.start_timeout_s} s must be at least "
+            f"{where}.frame_timeout_s = {cfg.frame_timeout_s} s"
+        )
 
 
 @dataclass
@@ -219,6 +278,7 @@ def validate_hardware_config(cfg: HardwareConfig, where: str = "hardware",
             f"{where}.status_step_speed_factor: expected a number ≥ 1 (a multiple of the joint "
             f"speed limits), got {factor!r}"
         )
+    validate_ft300_config(cfg.ft300, f"{where}.ft300")
     timeout = max(cfg.status_timeout_s, cfg.ft_timeout_s)
     if cfg.stream_give_up_s <= timeout:
         raise ScenarioError(

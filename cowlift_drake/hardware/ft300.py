@@ -1,0 +1,219 @@
+"""The Robotiq FT 300's serial protocol: registers, the 16-byte stream frame and its parser.
+
+Facts (REFERENCE.md §7: ros-industrial/robotiq ``robotiq_ft_sensor``, the FT 300 manual):
+
+- RS-485 through a USB adapter, 19200 bit/s 8N1, Modbus RTU slave 9 (:mod:`.modbus_rtu`).
+- Holding registers: 180–182 Fx, Fy, Fz (int16, value/100 N), 183–185 Mx, My, Mz (int16,
+  value/1000 N·m), 500– the firmware version (ASCII, starts with ``'F'``), 510–513 the serial
+  number; writing 0x0200 to register 410 starts the stream.
+- Stream mode (not Modbus): 100 frames per second of 16 bytes each::
+
+      0x20 0x4E | Fx Fy Fz Mx My Mz (int16, little endian) | CRC-16/Modbus (low byte first)
+
+  with ``F = count / 100`` N, ``M = count / 1000`` N·m and the CRC (init 0xFFFF, reflected poly
+  0xA001) over the first 14 bytes. A burst of about 50 0xFF bytes stops the stream; the sensor
+  then answers Modbus again once the line is silent.
+
+:class:`StreamParser` takes whatever a serial read returned (a partial frame, several frames,
+garbage) and returns **every** valid frame in it, in order; frames split over reads are
+completed by the next read. It resynchronizes on the next ``0x20 0x4E`` header after a bad byte
+or a CRC error and counts what it saw (:class:`ParserCounts`).
+
+A count at the int16 limit (−32768 or 32767) is *saturated*: the physical value is at or
+beyond ±327.67 N / ±32.767 N·m, beyond the sensor's rated ±300 N / ±30 N·m. Such a frame is
+still passed on (the controller's range check, ``hardware.ft_force_range_N``, flags it) and
+counted.
+"""
+
+from __future__ import annotations
+
+import struct
+from dataclasses import asdict, dataclass
+
+import numpy as np
+
+from cowlift_drake.hardware.modbus_rtu import crc16_modbus
+
+__all__ = [
+    "FIRMWARE_REGISTER",
+    "FIRMWARE_REGISTERS",
+    "FORCE_SCALE",
+    "FRAME_HEADER",
+    "FRAME_LENGTH",
+    "FRAME_PERIOD_S",
+    "INT16_MAX",
+    "INT16_MIN",
+    "SERIAL_REGISTER",
+    "SERIAL_REGISTERS",
+    "STREAM_REGISTER",
+    "STREAM_START_VALUE",
+    "TORQUE_SCALE",
+    "WRENCH_REGISTER",
+    "Frame",
+    "ParserCounts",
+    "StreamParser",
+    "counts_to_wrench",
+    "decode_firmware",
+    "decode_serial",
+    "encode_frame",
+    "wrench_to_counts",
+]
+
+#: The first register of Fx, Fy, Fz, Mx, My, Mz (six int16 registers).
+WRENCH_REGISTER = 180
+#: Firmware version: this many registers (ASCII, two characters each) from 500.
+FIRMWARE_REGISTER, FIRMWARE_REGISTERS = 500, 3
+#: Serial number: registers 510–513.
+SERIAL_REGISTER, SERIAL_REGISTERS = 510, 4
+#: Writing :data:`STREAM_START_VALUE` here starts the stream.
+STREAM_REGISTER, STREAM_START_VALUE = 410, 0x0200
+
+FRAME_HEADER = b"\x20\x4e"
+FRAME_LENGTH = 16
+#: The stream's frame period (s): 100 Hz.
+FRAME_PERIOD_S = 0.01
+#: Counts per newton and per newton-metre.
+FORCE_SCALE, TORQUE_SCALE = 100.0, 1000.0
+INT16_MIN, INT16_MAX = -32768, 32767
+
+_BODY = struct.Struct("<2s6h")
+_FRAME = struct.Struct("<2s6hH")
+
+
+def wrench_to_counts(force_N, torque_Nm) -> tuple[int, ...]:
+    """``(Fx, Fy, Fz, Mx, My, Mz)`` counts (rounded, clipped to int16) of a force (N) and a
+    torque (N·m) in the sensor's frame."""
+    values = np.concatenate([np.asarray(force_N, float) * FORCE_SCALE,
+                             np.asarray(torque_Nm, float) * TORQUE_SCALE])
+    values = np.clip(np.rint(np.nan_to_num(values)), INT16_MIN, INT16_MAX)
+    return tuple(int(v) for v in values)
+
+
+def counts_to_wrench(counts) -> np.ndarray:
+    """``[τ; f]`` (N·m, N; the project's wrench order) of ``(Fx, Fy, Fz, Mx, My, Mz)`` counts."""
+    c = np.asarray(counts, dtype=float)
+    return np.concatenate([c[3:] / TORQUE_SCALE, c[:3] / FORCE_SCALE])
+
+
+def encode_frame(counts) -> bytes:
+    """The 16-byte stream frame of six int16 counts (header, little-endian values, CRC)."""
+    body = _BODY.pack(FRAME_HEADER, *(int(c) for c in counts))
+    return body + struct.pack("<H", crc16_modbus(body))
+
+
+def decode_firmware(registers: list[int]) -> str:
+    """The firmware string of registers 500– (two ASCII characters per register, high byte
+    first; NULs dropped, other non-printable bytes as ``\\xNN``)."""
+    raw = b"".join(struct.pack(">H", r) for r in registers).rstrip(b"\x00")
+    return "".join(chr(b) if 32 <= b < 127 else f"\\x{b:02x}" for b in raw)
+
+
+def decode_serial(registers: list[int]) -> str:
+    """The serial number of registers 510–513: ASCII if printable, else hexadecimal."""
+    raw = b"".join(struct.pack(">H", r) for r in registers)
+    text = raw.rstrip(b"\x00")
+    if text and all(32 <= b < 127 for b in text):
+        return text.decode("ascii")
+    return raw.hex()
+
+
+@dataclass(frozen=True)
+class Frame:
+    """One valid stream frame: its int16 ``counts`` (Fx, Fy, Fz, Mx, My, Mz) and whether one
+    is at the int16 limit."""
+
+    counts: tuple[int, int, int, int, int, int]
+    saturated: bool
+
+    @property
+    def wrench(self) -> np.ndarray:
+        """``[τ; f]`` (N·m, N) in the sensor's frame."""
+        return counts_to_wrench(self.counts)
+
+
+@dataclass
+class ParserCounts:
+    """What a :class:`StreamParser` saw.
+
+    - ``frames``: valid frames returned; ``bytes``: bytes fed.
+    - ``crc_errors``: 16 bytes starting with the header whose CRC did not match (a corrupted
+      frame, or a header pattern inside garbage).
+    - ``resyncs``: times the parser lost the frame boundary and skipped bytes to the next header
+      (after garbage, a CRC error, or the first bytes of a stream joined mid-frame);
+      ``skipped_bytes``: the bytes it dropped doing so.
+    - ``saturated``: valid frames with a count at the int16 limit.
+    """
+
+    frames: int = 0
+    bytes: int = 0
+    crc_errors: int = 0
+    resyncs: int = 0
+    skipped_bytes: int = 0
+    saturated: int = 0
+
+    def as_dict(self) -> dict:
+        return asdict(self)
+
+
+class StreamParser:
+    """Incremental parser of the FT 300's frame stream (module docstring).
+
+    :meth:`feed` returns the list of every valid frame completed by the bytes given; incomplete
+    trailing bytes wait for the next call. Cost: one ``bytes.find`` per resync and one CRC per
+    frame candidate (~16 table look-ups).
+    """
+
+    def __init__(self):
+        self.counts = ParserCounts()
+        self._buf = bytearray()
+        self._in_sync = True
+
+    def reset(self) -> None:
+        """Drop buffered bytes (e.g. after the stream was restarted); counts are kept."""
+        self._buf.clear()
+        self._in_sync = True
+
+    def _skip(self, n: int) -> None:
+        if n <= 0:
+            return
+        if self._in_sync:
+            self.counts.resyncs += 1
+            self._in_sync = False
+        self.counts.skipped_bytes += n
+        del self._buf[:n]
+
+    def feed(self, data: bytes) -> list[Frame]:
+        """Parse ``data`` (appended to what is buffered); return the valid frames completed."""
+        c = self.counts
+        c.bytes += len(data)
+        buf = self._buf
+        buf += data
+        out: list[Frame] = []
+        while True:
+            if len(buf) < 2:
+                if len(buf) == 1 and buf[0] != FRAME_HEADER[0]:
+                    self._skip(1)
+                break
+            if buf[0] != FRAME_HEADER[0] or buf[1] != FRAME_HEADER[1]:
+                at = buf.find(FRAME_HEADER, 1)
+                if at < 0:   # keep a trailing 0x20 that may start the next header
+                    self._skip(len(buf) - (1 if buf[-1] == FRAME_HEADER[0] else 0))
+                    break
+                self._skip(at)
+                continue
+            if len(buf) < FRAME_LENGTH:
+                break
+            fields = _FRAME.unpack_from(buf, 0)
+            if crc16_modbus(bytes(buf[:14])) != fields[7]:
+                c.crc_errors += 1
+                self._skip(1)
+                continue
+            counts = fields[1:7]
+            saturated = any(v == INT16_MIN or v == INT16_MAX for v in counts)
+            if saturated:
+                c.saturated += 1
+            del buf[:FRAME_LENGTH]
+            self._in_sync = True
+            c.frames += 1
+            out.append(Frame(counts, saturated))
+        return out
