@@ -9,6 +9,8 @@ Sub-commands (each documented by ``cowlift <cmd> --help``), one module each:
   README's main command), or the controller side against an LCM robot bridge (:mod:`.hardware`).
 - ``cowlift driver-sim``, ``cowlift record-demo`` (:mod:`.hardware`): the simulated robot bridge
   and the teaching session.
+- ``cowlift ft300-bridge``, ``cowlift fake-ft300`` (:mod:`.ft300`): the FT 300's serial bridge
+  and its pseudo-terminal test double.
 - ``cowlift study STUDY.yaml`` (:mod:`.study`): a simulated user study and its report.
 - ``cowlift analyze physio|questionnaire ...`` (:mod:`.analyze`): the human-side evaluation.
 
@@ -42,7 +44,7 @@ EXIT_INTERRUPTED = 130
 
 def build_parser() -> tuple[argparse.ArgumentParser, dict[str, Handler]]:
     """The ``cowlift`` parser and the handler of each sub-command."""
-    from cowlift_drake.cli import analyze, dmp, hardware, plan, run, study
+    from cowlift_drake.cli import analyze, dmp, ft300, hardware, plan, run, study
 
     parser = argparse.ArgumentParser(
         prog="cowlift",
@@ -55,6 +57,7 @@ def build_parser() -> tuple[argparse.ArgumentParser, dict[str, Handler]]:
     plan.add_plan_parser(sub, handlers)
     run.add_run_parser(sub, handlers)
     hardware.add_hardware_commands(sub, handlers)
+    ft300.add_ft300_commands(sub, handlers)
     study.add_study_parser(sub, handlers)
     analyze.add_analyze_parser(sub, handlers)
     return parser, handlers

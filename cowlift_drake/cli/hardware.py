@@ -33,6 +33,7 @@ def _window(text: str) -> tuple[float, float]:
 #: Flags that are shorthands for ``--set hardware.<field>=...`` / ``simulation.<field>``.
 _FIELD_FLAGS = {"lcm_url": "hardware.lcm_url", "status_period_s": "hardware.status_period_s",
                 "ft_period_s": "hardware.ft_period_s",
+                "ft_channel": "hardware.ft_channel",
                 "realtime_priority": "hardware.realtime_priority",
                 "controller_period": "simulation.controller_period_s"}
 
@@ -178,6 +179,10 @@ def add_hardware_commands(subparsers, handlers: dict) -> None:
                    help="override hardware.ft_period_s")
     p.add_argument("--realtime-priority", type=int, metavar="P",
                    help="override hardware.realtime_priority (SCHED_FIFO, 0 = off)")
+    p.add_argument("--ft-channel", metavar="CHANNEL",
+                   help="publish the simulated wrist wrench here instead of hardware.ft_channel "
+                   "(e.g. COWLIFT_FT_SIM for cowlift fake-ft300 --wrench-channel, leaving "
+                   "COWLIFT_FT to cowlift ft300-bridge)")
     g = p.add_argument_group("fault injection on the wire (times: s since the start)")
     g.add_argument("--drop-status", type=float, default=0.0, metavar="RATIO",
                    help="drop this fraction of the status messages")

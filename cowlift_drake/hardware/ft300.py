@@ -56,6 +56,7 @@ __all__ = [
     "decode_firmware",
     "decode_serial",
     "encode_frame",
+    "mounting_rotation",
     "wrench_to_counts",
 ]
 
@@ -95,6 +96,19 @@ def counts_to_wrench(counts) -> np.ndarray:
     return np.concatenate([c[3:] / TORQUE_SCALE, c[:3] / FORCE_SCALE])
 
 
+def mounting_rotation(rpy_deg) -> np.ndarray:
+    """``R = Rz(yaw) · Ry(pitch) · Rx(roll)`` (3×3) of roll, pitch, yaw in degrees about the
+    fixed x, y, z axes (Drake's ``RollPitchYaw`` convention): a vector ``v_S`` of the physical
+    sensor's frame is ``R · v_S`` in the model's sensor frame."""
+    r, p, y = np.radians(np.asarray(rpy_deg, dtype=float).reshape(3))
+    cr, sr, cp, sp, cy, sy = np.cos(r), np.sin(r), np.cos(p), np.sin(p), np.cos(y), np.sin(y)
+    return np.array([
+        [cy * cp, cy * sp * sr - sy * cr, cy * sp * cr + sy * sr],
+        [sy * cp, sy * sp * sr + cy * cr, sy * sp * cr - cy * sr],
+        [-sp, cp * sr, cp * cr],
+    ])
+
+
 def encode_frame(counts) -> bytes:
     """The 16-byte stream frame of six int16 counts (header, little-endian values, CRC)."""
     body = _BODY.pack(FRAME_HEADER, *(int(c) for c in counts))
@@ -119,11 +133,14 @@ def decode_serial(registers: list[int]) -> str:
 
 @dataclass(frozen=True)
 class Frame:
-    """One valid stream frame: its int16 ``counts`` (Fx, Fy, Fz, Mx, My, Mz) and whether one
-    is at the int16 limit."""
+    """One valid stream frame: its int16 ``counts`` (Fx, Fy, Fz, Mx, My, Mz), whether one is
+    at the int16 limit, and ``lost_before``: the frames presumably lost just before it (the
+    bytes skipped since the previous valid frame, in frames, rounded: a corrupted frame is one,
+    a few noise bytes none)."""
 
     counts: tuple[int, int, int, int, int, int]
     saturated: bool
+    lost_before: int = 0
 
     @property
     def wrench(self) -> np.ndarray:
@@ -167,11 +184,13 @@ class StreamParser:
         self.counts = ParserCounts()
         self._buf = bytearray()
         self._in_sync = True
+        self._skipped_since = 0
 
     def reset(self) -> None:
         """Drop buffered bytes (e.g. after the stream was restarted); counts are kept."""
         self._buf.clear()
         self._in_sync = True
+        self._skipped_since = 0
 
     def _skip(self, n: int) -> None:
         if n <= 0:
@@ -180,6 +199,7 @@ class StreamParser:
             self.counts.resyncs += 1
             self._in_sync = False
         self.counts.skipped_bytes += n
+        self._skipped_since += n
         del self._buf[:n]
 
     def feed(self, data: bytes) -> list[Frame]:
@@ -215,5 +235,7 @@ class StreamParser:
             del buf[:FRAME_LENGTH]
             self._in_sync = True
             c.frames += 1
-            out.append(Frame(counts, saturated))
+            lost = (self._skipped_since + FRAME_LENGTH // 2) // FRAME_LENGTH
+            self._skipped_since = 0
+            out.append(Frame(counts, saturated, lost))
         return out

@@ -145,3 +145,13 @@ def test_modbus_reply_parsing_checks_everything():
     used, request, _ = rtu.parse_request(req + b"\x09")
     assert used == len(req) and request == (9, 16, 410, [0x0200])
     assert rtu.parse_request(rtu.read_request(9, 180, 6))[1] == (9, 3, 180, 6)
+
+
+def test_mounting_rotation_is_drakes_roll_pitch_yaw():
+    from pydrake.math import RollPitchYaw
+
+    from cowlift_drake.hardware.ft300 import mounting_rotation
+
+    for rpy in ([0, 0, 0], [10, -20, 30], [180, 45, -90], [-3, 0.5, 177]):
+        expected = RollPitchYaw(np.radians(rpy)).ToRotationMatrix().matrix()
+        np.testing.assert_allclose(mounting_rotation(rpy), expected, atol=1e-12)

@@ -1,0 +1,435 @@
+"""A simulated Robotiq FT 300 on a pseudo-terminal pair: the test double of ``cowlift
+ft300-bridge`` (and ``cowlift fake-ft300``), speaking the sensor's real wire protocol.
+
+``os.openpty()`` gives a master/slave pair; the double owns the master side and a client opens
+the slave by its name (``os.ttyname``) with pyserial, exactly as it opens ``/dev/ttyUSB0``. With
+``link`` the double also keeps a symbolic link to the current slave (as udev's
+``/dev/serial/by-id/...``), which a hang-up replaces with a new pty, as a replugged adapter.
+
+Behaviour (:mod:`~cowlift_drake.hardware.ft300`, :mod:`~cowlift_drake.hardware.modbus_rtu`):
+
+- **Modbus mode** (at start, and after the stream is stopped), slave ``slave_id`` (9): FC03
+  reads of 180–185 (the current wrench as counts), 500–502 (firmware ``"FTS3..."``) and 510–513
+  (serial number); FC16 writes 0x0200 to 410 starts the stream (reply first). Other
+  addresses get exception 2; requests to another slave get no answer; a request with a bad
+  CRC is dropped.
+- **Stream mode**: a frame every ``period_s`` (10 ms, scaled by ``clock_ppm``: the sensor's
+  clock error) on an absolute schedule, from the wrench source sampled at that instant. A 0xFF
+  byte received stops it (the client's burst); the rest of the burst is discarded.
+- **Wrench source**: a callable ``t_s → [τ; f]`` (N·m, N) in the *model's* sensor frame (see
+  :class:`ConstantWrench`, :class:`ScriptedWrench`, :class:`LcmWrench`), converted to the
+  physical sensor's frame with the mounting rotation: ``w_S = Rᵀ(rpy) · w_model``, so a bridge
+  applying ``R(rpy)`` recovers it.
+- **Faults** (:class:`Ft300Faults`; times in seconds since the double started): corrupted CRC
+  every n-th frame, frames split in two writes 3 ms apart, output held and released every
+  ``burst_ms`` (a USB adapter's latency timer: 16 ms delivers one or two frames per read),
+  stalls (no frames, stream mode kept), hang-ups (the pty closes; a new one appears behind
+  ``link``), saturated counts (Fx at int16's 32767) and garbage bytes.
+
+The master is non-blocking: when the client does not read, output that does not fit the pty's
+buffer is dropped and counted (``tx_dropped``), as a UART overruns.
+"""
+
+from __future__ import annotations
+
+import contextlib
+import csv
+import logging
+import os
+import select
+import threading
+import time
+import tty
+from collections.abc import Callable
+from dataclasses import dataclass, field
+from pathlib import Path
+
+import numpy as np
+
+from cowlift_drake.errors import CowliftError
+from cowlift_drake.hardware import modbus_rtu as rtu
+from cowlift_drake.hardware.ft300 import (
+    FIRMWARE_REGISTER,
+    FIRMWARE_REGISTERS,
+    FRAME_PERIOD_S,
+    INT16_MAX,
+    SERIAL_REGISTER,
+    SERIAL_REGISTERS,
+    STREAM_REGISTER,
+    STREAM_START_VALUE,
+    WRENCH_REGISTER,
+    encode_frame,
+    mounting_rotation,
+    wrench_to_counts,
+)
+from cowlift_drake.hardware.protocol import decode_ft
+
+LOGGER = logging.getLogger("cowlift_drake.hardware.ft300_sim")
+
+Window = tuple[float, float]
+WrenchSource = Callable[[float], np.ndarray]
+
+#: What the double answers at 500–502 and 510–513.
+SIM_FIRMWARE = b"FTS3\x01\x02"
+SIM_SERIAL = b"SIM00042"
+
+
+@dataclass
+class Ft300Faults:
+    """Faults the double injects (times: s since it started; windows ``(at, for)``).
+
+    - ``crc_error_every`` (0 = off): every n-th frame has a flipped bit (its CRC fails).
+    - ``split_every`` (0): every n-th frame leaves in two writes, 7 + 9 bytes, 3 ms apart.
+    - ``burst_ms`` (0 = off): output is held and released every this many ms (16 = an FTDI
+      adapter's default latency timer).
+    - ``stalls``: no frames inside these windows (the sensor stays in stream mode).
+    - ``hangups``: at these times the pty closes; a new one replaces it behind ``link``
+      after ``hangup_s``.
+    - ``saturate``: windows in which Fx reads 32767 counts (the int16 limit).
+    - ``garbage_every`` (0): every n-th frame is preceded by 5 noise bytes.
+    """
+
+    crc_error_every: int = 0
+    split_every: int = 0
+    burst_ms: float = 0.0
+    stalls: list[Window] = field(default_factory=list)
+    hangups: list[float] = field(default_factory=list)
+    hangup_s: float = 0.3
+    saturate: list[Window] = field(default_factory=list)
+    garbage_every: int = 0
+
+    @staticmethod
+    def active(windows: list[Window], t: float) -> bool:
+        return any(at <= t < at + length for at, length in windows)
+
+
+class ConstantWrench:
+    """A constant ``[τ; f]`` (N·m, N)."""
+
+    def __init__(self, wrench):
+        self.wrench = np.asarray(wrench, dtype=float).reshape(6)
+
+    def __call__(self, t_s: float) -> np.ndarray:
+        return self.wrench
+
+
+class ScriptedWrench:
+    """``[τ; f]`` interpolated linearly in time between scripted points (held beyond them).
+
+    ``load`` reads a CSV with columns ``t_s, tx_Nm, ty_Nm, tz_Nm, fx_N, fy_N, fz_N``.
+    """
+
+    COLUMNS = ("t_s", "tx_Nm", "ty_Nm", "tz_Nm", "fx_N", "fy_N", "fz_N")
+
+    def __init__(self, t_s, wrenches):
+        self.t = np.asarray(t_s, dtype=float)
+        self.w = np.asarray(wrenches, dtype=float).reshape(len(self.t), 6)
+        if len(self.t) == 0 or np.any(np.diff(self.t) <= 0) or not np.all(np.isfinite(self.w)):
+            raise CowliftError("scripted wrench: expected increasing times and finite values")
+
+    @classmethod
+    def load(cls, path: Path) -> ScriptedWrench:
+        try:
+            with open(path, newline="") as f:
+                rows = list(csv.DictReader(f))
+            data = np.array([[float(r[c]) for c in cls.COLUMNS] for r in rows])
+        except (KeyError, ValueError, TypeError) as exc:
+            raise CowliftError(f"{path}: expected columns {', '.join(cls.COLUMNS)} of numbers "
+                               f"({exc})") from None
+        if data.size == 0:
+            raise CowliftError(f"{path}: no rows")
+        return cls(data[:, 0], data[:, 1:])
+
+    def __call__(self, t_s: float) -> np.ndarray:
+        return np.array([np.interp(t_s, self.t, self.w[:, i]) for i in range(6)])
+
+
+class LcmWrench:
+    """The newest ``lcmt_force_torque`` on an LCM channel of a ``udpm://`` URL (e.g. what
+    ``cowlift driver-sim --ft-channel COWLIFT_FT_SIM`` publishes: the simulated wrist wrench).
+    Zero until one arrives; non-finite readings are skipped. A socket thread
+    (:class:`~cowlift_drake.hardware.streams.UdpmReceiver`) receives; each call takes the
+    newest message."""
+
+    def __init__(self, url: str, channel: str):
+        from cowlift_drake.hardware.streams import UdpmReceiver
+
+        try:
+            self._rx = UdpmReceiver(url, [channel])
+        except ValueError as exc:
+            raise CowliftError(f"fake-ft300 --lcm-url: {exc}") from None
+        self._channel = channel
+        self._wrench = np.zeros(6)
+        self.received = 0
+        self._rx.start()
+
+    def close(self) -> None:
+        self._rx.close()
+
+    def __call__(self, t_s: float) -> np.ndarray:
+        from drake import lcmt_force_torque
+
+        for _, payload in self._rx.drain(self._channel):
+            self.received += 1
+            try:
+                w = decode_ft(lcmt_force_torque.decode(payload))
+            except ValueError:
+                continue
+            if np.all(np.isfinite(w)):
+                self._wrench = w
+        return self._wrench
+
+
+@dataclass
+class SimCounts:
+    """What the double did."""
+
+    frames_sent: int = 0
+    crc_errors_injected: int = 0
+    splits_injected: int = 0
+    saturated_injected: int = 0
+    garbage_injected: int = 0
+    stalled_frames: int = 0
+    hangups: int = 0
+    stream_starts: int = 0
+    stream_stops: int = 0
+    modbus_requests: int = 0
+    modbus_bad_crc: int = 0
+    tx_dropped_bytes: int = 0
+
+
+class Ft300Sim:
+    """The simulated sensor (module docstring). :meth:`start` runs it in a thread (tests),
+    :meth:`run` in the calling thread (``cowlift fake-ft300``); :meth:`stop` ends either.
+
+    ``port_name`` is the slave side's name; ``link`` (optional) a symbolic link kept pointing
+    at it.
+    """
+
+    def __init__(self, source: WrenchSource, faults: Ft300Faults | None = None,
+                 link: Path | None = None, mounting_rpy_deg=(0.0, 0.0, 0.0),
+                 period_s: float = FRAME_PERIOD_S, clock_ppm: float = 0.0, slave_id: int = 9):
+        self.source = source
+        self.faults = faults or Ft300Faults()
+        if self.faults.hangups and link is None:
+            raise CowliftError("fake-ft300: hang-ups need a --link path for the client to reopen")
+        self.link = Path(link) if link is not None else None
+        self.rotation_T = mounting_rotation(mounting_rpy_deg).T
+        self.period_s = period_s * (1.0 + clock_ppm * 1e-6)
+        self.slave_id = slave_id
+        self.counts = SimCounts()
+        self.streaming = False
+        self._stream_t0, self._k = 0.0, 0   # stream start (s) and frames since
+        self._stop = threading.Event()
+        self._thread: threading.Thread | None = None
+        self._master = -1
+        self._slave = -1
+        self.port_name = ""
+        self._t0 = time.monotonic()
+        self._open_pty()
+
+    # -- the pty ------------------------------------------------------------------------
+    def _open_pty(self) -> None:
+        master, slave = os.openpty()
+        tty.setraw(slave)          # no echo, no line editing, before any client opens it
+        os.set_blocking(master, False)
+        self._master, self._slave = master, slave
+        self.port_name = os.ttyname(slave)
+        if self.link is not None:
+            tmp = self.link.with_name(self.link.name + ".new")
+            with contextlib.suppress(FileNotFoundError):
+                tmp.unlink()
+            os.symlink(self.port_name, tmp)
+            os.replace(tmp, self.link)
+
+    def _close_pty(self) -> None:
+        for fd in (self._master, self._slave):
+            if fd >= 0:
+                with contextlib.suppress(OSError):
+                    os.close(fd)
+        self._master = self._slave = -1
+
+    # -- life cycle ---------------------------------------------------------------------
+    def start(self) -> Ft300Sim:
+        self._thread = threading.Thread(target=self.run, name="ft300-sim", daemon=True)
+        self._thread.start()
+        return self
+
+    def stop(self) -> None:
+        self._stop.set()
+        if self._thread is not None and self._thread is not threading.current_thread():
+            self._thread.join(timeout=2.0)
+
+    def __enter__(self) -> Ft300Sim:
+        return self.start()
+
+    def __exit__(self, *exc) -> None:
+        self.stop()
+
+    def now(self) -> float:
+        """Seconds since the double started (the fault windows' clock)."""
+        return time.monotonic() - self._t0
+
+    def run(self, duration_s: float | None = None) -> SimCounts:
+        """Serve until :meth:`stop` (or ``duration_s``)."""
+        rx = bytearray()
+        pending: list[tuple[float, bytes]] = []   # (release time, bytes), in order
+        hangups = sorted(self.faults.hangups)
+        burst = self.faults.burst_ms * 1e-3
+        try:
+            while not self._stop.is_set():
+                t = self.now()
+                if duration_s is not None and t >= duration_s:
+                    break
+                if hangups and t >= hangups[0]:
+                    hangups.pop(0)
+                    self._hangup()
+                    rx.clear()
+                    pending.clear()
+                    self.streaming = False
+                    continue
+                due = self._next_frame_at() if self.streaming else t + 0.01
+                release = pending[0][0] if pending else due
+                wait = max(0.0, min(due, release, t + 0.01) - t)
+                ready, _, _ = select.select([self._master], [], [], wait)
+                if ready:
+                    try:
+                        data = os.read(self._master, 4096)
+                    except BlockingIOError:
+                        data = b""
+                    except OSError:      # EIO: no client has the slave open; keep serving
+                        data = b""
+                        time.sleep(0.005)
+                    if data:
+                        rx += data
+                        for out in self._handle_input(rx):
+                            pending.append((self.now(), out))
+                t = self.now()
+                while self.streaming and self._next_frame_at() <= t:
+                    t_frame = self._next_frame_at()
+                    self._k += 1
+                    for release_at, chunk in self._frame(t_frame, self._k):
+                        if burst > 0:   # held until the next tick of the latency timer
+                            release_at = (np.floor(release_at / burst) + 1) * burst
+                        pending.append((release_at, chunk))
+                pending.sort(key=lambda p: p[0])
+                t = self.now()
+                while pending and pending[0][0] <= t:
+                    chunks = []
+                    while pending and pending[0][0] <= t:
+                        chunks.append(pending.pop(0)[1])
+                    self._write(b"".join(chunks))
+        finally:
+            self._close_pty()
+        return self.counts
+
+    # -- protocol -----------------------------------------------------------------------
+    def _next_frame_at(self) -> float:
+        return self._stream_t0 + self._k * self.period_s
+
+    def _handle_input(self, rx: bytearray) -> list[bytes]:
+        """Consume received bytes; return the replies to send."""
+        if self.streaming:
+            if 0xFF in rx:
+                self.streaming = False
+                self.counts.stream_stops += 1
+            rx.clear()
+            return []
+        while rx and rx[0] == 0xFF:   # the tail of a stop burst
+            del rx[0]
+        replies = []
+        while rx:
+            try:
+                parsed = rtu.parse_request(bytes(rx))
+            except rtu.ModbusError:
+                self.counts.modbus_bad_crc += 1
+                rx.clear()
+                break
+            if parsed is None:
+                break
+            used, request, _ = parsed
+            del rx[:used]
+            self.counts.modbus_requests += 1
+            reply = self._answer(request)
+            if reply:
+                replies.append(reply)
+        return replies
+
+    def _answer(self, request: tuple) -> bytes:
+        slave, function, start, arg = request
+        if slave != self.slave_id:
+            return b""
+        if function == rtu.FC_READ_HOLDING:
+            regs = self._registers(start, arg)
+            if regs is None:
+                return rtu.exception_reply(slave, function, 2)
+            return rtu.read_reply(slave, regs)
+        if function == rtu.FC_WRITE_MULTIPLE:
+            if start == STREAM_REGISTER and arg == [STREAM_START_VALUE]:
+                self.streaming = True
+                self._stream_t0, self._k = self.now() + self.period_s, 0
+                self.counts.stream_starts += 1
+                return rtu.write_reply(slave, start, len(arg))
+            return rtu.exception_reply(slave, function, 2)
+        return rtu.exception_reply(slave, function, 1)
+
+    def _registers(self, start: int, count: int) -> list[int] | None:
+        blocks = {
+            WRENCH_REGISTER: [c & 0xFFFF for c in self._counts(self.now())],
+            FIRMWARE_REGISTER: _words(SIM_FIRMWARE, FIRMWARE_REGISTERS),
+            SERIAL_REGISTER: _words(SIM_SERIAL, SERIAL_REGISTERS),
+        }
+        for base, regs in blocks.items():
+            if base <= start and start + count <= base + len(regs):
+                return regs[start - base:start - base + count]
+        return None
+
+    def _counts(self, t: float) -> list[int]:
+        w = np.asarray(self.source(t), dtype=float)
+        torque, force = self.rotation_T @ w[:3], self.rotation_T @ w[3:]
+        counts = list(wrench_to_counts(force, torque))
+        if Ft300Faults.active(self.faults.saturate, t):
+            counts[0] = INT16_MAX
+            self.counts.saturated_injected += 1
+        return counts
+
+    def _frame(self, t: float, k: int) -> list[tuple[float, bytes]]:
+        f = self.faults
+        if Ft300Faults.active(f.stalls, t):
+            self.counts.stalled_frames += 1
+            return []
+        frame = bytearray(encode_frame(self._counts(t)))
+        out = []
+        if f.garbage_every and k % f.garbage_every == 0:
+            out.append((t, b"\x4e\x00\x20\x99\x20"))
+            self.counts.garbage_injected += 1
+        if f.crc_error_every and k % f.crc_error_every == 0:
+            frame[6] ^= 0x10
+            self.counts.crc_errors_injected += 1
+        self.counts.frames_sent += 1
+        if f.split_every and k % f.split_every == 0:
+            self.counts.splits_injected += 1
+            return [*out, (t, bytes(frame[:7])), (t + 0.003, bytes(frame[7:]))]
+        return [*out, (t, bytes(frame))]
+
+    def _write(self, data: bytes) -> None:
+        try:
+            n = os.write(self._master, data)
+        except BlockingIOError:
+            n = 0
+        except OSError:
+            n = 0
+        if n < len(data):
+            self.counts.tx_dropped_bytes += len(data) - n
+
+    def _hangup(self) -> None:
+        self.counts.hangups += 1
+        LOGGER.info("ft300 sim: hang-up of %s", self.port_name)
+        self._close_pty()
+        time.sleep(self.faults.hangup_s)
+        self._open_pty()
+
+
+def _words(raw: bytes, n: int) -> list[int]:
+    raw = raw.ljust(2 * n, b"\x00")[:2 * n]
+    return [raw[2 * i] << 8 | raw[2 * i + 1] for i in range(n)]
