@@ -104,7 +104,7 @@ def cmd_fake_ft300(args: argparse.Namespace) -> int:
         print(f"fake-ft300: serving on {sim.port_name} (link {args.link})", file=sys.stderr,
               flush=True)
     try:
-        counts = sim.run(args.duration)
+        counts = sim.run(args.duration, realtime_priority=args.realtime_priority)
     finally:
         if isinstance(source, LcmWrench):
             source.close()
@@ -168,6 +168,8 @@ def add_ft300_commands(subparsers, handlers: dict) -> None:
     g.add_argument("--stall", type=_window, action="append", default=[], metavar="AT:FOR")
     g.add_argument("--saturate", type=_window, action="append", default=[], metavar="AT:FOR")
     g.add_argument("--hangup", type=float, action="append", default=[], metavar="AT")
+    p.add_argument("--realtime-priority", type=int, default=0, metavar="P",
+                   help="serve at SCHED_FIFO priority P (0 = off, default)")
     p.add_argument("--duration", type=float, help="stop after this many seconds")
     p.add_argument("--report", type=Path, help="write the counts (JSON) here at exit")
     p.add_argument("--quiet", action="store_true")

@@ -31,6 +31,8 @@ Session (facts: :mod:`~cowlift_drake.hardware.ft300`, REFERENCE.md §7)::
   counts (CRC errors, resyncs, skipped bytes, saturations), gaps, stream restarts, reopens,
   re-anchors, the longest interval between frames, the device's firmware and serial number,
   the latency-timer outcome and the errors met.
+- Runs as the controller's loop does (:func:`~cowlift_drake.hardware.realtime.realtime_loop`:
+  no garbage-collector pauses, ``SCHED_FIFO`` at ``hardware.realtime_priority`` if > 0).
 """
 
 from __future__ import annotations
@@ -64,6 +66,7 @@ from cowlift_drake.hardware.ft300 import (
     mounting_rotation,
 )
 from cowlift_drake.hardware.protocol import encode_ft
+from cowlift_drake.hardware.realtime import realtime_loop
 
 LOGGER = logging.getLogger("cowlift_drake.hardware.ft300_bridge")
 
@@ -190,6 +193,7 @@ class BridgeReport:
     stream_restarts: int = 0
     reopens: int = 0
     reanchors: int = 0
+    #: The longest time between two reads that returned frames, within a stream (s).
     max_frame_interval_s: float = 0.0
     first_frame_utime: int | None = None
     last_frame_utime: int | None = None
@@ -356,6 +360,10 @@ class Ft300Bridge:
 
     def run(self, duration_s: float | None = None) -> BridgeReport:
         """Serve until :attr:`stop_requested` (a signal) or ``duration_s``; return the report."""
+        with realtime_loop(self.config.realtime_priority):
+            return self._run(duration_s)
+
+    def _run(self, duration_s: float | None) -> BridgeReport:
         self._t0 = time.monotonic()
         until = self._t0 + (duration_s if duration_s is not None else math.inf)
         self._backoff = self.ft.backoff_initial_s

@@ -270,8 +270,15 @@ class Ft300Sim:
         """Seconds since the double started (the fault windows' clock)."""
         return time.monotonic() - self._t0
 
-    def run(self, duration_s: float | None = None) -> SimCounts:
-        """Serve until :meth:`stop` (or ``duration_s``)."""
+    def run(self, duration_s: float | None = None, realtime_priority: int = 0) -> SimCounts:
+        """Serve until :meth:`stop` (or ``duration_s``); with ``realtime_priority`` > 0 at
+        ``SCHED_FIFO`` (a sensor's firmware is not delayed by the host's other processes)."""
+        from cowlift_drake.hardware.realtime import realtime_loop
+
+        with realtime_loop(realtime_priority):
+            return self._serve(duration_s)
+
+    def _serve(self, duration_s: float | None) -> SimCounts:
         rx = bytearray()
         pending: list[tuple[float, bytes]] = []   # (release time, bytes), in order
         hangups = sorted(self.faults.hangups)

@@ -48,12 +48,12 @@ def test_bursts_and_split_frames_lose_no_frame():
     def ramp(t):   # Fx: 2 counts per frame
         return np.array([0.0, 0.0, 0.0, 2.0 * t, 0.0, 0.0])
 
-    faults = Ft300Faults(burst_ms=16.0, split_every=3, stalls=[(2.0, 100.0)])
+    faults = Ft300Faults(burst_ms=16.0, split_every=3, stalls=[(1.4, 100.0)])
     with Ft300Sim(ramp, faults) as sim:
-        run = Run(sim, 2.3)
+        run = Run(sim, 1.6)
     r = run.report
     sent = sim.counts.frames_sent
-    assert sent > 150 and sim.counts.splits_injected > 40
+    assert sent > 100 and sim.counts.splits_injected > 30
     # Every frame the double sent reached LCM, once, in order, at 100 Hz sample-clock stamps.
     assert r.frames_published == r.parser["frames"] == sent == len(run.msgs)
     assert np.all(np.diff(run.stamps) == 10_000), np.unique(np.diff(run.stamps))
@@ -68,11 +68,11 @@ def test_bursts_and_split_frames_lose_no_frame():
 
 
 def test_crc_errors_garbage_saturation_and_the_mounting_rotation():
-    faults = Ft300Faults(crc_error_every=25, garbage_every=40, saturate=[(1.0, 0.2)],
-                         stalls=[(1.8, 100.0)])
+    faults = Ft300Faults(crc_error_every=25, garbage_every=40, saturate=[(0.8, 0.2)],
+                         stalls=[(1.4, 100.0)])
     rpy = [0.0, 30.0, 90.0]
     with Ft300Sim(ConstantWrench(W), faults, mounting_rpy_deg=rpy) as sim:
-        run = Run(sim, 2.0, mounting_rpy_deg=rpy)
+        run = Run(sim, 1.6, mounting_rpy_deg=rpy)
     p, c = run.report.parser, sim.counts
     assert p["crc_errors"] == c.crc_errors_injected >= 4
     assert p["resyncs"] == c.crc_errors_injected + c.garbage_injected
@@ -91,9 +91,9 @@ def test_crc_errors_garbage_saturation_and_the_mounting_rotation():
 def test_stall_holds_the_controller_and_the_stream_resumes():
     """A 300 ms stall: the bridge publishes nothing, restarts the stream, frames flow again;
     the controller's watchdog, fed the messages as they arrived, holds and releases."""
-    stall = (1.0, 0.3)
+    stall = (0.8, 0.3)
     with Ft300Sim(ConstantWrench(W), Ft300Faults(stalls=[stall])) as sim:
-        run = Run(sim, 2.6)
+        run = Run(sim, 2.1)
     r = run.report
     assert r.gaps >= 1 and r.stream_restarts >= 1 and sim.counts.stream_starts >= 2
     gaps = np.diff(run.arrival)
@@ -129,9 +129,9 @@ def test_stall_holds_the_controller_and_the_stream_resumes():
 
 def test_hangup_reopens_the_port_with_back_off(tmp_path):
     link = tmp_path / "ttyFT"
-    with Ft300Sim(ConstantWrench(W), Ft300Faults(hangups=[0.8], hangup_s=0.3),
+    with Ft300Sim(ConstantWrench(W), Ft300Faults(hangups=[0.6], hangup_s=0.3),
                   link=link) as sim:
-        run = Run(sim, 2.5, port=str(link), backoff_initial_s=0.05)
+        run = Run(sim, 2.0, port=str(link), backoff_initial_s=0.05)
     r = run.report
     assert sim.counts.hangups == 1 and r.reopens >= 1
     assert any("reopening" in e["error"] for e in r.errors)

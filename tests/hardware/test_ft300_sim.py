@@ -19,11 +19,11 @@ from cowlift_drake.hardware.ft300_sim import (
 W = np.array([0.5, -0.25, 0.125, 10.0, -20.0, 30.0])   # [τ; f], N·m and N
 
 
-def _transact(ser, request: bytes, n: int) -> bytes:
+def _transact(ser, request: bytes, n: int, timeout_s: float = 2.0) -> bytes:
     ser.reset_input_buffer()
     ser.write(request)
     reply = b""
-    deadline = time.monotonic() + 2.0
+    deadline = time.monotonic() + timeout_s
     while len(reply) < n and time.monotonic() < deadline:
         reply += ser.read(n - len(reply))
     return reply
@@ -49,7 +49,7 @@ def test_modbus_registers_stream_start_and_stop():
         fw = rtu.parse_read_reply(_transact(ser, rtu.read_request(9, 500, 3), 11), 9, 3)
         assert fw[0] >> 8 == ord("F")
         # Another slave does not answer; an unknown register is an exception.
-        assert _transact(ser, rtu.read_request(8, 180, 6), 17) == b""
+        assert _transact(ser, rtu.read_request(8, 180, 6), 17, timeout_s=0.3) == b""
         with pytest.raises(rtu.ModbusError, match="exception 2"):
             rtu.parse_read_reply(_transact(ser, rtu.read_request(9, 300, 2), 5), 9, 2)
         reply = _transact(ser, rtu.write_request(9, 410, [0x0200]), 8)
