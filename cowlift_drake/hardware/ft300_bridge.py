@@ -42,12 +42,13 @@ import contextlib
 import logging
 import math
 import os
+import select
 import signal
 import time
 from dataclasses import asdict, dataclass, field
 from pathlib import Path
 
-import numpy as np
+from drake import lcmt_force_torque
 
 from cowlift_drake.fileio import write_json_atomic
 from cowlift_drake.hardware import modbus_rtu as rtu
@@ -55,17 +56,19 @@ from cowlift_drake.hardware.config import HardwareConfig
 from cowlift_drake.hardware.ft300 import (
     FIRMWARE_REGISTER,
     FIRMWARE_REGISTERS,
+    FORCE_SCALE,
     FRAME_PERIOD_S,
     SERIAL_REGISTER,
     SERIAL_REGISTERS,
     STREAM_REGISTER,
     STREAM_START_VALUE,
+    TORQUE_SCALE,
     StreamParser,
     decode_firmware,
     decode_serial,
     mounting_rotation,
 )
-from cowlift_drake.hardware.protocol import encode_ft
+from cowlift_drake.hardware.protocol import decode_ft
 from cowlift_drake.hardware.realtime import realtime_loop
 
 LOGGER = logging.getLogger("cowlift_drake.hardware.ft300_bridge")
@@ -212,6 +215,9 @@ class Ft300Bridge:
 
     #: Errors kept in the report (the newest ones; all are counted).
     MAX_ERRORS = 50
+    #: A read returns as soon as a byte is there; this bounds it on a silent line (s), so a gap
+    #: is seen at most this late and an idle line costs 100 wake-ups per second.
+    READ_TIMEOUT_S = 0.01
 
     def __init__(self, config: HardwareConfig, port: str | None = None, lcm=None):
         self.config = config
@@ -223,7 +229,9 @@ class Ft300Bridge:
             lcm = DrakeLcm(config.resolved_url())
         self._lcm = lcm
         self._channel = config.ft_channel
-        self._rotation = mounting_rotation(self.ft.mounting_rpy_deg)
+        self._r = tuple(tuple(float(x) for x in row)
+                        for row in mounting_rotation(self.ft.mounting_rpy_deg))
+        self._msg = lcmt_force_torque()
         self.parser = StreamParser()
         self.clock = SampleClock(FRAME_PERIOD_S, self.ft.reanchor_threshold_s)
         self.report = BridgeReport(port=self.port)
@@ -242,7 +250,8 @@ class Ft300Bridge:
             raise OSError("ft300-bridge needs pyserial: pip install 'cowlift-drake[hardware]'"
                           ) from exc
         ser = serial.Serial(self.port, baudrate=self.ft.baud, bytesize=8, parity="N",
-                            stopbits=1, timeout=0.005, write_timeout=1.0, exclusive=True)
+                            stopbits=1, timeout=self.READ_TIMEOUT_S, write_timeout=1.0,
+                            exclusive=True)
         self._ser = ser
         if not self.report.latency_timer.get("set"):
             self.report.latency_timer = set_latency_timer(self.port, self.ft.latency_timer_ms,
@@ -313,27 +322,43 @@ class Ft300Bridge:
 
     # -- the stream -------------------------------------------------------------------------
     def _publish(self, frames, arrival_s: float) -> None:
+        """Rotate and publish each frame (plain floats: ~10 µs of Python per frame besides
+        LCM's send; ``benchmarks/ft300_bridge.py``)."""
         arrival_us = int(arrival_s * 1e6)
         r = self.report
+        msg = self._msg
+        (r00, r01, r02), (r10, r11, r12), (r20, r21, r22) = self._r
         for frame in frames:
-            w = frame.wrench
-            w_model = np.concatenate([self._rotation @ w[:3], self._rotation @ w[3:]])
+            c = frame.counts
+            fx, fy, fz = c[0] / FORCE_SCALE, c[1] / FORCE_SCALE, c[2] / FORCE_SCALE
+            tx, ty, tz = c[3] / TORQUE_SCALE, c[4] / TORQUE_SCALE, c[5] / TORQUE_SCALE
+            msg.fx = r00 * fx + r01 * fy + r02 * fz
+            msg.fy = r10 * fx + r11 * fy + r12 * fz
+            msg.fz = r20 * fx + r21 * fy + r22 * fz
+            msg.tx = r00 * tx + r01 * ty + r02 * tz
+            msg.ty = r10 * tx + r11 * ty + r12 * tz
+            msg.tz = r20 * tx + r21 * ty + r22 * tz
             ts = self.clock.stamp(arrival_us, frame.lost_before)
-            self._lcm.Publish(self._channel, encode_ft(ts, w_model).encode())
+            msg.timestamp = ts
+            self._lcm.Publish(self._channel, msg.encode())
             r.frames_published += 1
             if r.first_frame_utime is None:
                 r.first_frame_utime = ts
             r.last_frame_utime = ts
             if self.on_publish is not None:
-                self.on_publish(ts, w_model, arrival_s)
+                self.on_publish(ts, decode_ft(msg), arrival_s)
 
     def _stream(self, until: float) -> None:
         """Read, parse and publish until a gap (raises :class:`_Restart`) or the end."""
-        ser = self._ser
+        fd = self._ser.fileno()
         started = time.monotonic()
         last_valid: float | None = None
         while not self.stop_requested and time.monotonic() < until:
-            data = ser.read(ser.in_waiting or 1)
+            # One select and one read per wake-up (pyserial's read costs two of each).
+            ready, _, _ = select.select([fd], [], [], self.READ_TIMEOUT_S)
+            data = os.read(fd, 4096) if ready else b""
+            if ready and not data:
+                raise OSError("the port reported data but returned none (hung up?)")
             now = time.monotonic()
             if data:
                 frames = self.parser.feed(data)

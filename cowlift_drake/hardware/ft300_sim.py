@@ -381,14 +381,15 @@ class Ft300Sim:
         return rtu.exception_reply(slave, function, 1)
 
     def _registers(self, start: int, count: int) -> list[int] | None:
-        blocks = {
-            WRENCH_REGISTER: [c & 0xFFFF for c in self._counts(self.now())],
-            FIRMWARE_REGISTER: _words(SIM_FIRMWARE, FIRMWARE_REGISTERS),
-            SERIAL_REGISTER: _words(SIM_SERIAL, SERIAL_REGISTERS),
+        blocks = {   # (first register, count, contents); the wrench sampled only if asked
+            WRENCH_REGISTER: (6, lambda: [c & 0xFFFF for c in self._counts(self.now())]),
+            FIRMWARE_REGISTER: (FIRMWARE_REGISTERS,
+                                lambda: _words(SIM_FIRMWARE, FIRMWARE_REGISTERS)),
+            SERIAL_REGISTER: (SERIAL_REGISTERS, lambda: _words(SIM_SERIAL, SERIAL_REGISTERS)),
         }
-        for base, regs in blocks.items():
-            if base <= start and start + count <= base + len(regs):
-                return regs[start - base:start - base + count]
+        for base, (n, contents) in blocks.items():
+            if base <= start and start + count <= base + n:
+                return contents()[start - base:start - base + count]
         return None
 
     def _counts(self, t: float) -> list[int]:
