@@ -25,6 +25,7 @@ import argparse
 import json
 import os
 import select
+import signal
 import struct
 import subprocess
 import sys
@@ -70,6 +71,7 @@ def role_double(link: Path, seconds: float, burst_ms: float, out: Path, priority
         return np.array([0.0, 0.0, 0.0, (index[0] % 30000) / 100.0, 0.0, 0.0])
 
     sim = TimedSim(counter, Ft300Faults(burst_ms=burst_ms), link=link)
+    signal.signal(signal.SIGTERM, lambda *_: sim.stop())   # ended by the benchmark
     sim.run(seconds, realtime_priority=priority)
     np.save(out, np.array(sim.times))
 
@@ -130,7 +132,7 @@ def measure(kind: str, seconds: float, burst_ms: float, priority: int) -> dict:
     env = {**os.environ, "PYTHONPATH": str(ROOT)}
     py = sys.executable
     double = subprocess.Popen([py, "-m", "benchmarks.ft300_bridge", "--role", "double",
-                               "--link", str(link), "--seconds", str(seconds + 8),
+                               "--link", str(link), "--seconds", str(seconds + 120),
                                "--burst-ms", str(burst_ms), "--out", str(times),
                                "--realtime-priority", str(priority)],
                               cwd=ROOT, env=env)
@@ -165,6 +167,7 @@ def measure(kind: str, seconds: float, burst_ms: float, priority: int) -> dict:
     cpu1, t1 = _cpu_ns(reader.pid), time.monotonic()
     got = rx.drain("COWLIFT_FT")
     reader.wait(timeout=60)
+    double.terminate()
     double.wait(timeout=60)
     rx.close()
     written = np.load(times)
@@ -229,7 +232,8 @@ def main(argv=None) -> int:
     out = {"machine": machine(), "burst_ms": args.burst_ms,
            "realtime_priority": args.realtime_priority, "runs": runs,
            "command": " ".join(["python -m benchmarks.ft300_bridge", *(argv or sys.argv[1:])])}
-    tag = (("_burst" if args.burst_ms else "") + ("_fifo" if args.realtime_priority else ""))
+    tag = (("_burst" if args.burst_ms else "")
+           + (f"_fifo{args.realtime_priority}" if args.realtime_priority else ""))
     path = write_json(f"ft300_bridge{tag}.json", out)
     print(f"wrote {path}")
     return 0
