@@ -120,6 +120,14 @@ def role_peer(port: str, url: str, seconds: float, priority: int) -> None:
             lcm.Publish("COWLIFT_FT", msg.encode())
 
 
+def role_bridge_api(port: str, url: str, seconds: float, priority: int) -> None:
+    """The bridge through its API in a process that imports only it (no scenario loading)."""
+    from cowlift_drake.hardware.config import HardwareConfig
+    from cowlift_drake.hardware.ft300_bridge import Ft300Bridge
+
+    Ft300Bridge(HardwareConfig(lcm_url=url, realtime_priority=priority), port=port).run(seconds)
+
+
 def measure(kind: str, seconds: float, burst_ms: float, priority: int) -> dict:
     from drake import lcmt_force_torque
 
@@ -150,7 +158,7 @@ def measure(kind: str, seconds: float, burst_ms: float, priority: int) -> dict:
                str(link), "--duration", str(seconds + 4), "--quiet",
                "--report", str(tmp / "bridge.json")]
     else:
-        cmd = [py, "-m", "benchmarks.ft300_bridge", "--role", "peer", "--link", str(link),
+        cmd = [py, "-m", "benchmarks.ft300_bridge", "--role", kind, "--link", str(link),
                "--url", url, "--seconds", str(seconds + 4),
                "--realtime-priority", str(priority)]
     reader = subprocess.Popen(cmd, cwd=ROOT, env=env)
@@ -206,7 +214,11 @@ def measure(kind: str, seconds: float, burst_ms: float, priority: int) -> dict:
 
 def main(argv=None) -> int:
     p = argparse.ArgumentParser(description=__doc__.split("\n")[0])
-    p.add_argument("--role", choices=("bench", "double", "peer"), default="bench")
+    p.add_argument("--role", choices=("bench", "double", "peer", "bridge-api"),
+                   default="bench")
+    p.add_argument("--readers", default="bridge,peer",
+                   help="comma-separated: bridge (the CLI), bridge-api (the class in a light "
+                   "process), peer")
     p.add_argument("--link", type=Path)
     p.add_argument("--url")
     p.add_argument("--out", type=Path)
@@ -223,6 +235,9 @@ def main(argv=None) -> int:
     if args.role == "peer":
         role_peer(str(args.link), args.url, args.seconds, args.realtime_priority)
         return 0
+    if args.role == "bridge-api":
+        role_bridge_api(str(args.link), args.url, args.seconds, args.realtime_priority)
+        return 0
     from benchmarks._common import machine, write_json
     from cowlift_drake.hardware.realtime import realtime_priority
 
@@ -233,7 +248,9 @@ def main(argv=None) -> int:
            "realtime_priority": args.realtime_priority, "runs": runs,
            "command": " ".join(["python -m benchmarks.ft300_bridge", *(argv or sys.argv[1:])])}
     tag = (("_burst" if args.burst_ms else "")
-           + (f"_fifo{args.realtime_priority}" if args.realtime_priority else ""))
+           + (f"_fifo{args.realtime_priority}" if args.realtime_priority else "")
+           + ("" if args.readers == "bridge,peer" else "_" + args.readers.replace(",", "_"))
+           + ("" if args.seconds == 10 else f"_{args.seconds:g}s"))
     path = write_json(f"ft300_bridge{tag}.json", out)
     print(f"wrote {path}")
     return 0
@@ -241,7 +258,8 @@ def main(argv=None) -> int:
 
 def _runs(args, runs: list) -> None:
     for r in range(args.repeats):
-        for kind in (("bridge", "peer") if r % 2 == 0 else ("peer", "bridge")):
+        readers = args.readers.split(",")
+        for kind in (readers if r % 2 == 0 else readers[::-1]):
             load = os.getloadavg()[0]
             result = measure(kind, args.seconds, args.burst_ms, args.realtime_priority)
             result["load_1min"] = round(load, 2)

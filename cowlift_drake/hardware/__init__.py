@@ -11,6 +11,11 @@
 - :mod:`~cowlift_drake.hardware.driver_sim`: ``cowlift driver-sim``, the simulated robot bridge.
 - :mod:`~cowlift_drake.hardware.record`: ``cowlift record-demo``.
 - :mod:`~cowlift_drake.hardware.realtime`: GC-free, optionally ``SCHED_FIFO`` real-time loops.
+- :mod:`~cowlift_drake.hardware.modbus_rtu`, :mod:`~cowlift_drake.hardware.ft300`: Modbus RTU
+  framing; the FT 300's registers, stream frame and parser.
+- :mod:`~cowlift_drake.hardware.ft300_bridge`: ``cowlift ft300-bridge`` (serial → ``COWLIFT_FT``);
+  :mod:`~cowlift_drake.hardware.ft300_sim`: its pty test double (``cowlift fake-ft300``,
+  parsers in :mod:`cowlift_drake.cli.ft300`).
 - The sub-commands' parsers are in :mod:`cowlift_drake.cli.hardware`.
 
 Nothing is imported here: :mod:`cowlift_drake.scenario` imports ``hardware.config``, and the
