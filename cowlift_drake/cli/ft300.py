@@ -159,7 +159,7 @@ def add_ft300_commands(subparsers, handlers: dict) -> None:
                    metavar="R,P,Y", help="the sensor's mounting: frames carry Rᵀ·w (0,0,0)")
     p.add_argument("--clock-ppm", type=float, default=0.0,
                    help="the sensor clock's error (ppm; positive = slow)")
-    g = p.add_argument_group("faults (times: s since start)")
+    g = p.add_argument_group("faults (times: s since the first start of the stream)")
     g.add_argument("--crc-error-every", type=int, default=0, metavar="N")
     g.add_argument("--split-every", type=int, default=0, metavar="N")
     g.add_argument("--garbage-every", type=int, default=0, metavar="N")

@@ -20,7 +20,8 @@ Behaviour (:mod:`~cowlift_drake.hardware.ft300`, :mod:`~cowlift_drake.hardware.m
   :class:`ConstantWrench`, :class:`ScriptedWrench`, :class:`LcmWrench`), converted to the
   physical sensor's frame with the mounting rotation: ``w_S = Rᵀ(rpy) · w_model``, so a bridge
   applying ``R(rpy)`` recovers it.
-- **Faults** (:class:`Ft300Faults`; times in seconds since the double started): corrupted CRC
+- **Faults** (:class:`Ft300Faults`; times in seconds since the first start of the stream, so
+  they do not depend on how long the client took to start): corrupted CRC
   every n-th frame, frames split in two writes 3 ms apart, output held and released every
   ``burst_ms`` (a USB adapter's latency timer: 16 ms delivers one or two frames per read),
   stalls (no frames, stream mode kept), hang-ups (the pty closes; a new one appears behind
@@ -76,7 +77,8 @@ SIM_SERIAL = b"SIM00042"
 
 @dataclass
 class Ft300Faults:
-    """Faults the double injects (times: s since it started; windows ``(at, for)``).
+    """Faults the double injects (times: s since the first stream start; windows
+    ``(at, for)``).
 
     - ``crc_error_every`` (0 = off): every n-th frame has a flipped bit (its CRC fails).
     - ``split_every`` (0): every n-th frame leaves in two writes, 7 + 9 bytes, 3 ms apart.
@@ -220,6 +222,7 @@ class Ft300Sim:
         self.counts = SimCounts()
         self.streaming = False
         self._stream_t0, self._k = 0.0, 0   # stream start (s) and frames since
+        self._t_first_stream: float | None = None
         self._stop = threading.Event()
         self._thread: threading.Thread | None = None
         self._master = -1
@@ -267,8 +270,13 @@ class Ft300Sim:
         self.stop()
 
     def now(self) -> float:
-        """Seconds since the double started (the fault windows' clock)."""
+        """Seconds since the double started."""
         return time.monotonic() - self._t0
+
+    def fault_time(self, t: float) -> float | None:
+        """The fault windows' clock at double time ``t``: s since the first stream start
+        (``None`` before it)."""
+        return None if self._t_first_stream is None else t - self._t_first_stream
 
     def run(self, duration_s: float | None = None, realtime_priority: int = 0) -> SimCounts:
         """Serve until :meth:`stop` (or ``duration_s``); with ``realtime_priority`` > 0 at
@@ -288,7 +296,8 @@ class Ft300Sim:
                 t = self.now()
                 if duration_s is not None and t >= duration_s:
                     break
-                if hangups and t >= hangups[0]:
+                tf = self.fault_time(t)
+                if hangups and tf is not None and tf >= hangups[0]:
                     hangups.pop(0)
                     self._hangup()
                     rx.clear()
@@ -376,6 +385,8 @@ class Ft300Sim:
                 self.streaming = True
                 self._stream_t0, self._k = self.now() + self.period_s, 0
                 self.counts.stream_starts += 1
+                if self._t_first_stream is None:
+                    self._t_first_stream = self._stream_t0
                 return rtu.write_reply(slave, start, len(arg))
             return rtu.exception_reply(slave, function, 2)
         return rtu.exception_reply(slave, function, 1)
@@ -396,14 +407,16 @@ class Ft300Sim:
         w = np.asarray(self.source(t), dtype=float)
         torque, force = self.rotation_T @ w[:3], self.rotation_T @ w[3:]
         counts = list(wrench_to_counts(force, torque))
-        if Ft300Faults.active(self.faults.saturate, t):
+        tf = self.fault_time(t)
+        if tf is not None and Ft300Faults.active(self.faults.saturate, tf):
             counts[0] = INT16_MAX
             self.counts.saturated_injected += 1
         return counts
 
     def _frame(self, t: float, k: int) -> list[tuple[float, bytes]]:
         f = self.faults
-        if Ft300Faults.active(f.stalls, t):
+        tf = self.fault_time(t)
+        if tf is not None and Ft300Faults.active(f.stalls, tf):
             self.counts.stalled_frames += 1
             return []
         frame = bytearray(encode_frame(self._counts(t)))
