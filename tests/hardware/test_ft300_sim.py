@@ -100,3 +100,18 @@ def test_scripted_source_and_bad_scripts(tmp_path):
         ScriptedWrench.load(bad)
     with pytest.raises(CowliftError, match="--link"):
         Ft300Sim(ConstantWrench(W), Ft300Faults(hangups=[1.0]))
+
+
+def test_cli_refuses_bad_input_in_one_line(tmp_path, capsys):
+    from cowlift_drake.cli import main
+    from tests.hardware.procs import SCENARIO
+
+    bad = tmp_path / "bad.csv"
+    bad.write_text("t_s,tx_Nm\n0,1\n")
+    assert main(["fake-ft300", "--link", str(tmp_path / "tty"), "--script", str(bad)]) == 2
+    err = capsys.readouterr().err.strip()
+    assert err.startswith("cowlift fake-ft300: error: ") and "bad.csv" in err
+    assert "\n" not in err
+    assert main(["ft300-bridge", SCENARIO, "--set", "hardware.ft300.baud=0"]) == 2
+    err = capsys.readouterr().err.strip()
+    assert "hardware.ft300.baud" in err and "\n" not in err
