@@ -188,3 +188,20 @@ def test_missing_port_reopens_until_the_end_and_reports_it(tmp_path):
     timer.join()
     assert report.stop_reason == "signal" and report.frames_published == 0
     assert 3 <= report.reopens <= 10 and "nothing" in report.errors[0]["error"]
+
+
+def test_a_drifting_sensor_clock_is_followed_without_faking_gaps():
+    """The double's clock 3 % slow (a frame every 10.3 ms): the stamps re-anchor towards the
+    host clock and never step by 1.5 periods or more (no fake loss)."""
+    with Ft300Sim(ConstantWrench(W), Ft300Faults(stalls=[(2.2, 100.0)]),
+                  clock_ppm=30_000) as sim:
+        run = Run(sim, 2.4)
+    steps = np.diff(run.stamps)
+    assert run.report.reanchors >= 1 and run.report.gaps == 1      # the final stall only
+    assert steps.min() > 5_000 and steps.max() < 15_000
+    # Later than the bare sample clock by at least one threshold: the drift was followed ...
+    assert run.stamps[-1] - (run.stamps[0] + 10_000 * (len(run.stamps) - 1)) >= 25_000
+    # ... and the lag stays bounded by the threshold, the drift within the 1 s judging window
+    # (30 ms) and a transport latency allowance.
+    lag = run.arrival * 1e6 - run.stamps
+    assert lag.max() < 25_000 + 30_000 + 20_000, lag.max()
