@@ -25,6 +25,7 @@ import argparse
 import json
 import os
 import select
+import shutil
 import signal
 import struct
 import subprocess
@@ -179,6 +180,9 @@ def measure(kind: str, seconds: float, burst_ms: float, priority: int) -> dict:
     double.wait(timeout=60)
     rx.close()
     written = np.load(times)
+    bridge_report = (json.loads((tmp / "bridge.json").read_text()) if kind == "bridge"
+                     else None)
+    shutil.rmtree(tmp, ignore_errors=True)
     arrivals, latencies = [], []
     for t_arrival, payload in got:
         k = round(lcmt_force_torque.decode(payload).fx * 100)   # frame index mod 30000
@@ -196,8 +200,8 @@ def measure(kind: str, seconds: float, burst_ms: float, priority: int) -> dict:
     lat = np.array(latencies) * 1e3
     frames = len(got)
     extra = {}
-    if kind == "bridge":
-        report = json.loads((tmp / "bridge.json").read_text())
+    if bridge_report is not None:
+        report = bridge_report
         extra = {k: report[k] for k in ("gaps", "stream_restarts", "reanchors")}
         extra["parser"] = report["parser"]
     return {
