@@ -13,6 +13,8 @@ Sub-commands (each documented by ``cowlift <cmd> --help``), one module each:
   mounting and payload from static poses, or a check of them.
 - ``cowlift gripper-bridge SCENARIO --port ...``, ``cowlift gripper-sim`` (:mod:`.gripper`):
   the 2F-140 gripper behind its LCM channels, and its simulated double on a pseudo-terminal.
+- ``cowlift ft300-bridge``, ``cowlift fake-ft300`` (:mod:`.ft300`): the FT 300's serial bridge
+  and its pseudo-terminal test double.
 - ``cowlift study STUDY.yaml`` (:mod:`.study`): a simulated user study and its report.
 - ``cowlift analyze physio|questionnaire ...`` (:mod:`.analyze`): the human-side evaluation.
 - ``cowlift record-lsl`` (:mod:`.lab`): record LSL streams to XDF.
@@ -51,6 +53,7 @@ def build_parser() -> tuple[argparse.ArgumentParser, dict[str, Handler]]:
         analyze,
         calibrate,
         dmp,
+        ft300,
         gripper,
         hardware,
         lab,
@@ -72,6 +75,7 @@ def build_parser() -> tuple[argparse.ArgumentParser, dict[str, Handler]]:
     hardware.add_hardware_commands(sub, handlers)
     calibrate.add_calibrate_parser(sub, handlers)
     gripper.add_gripper_commands(sub, handlers)
+    ft300.add_ft300_commands(sub, handlers)
     study.add_study_parser(sub, handlers)
     analyze.add_analyze_parser(sub, handlers)
     lab.add_lab_commands(sub, handlers)
