@@ -30,7 +30,7 @@ from collections.abc import Callable
 from dataclasses import dataclass, field
 
 import numpy as np
-from pydrake.systems.analysis import Simulator
+from pydrake.systems.analysis import ApplySimulatorConfig, Simulator, SimulatorConfig
 from pydrake.systems.framework import DiagramBuilder, LeafSystem
 from pydrake.systems.primitives import ConstantVectorSource
 
@@ -171,6 +171,7 @@ def build_transport_diagram(
     hardware: bool = False,
     protective_stop: ProtectiveStop | None = None,
     ft_model: FtModelArg = None,
+    robot_stream: LeafSystem | None = None,
 ) -> TransportLoop:
     """Assemble station + trajectory source + sensing + velocity scaling + simulated human.
 
@@ -190,6 +191,12 @@ def build_transport_diagram(
     ``protective_stop``: the monitor on the measured motion; default
     :func:`make_protective_stop` of the scenario. It is always in the loop: a caller may pass
     another instance (e.g. an instrumented subclass), never none.
+
+    ``robot_stream``: optional, a system with the inputs of
+    :class:`~cowlift_drake.systems.robot_stream.RobotStreamPublisher` (``sigma``, ``rho``,
+    ``tcp_velocity``, ``progress``), wired to the σ the trajectory source receives, the
+    sigmoid's ρ, the station's TCP velocity and the source's progress (the lab session's 100 Hz
+    LSL robot stream). Off by default; a publish-only system changes none of the loop's numbers.
     """
     planner, scaled = parse_mode(mode)
     if planned.planner != planner:
@@ -237,6 +244,11 @@ def build_transport_diagram(
     ft_reading = station.GetOutputPort("ft.wrench_sensor")
     ft_fault = station.GetOutputPort("ft.fault")
     mass, p_SCm = payload_in_sensor_frame(plant, sensor_frame)
+    measured = scenario.wrench_compensation   # measured payload (calibrate-ft), if given
+    if measured.payload_mass_kg is not None:
+        mass = float(measured.payload_mass_kg)
+    if measured.payload_com_m is not None:
+        p_SCm = np.asarray(measured.payload_com_m, dtype=float)
     comp = builder.AddNamedSystem("wrench_compensation", WrenchCompensation(
         payload_mass_kg=mass, p_SCm_S=p_SCm, bias=scenario.wrench_compensation.bias,
         support_force_W_N=scenario.wrench_compensation.support_force_W_N,
@@ -291,6 +303,13 @@ def build_transport_diagram(
                         station.GetInputPort("human.handle_spatial_force"))
         human_force = person.GetOutputPort("force")
 
+    if robot_stream is not None:
+        stream = builder.AddNamedSystem("robot_stream", robot_stream)
+        builder.Connect(sigma_port, stream.GetInputPort("sigma"))
+        builder.Connect(sigmoid.GetOutputPort("rho"), stream.GetInputPort("rho"))
+        builder.Connect(station.GetOutputPort("tcp.velocity"), stream.GetInputPort("tcp_velocity"))
+        builder.Connect(source.GetOutputPort("progress"), stream.GetInputPort("progress"))
+
     logger = RunLogger(builder, sim.log_period_s, plant, robot, tcp_frame)
     for signal, src in (
         ("s", source.GetOutputPort("s")), ("progress", source.GetOutputPort("progress")),
@@ -331,6 +350,18 @@ class TransportRun:
     monitored_peak_m_s: tuple[float, float] = (math.nan, math.nan)
 
 
+def make_simulator(diagram, context, config: SimulatorConfig, *,
+                   realtime: bool = False) -> Simulator:
+    """A :class:`Simulator` for ``diagram`` configured by the scenario's ``simulator:`` section
+    (Drake's ``ApplySimulatorConfig``). ``realtime``: a process that talks to hardware (or
+    stands in for it) runs at a real-time rate of 1.0, whatever the section says."""
+    simulator = Simulator(diagram, context)
+    ApplySimulatorConfig(config, simulator)
+    if realtime:
+        simulator.set_target_realtime_rate(1.0)
+    return simulator
+
+
 def run_transport(
     scenario: Scenario,
     planned: PlannedTransport,
@@ -342,6 +373,7 @@ def run_transport(
     settle_s: float = 0.2,
     protective_stop: ProtectiveStop | None = None,
     ft_model: FtModelArg = None,
+    robot_stream: LeafSystem | None = None,
 ) -> TransportRun:
     """Simulate one transport in ``mode`` until the trajectory is done (plus ``settle_s``), a
     protective stop has brought the robot to rest (plus ``settle_s``), or
@@ -349,14 +381,15 @@ def run_transport(
 
     ``progress(fraction, t_s)``: called every :data:`ADVANCE_CHUNK_S` of simulated time with
     the nominal progress s/T in [0, 1] and the simulated time (s).
-    ``ft_model``: the station's sensor model or a fault schedule (see :func:`MakeStation`)."""
+    ``ft_model``: the station's sensor model or a fault schedule (see :func:`MakeStation`).
+    ``robot_stream``: an optional publisher of the loop's state (:func:`build_transport_diagram`)."""
     loop = build_transport_diagram(scenario, planned, mode, human=human, meshcat=meshcat,
-                                   protective_stop=protective_stop, ft_model=ft_model)
+                                   protective_stop=protective_stop, ft_model=ft_model,
+                                   robot_stream=robot_stream)
     context = loop.diagram.CreateDefaultContext()
     set_initial_configuration(loop.station, context, planned.timed.trajectory.value(0).ravel(),
                               scenario.robot_model_instance)
-    simulator = Simulator(loop.diagram, context)
-    simulator.set_target_realtime_rate(0.0)
+    simulator = make_simulator(loop.diagram, context, scenario.simulator)
     limit = scenario.simulation.duration_limit_s
     if meshcat is not None:
         meshcat.StartRecording(set_visualizations_while_recording=False)

@@ -11,8 +11,15 @@ Sub-commands (each documented by ``cowlift <cmd> --help``), one module each:
   and the teaching session.
 - ``cowlift fanuc-bridge``, ``cowlift fake-fanuc`` (:mod:`.fanuc`): the Stream Motion bridge to
   a FANUC controller and its simulated controller.
+- ``cowlift calibrate-ft SCENARIO [--check]`` (:mod:`.calibrate`): the wrist sensor's bias,
+  mounting and payload from static poses, or a check of them.
+- ``cowlift gripper-bridge SCENARIO --port ...``, ``cowlift gripper-sim`` (:mod:`.gripper`):
+  the 2F-140 gripper behind its LCM channels, and its simulated double on a pseudo-terminal.
+- ``cowlift ft300-bridge``, ``cowlift fake-ft300`` (:mod:`.ft300`): the FT 300's serial bridge
+  and its pseudo-terminal test double.
 - ``cowlift study STUDY.yaml`` (:mod:`.study`): a simulated user study and its report.
 - ``cowlift analyze physio|questionnaire ...`` (:mod:`.analyze`): the human-side evaluation.
+- ``cowlift record-lsl`` (:mod:`.lab`): record LSL streams to XDF.
 
 Every command that reads a scenario takes ``--set key.path=value`` (repeatable; see
 :func:`cowlift_drake.scenario.load_scenario`).
@@ -44,7 +51,19 @@ EXIT_INTERRUPTED = 130
 
 def build_parser() -> tuple[argparse.ArgumentParser, dict[str, Handler]]:
     """The ``cowlift`` parser and the handler of each sub-command."""
-    from cowlift_drake.cli import analyze, dmp, fanuc, hardware, plan, run, study
+    from cowlift_drake.cli import (
+        analyze,
+        calibrate,
+        dmp,
+        fanuc,
+        ft300,
+        gripper,
+        hardware,
+        lab,
+        plan,
+        run,
+        study,
+    )
 
     parser = argparse.ArgumentParser(
         prog="cowlift",
@@ -58,8 +77,12 @@ def build_parser() -> tuple[argparse.ArgumentParser, dict[str, Handler]]:
     run.add_run_parser(sub, handlers)
     hardware.add_hardware_commands(sub, handlers)
     fanuc.add_fanuc_commands(sub, handlers)
+    calibrate.add_calibrate_parser(sub, handlers)
+    gripper.add_gripper_commands(sub, handlers)
+    ft300.add_ft300_commands(sub, handlers)
     study.add_study_parser(sub, handlers)
     analyze.add_analyze_parser(sub, handlers)
+    lab.add_lab_commands(sub, handlers)
     return parser, handlers
 
 

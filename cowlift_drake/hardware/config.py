@@ -36,9 +36,116 @@ class Ft300Config:
       model's sensor frame (roll, pitch, yaw about the model frame's x, y, z, degrees). A reading
       ``w_S`` in the physical frame reaches the controller as ``R(rpy) · w_S`` (force and torque
       each). ``cowlift calibrate-ft`` measures it.
+
+    Serial link and Modbus RTU (the FT 300's datasheet values are the defaults):
+
+    - ``port`` (``/dev/ttyUSB0``): the serial device of the RS-485 USB adapter (``--port``
+      overrides it; a stable ``/dev/serial/by-id/...`` link survives a replug).
+    - ``baud`` (19200 bit/s, 8N1) and ``slave_id`` (9): the sensor's Modbus RTU settings.
+    - ``modbus_timeout_s`` (0.2 s): how long a Modbus reply may take (a 13-byte reply takes
+      6.8 ms at 19200 bit/s).
+
+    Stream supervision (``cowlift ft300-bridge``):
+
+    - ``frame_timeout_s`` (0.05 s): no valid frame for this long is a *gap*: the bridge stops
+      publishing (the controller's FT watchdog, ``hardware.ft_timeout_s``, holds the robot)
+      and restarts the stream.
+    - ``start_timeout_s`` (0.5 s): after the start-stream write, the first valid frame must come
+      within this, else the attempt failed.
+    - ``stop_burst_bytes`` (50): the 0xFF bytes that stop a running stream, and
+      ``stop_silence_s`` (0.1 s): the silence after them that means it stopped (the ROS driver
+      uses 80 ms).
+    - ``restart_attempts`` (2): stream restarts on the open port before the port is closed and
+      reopened.
+    - ``backoff_initial_s`` (0.1 s) doubling up to ``backoff_max_s`` (2 s): the wait before each
+      reopen of the port after a failure (a hang-up, an unplugged adapter).
+    - ``latency_timer_ms`` (1 ms; 0 = leave it): the USB adapter's latency timer the bridge
+      tries to set. Its usual default of 16 ms delivers the 100 Hz frames in bursts.
+    - ``reanchor_threshold_s`` (0.025 s): a frame's sample-clock stamp (a fixed 10 ms per frame
+      from an anchor on the host clock) that is further than this from the host clock at its
+      arrival (sensor clock drift, lost frames) re-anchors the stamps. Must exceed the latency
+      timer's bursts (16 ms).
     """
 
     mounting_rpy_deg: list[float] = field(default_factory=lambda: [0.0, 0.0, 0.0])
+    port: str = "/dev/ttyUSB0"
+    baud: int = 19200
+    slave_id: int = 9
+    modbus_timeout_s: float = 0.2
+    frame_timeout_s: float = 0.05
+    start_timeout_s: float = 0.5
+    stop_burst_bytes: int = 50
+    stop_silence_s: float = 0.1
+    restart_attempts: int = 2
+    backoff_initial_s: float = 0.1
+    backoff_max_s: float = 2.0
+    latency_timer_ms: int = 1
+    reanchor_threshold_s: float = 0.025
+
+
+def validate_ft300_config(cfg: Ft300Config, where: str = "hardware.ft300") -> None:
+    """Relations between the :class:`Ft300Config` fields (their ranges are in
+    ``scenario.FIELD_RANGES``); raise :class:`ScenarioError` naming ``<where>.<field>``."""
+    if not isinstance(cfg.port, str) or not cfg.port.strip():
+        raise ScenarioError(f"{where}.port: expected a serial device path, got {cfg.port!r}")
+    if cfg.backoff_max_s < cfg.backoff_initial_s:
+        raise ScenarioError(
+            f"{where}.backoff_max_s: {cfg.backoff_max_s} s must be at least "
+            f"{where}.backoff_initial_s = {cfg.backoff_initial_s} s"
+        )
+    if cfg.start_timeout_s < cfg.frame_timeout_s:
+        raise ScenarioError(
+            f"{where}.start_timeout_s: {cfg.start_timeout_s} s must be at least "
+            f"{where}.frame_timeout_s = {cfg.frame_timeout_s} s"
+        )
+
+
+@dataclass
+class GripperConfig:
+    """The Robotiq 2F-140 gripper (``cowlift gripper-bridge``, docs/hardware.md; REFERENCE §7).
+
+    Serial line (Modbus RTU, 8N1):
+
+    - ``port`` (``""``): the serial device (e.g. ``/dev/ttyUSB1``); ``--port`` overrides it, and
+      one of the two must name it.
+    - ``baudrate`` (115200 bit/s, the gripper's default), ``slave_id`` (9, its default).
+    - ``modbus_timeout_s`` (0.2 s): how long a Modbus request waits for its answer.
+
+    Motion (register values 0–255, as the gripper takes them):
+
+    - ``speed`` (128): finger speed request (0 = slowest, 255 = fastest; on a 2F-140 about
+      30–250 mm/s).
+    - ``force`` (128): grip force request (0 = lowest, 255 = highest; about 10–125 N).
+    - ``stroke_mm`` (140 mm): the opening at position 0 (fully open); position 255 is closed,
+      and an opening ``w`` maps to position ``255 · (1 − w / stroke_mm)``.
+
+    Timing and channels:
+
+    - ``activation_timeout_s`` (5 s): the activation (rACT 0 then 1) must report gSTA = 3
+      within this, or the bridge gives up.
+    - ``motion_timeout_s`` (5 s): a grasp or release must end (fingers stopped) within this.
+    - ``status_period_s`` (0.02 s = 50 Hz): how often the bridge polls the status and
+      publishes it.
+    - ``command_channel`` (``COWLIFT_GRIPPER_COMMAND``, ``lcmt_schunk_wsg_command``, controller
+      → bridge), ``status_channel`` (``COWLIFT_GRIPPER_STATUS``, ``lcmt_schunk_wsg_status``,
+      bridge → controller).
+    - ``grasp_timeout_s`` (10 s): how long the controller waits for a grasp or a release to be
+      reported (the bridge's motion timeout plus the round trip).
+    """
+
+    port: str = ""
+    baudrate: int = 115200
+    slave_id: int = 9
+    modbus_timeout_s: float = 0.2
+    speed: int = 128
+    force: int = 128
+    stroke_mm: float = 140.0
+    activation_timeout_s: float = 5.0
+    motion_timeout_s: float = 5.0
+    status_period_s: float = 0.02
+    command_channel: str = "COWLIFT_GRIPPER_COMMAND"
+    status_channel: str = "COWLIFT_GRIPPER_STATUS"
+    grasp_timeout_s: float = 10.0
 
 
 #: The J3 conventions a Stream Motion interface may use (``hardware.fanuc.j3_convention``).
@@ -206,6 +313,8 @@ class HardwareConfig:
     ft300: Ft300Config = field(default_factory=Ft300Config)
     #: The real CRX's Stream Motion interface (``cowlift fanuc-bridge``).
     fanuc: FanucConfig = field(default_factory=FanucConfig)
+    #: The Robotiq 2F-140 gripper (``cowlift gripper-bridge``).
+    gripper: GripperConfig = field(default_factory=GripperConfig)
 
     def resolved_url(self) -> str:
         """The LCM URL to use (``lcm_url``, else ``$LCM_DEFAULT_URL``, else the default)."""
@@ -243,8 +352,11 @@ def validate_hardware_config(cfg: HardwareConfig, where: str = "hardware",
     check_local_url(cfg.resolved_url(), cfg.allow_remote, f"{where}.lcm_url")
     validate_fanuc_config(cfg.fanuc, f"{where}.fanuc")
     channels = {}
-    for name in ("command_channel", "status_channel", "ft_channel"):
-        value = getattr(cfg, name)
+    named = [(name, getattr(cfg, name)) for name in ("command_channel", "status_channel",
+                                                     "ft_channel")]
+    named += [(f"gripper.{name}", getattr(cfg.gripper, name))
+              for name in ("command_channel", "status_channel")]
+    for name, value in named:
         if not isinstance(value, str) or not _CHANNEL_RE.match(value):
             raise ScenarioError(
                 f"{where}.{name}: {value!r}: expected a non-empty channel name of letters, "
@@ -287,6 +399,7 @@ def validate_hardware_config(cfg: HardwareConfig, where: str = "hardware",
             f"{where}.status_step_speed_factor: expected a number ≥ 1 (a multiple of the joint "
             f"speed limits), got {factor!r}"
         )
+    validate_ft300_config(cfg.ft300, f"{where}.ft300")
     timeout = max(cfg.status_timeout_s, cfg.ft_timeout_s)
     if cfg.stream_give_up_s <= timeout:
         raise ScenarioError(
@@ -302,6 +415,13 @@ def validate_hardware_config(cfg: HardwareConfig, where: str = "hardware",
         raise ScenarioError(
             f"{where}.status_timeout_s: {cfg.status_timeout_s} s must exceed "
             f"{where}.status_period_s = {cfg.status_period_s} s, or every message is stale"
+        )
+    grip = cfg.gripper
+    if grip.grasp_timeout_s <= grip.motion_timeout_s:
+        raise ScenarioError(
+            f"{where}.gripper.grasp_timeout_s: {grip.grasp_timeout_s} s must exceed "
+            f"{where}.gripper.motion_timeout_s = {grip.motion_timeout_s} s (the controller "
+            "waits for the bridge's motion plus the round trip)"
         )
     if cfg.ft_timeout_s <= cfg.ft_period_s:
         raise ScenarioError(
