@@ -96,7 +96,7 @@ ROBOT_STATE_FIELDS = ("e_stop", "in_error", "motion_possible", "contact_stop",
                       "safety_scale", "sequence_gaps", "ready")
 
 
-class BridgeError(CowliftError):
+class FanucBridgeError(CowliftError):
     """The bridge refused to start or lost the controller (the message says why)."""
 
 
@@ -123,7 +123,7 @@ def decode_robot_state(msg: lcmt_robot_state) -> dict[str, float] | None:
 
 
 @dataclass
-class BridgeReport:
+class FanucBridgeReport:
     """What a fanuc-bridge run did (``--report``, JSON)."""
 
     started: bool = False
@@ -183,7 +183,7 @@ class FanucBridge:
         self.sock = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
         self.sock.connect((host, self.port))
         self.counter = sm.PacketCounter()
-        self.report = BridgeReport()
+        self.report = FanucBridgeReport()
         self.rmi: RmiClient | None = None
         self.stop_requested = False
         self.version = 3
@@ -216,17 +216,17 @@ class FanucBridge:
         try:
             return self.sock.recv(2048)
         except OSError as exc:      # ICMP port unreachable: nobody listens
-            raise BridgeError(f"Stream Motion: {self.host}:{self.port}: {exc}") from None
+            raise FanucBridgeError(f"Stream Motion: {self.host}:{self.port}: {exc}") from None
 
     def _request(self, packet: bytes, decoder, what: str):
         """Send ``packet`` and return the first reply ``decoder`` accepts (others are counted,
-        statuses ignored); :class:`BridgeError` after ``reply_timeout_s``."""
+        statuses ignored); :class:`FanucBridgeError` after ``reply_timeout_s``."""
         self.sock.send(packet)
         deadline = time.monotonic() + self.fc.reply_timeout_s
         while True:
             data = self._recv(deadline - time.monotonic())
             if data is None:
-                raise BridgeError(f"Stream Motion: no {what} reply from {self.host}:{self.port} "
+                raise FanucBridgeError(f"Stream Motion: no {what} reply from {self.host}:{self.port} "
                                   f"within {self.fc.reply_timeout_s:g} s (is STREAM_MOTN "
                                   "running, option J519 installed?)")
             kind = len(data) >= 8 and sm.packet_type(data)
@@ -263,7 +263,7 @@ class FanucBridge:
                             "GetCapability")
         self.report.sampling_rate_ms = cap.sampling_rate_ms
         if abs(cap.sampling_rate_ms * 1e-3 - self.T) > 1e-9:
-            raise BridgeError(
+            raise FanucBridgeError(
                 f"the controller streams every {cap.sampling_rate_ms} ms but "
                 f"hardware.status_period_s is {self.T * 1e3:g} ms: set "
                 f"hardware.status_period_s: {cap.sampling_rate_ms * 1e-3:g}")
@@ -278,7 +278,7 @@ class FanucBridge:
                 table = [x for x in rep.full_payload if x > 0] or [x for x in rep.no_payload
                                                                     if x > 0]
                 if not table:
-                    raise BridgeError(f"the controller's {name} table for J{axis} is empty")
+                    raise FanucBridgeError(f"the controller's {name} table for J{axis} is empty")
                 values.append(min(table))
             tables[name] = values
         self.report.thresholds = tables
@@ -304,7 +304,7 @@ class FanucBridge:
         while True:
             data = self._recv(deadline - time.monotonic())
             if data is None:
-                raise BridgeError(f"Stream Motion: no status from {self.host}:{self.port} "
+                raise FanucBridgeError(f"Stream Motion: no status from {self.host}:{self.port} "
                                   f"within {timeout_s:g} s ({what})")
             st = self.counter.decode(sm.decode_status, data)
             if st is not None:
@@ -342,7 +342,7 @@ class FanucBridge:
         hint = (f"the convention that fits is {others[0]!r}: set hardware.fanuc.j3_convention: "
                 f"{others[0]}" if others else "no J3 convention fits: check the robot model, "
                 "the tool frame (faceplate, not TCP) and the user frame")
-        raise BridgeError(
+        raise FanucBridgeError(
             f"hardware.fanuc.j3_convention: {fc.j3_convention!r} does not fit the controller: the "
             f"model's flange pose from the received joints is {dp:.1f} mm / {dr:.2f}° from the "
             f"status's faceplate pose (tolerance {fc.pose_tolerance_mm:g} mm / "
@@ -495,14 +495,14 @@ class FanucBridge:
 
     # ---- running --------------------------------------------------------------------------
     def run(self, duration_s: float | None = None, idle_exit_s: float | None = None
-            ) -> BridgeReport:
+            ) -> FanucBridgeReport:
         """Bring up, tick until a stop condition (module docstring), shut down; the report."""
         wall0 = time.perf_counter()
         try:
             self.bring_up()
             with realtime_loop(self.config.realtime_priority):
                 self._loop(duration_s, idle_exit_s)
-        except BridgeError as exc:
+        except FanucBridgeError as exc:
             self.report.stop_reason = self.report.stop_reason or "refused"
             self.report.stop_detail = str(exc)
             if not self.report.started:
@@ -599,7 +599,7 @@ class FanucBridge:
                 if sent > 1 and not st.in_motion:
                     info["in_motion_cleared"] = True
                     break
-        except (OSError, BridgeError) as exc:
+        except (OSError, FanucBridgeError) as exc:
             info["error"] = str(exc)
         self._close(info)
         self.report.shutdown = info
@@ -627,7 +627,7 @@ class FanucBridge:
             self.report.events.extend(asdict(e) for e in self.core.events)
 
 
-def write_report(path, report: BridgeReport) -> None:
+def write_report(path, report: FanucBridgeReport) -> None:
     d = asdict(report)
     if d.get("latency_us"):
         lat = np.asarray(d["latency_us"])
