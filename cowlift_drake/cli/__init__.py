@@ -9,6 +9,8 @@ Sub-commands (each documented by ``cowlift <cmd> --help``), one module each:
   README's main command), or the controller side against an LCM robot bridge (:mod:`.hardware`).
 - ``cowlift driver-sim``, ``cowlift record-demo`` (:mod:`.hardware`): the simulated robot bridge
   and the teaching session.
+- ``cowlift fanuc-bridge``, ``cowlift fake-fanuc`` (:mod:`.fanuc`): the Stream Motion bridge to
+  a FANUC controller and its simulated controller.
 - ``cowlift calibrate-ft SCENARIO [--check]`` (:mod:`.calibrate`): the wrist sensor's bias,
   mounting and payload from static poses, or a check of them.
 - ``cowlift gripper-bridge SCENARIO --port ...``, ``cowlift gripper-sim`` (:mod:`.gripper`):
@@ -53,6 +55,7 @@ def build_parser() -> tuple[argparse.ArgumentParser, dict[str, Handler]]:
         analyze,
         calibrate,
         dmp,
+        fanuc,
         ft300,
         gripper,
         hardware,
@@ -73,6 +76,7 @@ def build_parser() -> tuple[argparse.ArgumentParser, dict[str, Handler]]:
     plan.add_plan_parser(sub, handlers)
     run.add_run_parser(sub, handlers)
     hardware.add_hardware_commands(sub, handlers)
+    fanuc.add_fanuc_commands(sub, handlers)
     calibrate.add_calibrate_parser(sub, handlers)
     gripper.add_gripper_commands(sub, handlers)
     ft300.add_ft300_commands(sub, handlers)
