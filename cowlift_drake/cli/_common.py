@@ -91,13 +91,14 @@ class StudyProgress:
     never.
     """
 
-    def __init__(self, enabled: bool | None = None):
+    def __init__(self, enabled: bool | None = None, label: str = "study"):
         self._enabled = enabled
+        self._label = label
         self._bar: tqdm | None = None
 
     def __call__(self, done: int, total: int, failed: int, run_id: str) -> None:
         if self._bar is None:
-            self._bar = tqdm(total=total, desc="study", disable=_disable(self._enabled),
+            self._bar = tqdm(total=total, desc=self._label, disable=_disable(self._enabled),
                              bar_format="{desc} |{bar:25}| {n:4d}/{total} done{postfix}",
                              mininterval=0, miniters=1, dynamic_ncols=False)
         if self._bar.disable:
@@ -111,6 +112,21 @@ class StudyProgress:
     def close(self) -> None:
         if self._bar is not None:
             self._bar.close()
+
+
+def add_engine_arguments(p) -> None:
+    """``--workers N`` (a local Dask cluster; 1 = in this process), ``--scheduler ADDRESS``
+    (an existing Dask cluster) and ``--dashboard`` (:mod:`cowlift_drake.study.engine`)."""
+    import os
+
+    p.add_argument("--workers", type=int, default=min(2, os.cpu_count() or 1),
+                   help="worker processes of a local Dask cluster (default: min(2, CPU count); "
+                        "1 = in this process)")
+    p.add_argument("--scheduler", metavar="ADDRESS",
+                   help="use the existing Dask cluster whose scheduler is at ADDRESS "
+                        "(e.g. tcp://10.0.0.5:8786) instead of a local one")
+    p.add_argument("--dashboard", action="store_true",
+                   help="serve the Dask dashboard of the local cluster (address printed)")
 
 
 def _disable(enabled: bool | None) -> bool | None:

@@ -1,12 +1,12 @@
-"""``cowlift study STUDY.yaml --out DIR [--workers N] [--users ...] [--set KEY.PATH=VALUE]``."""
+"""``cowlift study STUDY.yaml --out DIR [--workers N | --scheduler ADDRESS] [--users ...]
+[--set KEY.PATH=VALUE]``."""
 
 from __future__ import annotations
 
 import argparse
-import os
 from pathlib import Path
 
-from cowlift_drake.cli._common import StudyProgress, add_set_argument
+from cowlift_drake.cli._common import StudyProgress, add_engine_arguments, add_set_argument
 
 
 def cmd_study(args: argparse.Namespace) -> int:
@@ -14,7 +14,8 @@ def cmd_study(args: argparse.Namespace) -> int:
 
     bar = StudyProgress(enabled=False if args.quiet else (True if args.progress else None))
     try:
-        result = run_study(args.study, args.out, workers=args.workers, users=args.users,
+        result = run_study(args.study, args.out, workers=args.workers,
+                           scheduler=args.scheduler, dashboard=args.dashboard, users=args.users,
                            retry_failed=args.retry_failed, progress=bar,
                            scenario_overrides=args.overrides)
     finally:
@@ -32,14 +33,13 @@ def add_study_parser(subparsers, handlers: dict) -> None:
     """Add ``study`` to a ``cowlift`` sub-parser set; ``handlers["study"]`` runs it."""
     p = subparsers.add_parser(
         "study", help="run a simulated user study (users × modes × transports) and its report",
-        description="Runs every user × mode × transport of the study file in parallel "
-                    "processes, resumable (finished runs in --out are not redone) and "
+        description="Runs every user × mode × transport of the study file on a Dask "
+                    "cluster (local worker processes by default), resumable (finished runs in --out are not redone) and "
                     "reproducible (same seed, same numbers), then writes the tables, figures "
                     "and report.md into --out.")
     p.add_argument("study", type=Path, help="study YAML (e.g. scenarios/study.yaml)")
     p.add_argument("--out", type=Path, required=True, help="output folder (created; resumed)")
-    p.add_argument("--workers", type=int, default=min(2, os.cpu_count() or 1),
-                   help="worker processes (default: min(2, CPU count))")
+    add_engine_arguments(p)
     p.add_argument("--users", nargs="+", metavar="USER",
                    help="run only these users (the variability plans are then skipped)")
     p.add_argument("--retry-failed", action="store_true", help="redo runs recorded as failed")

@@ -4,36 +4,34 @@ The output folder's layout (``study.json``, ``demos/``, ``runs/``, ``variability
 readers are in :mod:`.store`; this module writes through them.
 
 Work is split into one task per user (their demo is taught and their DMP learned once, then
-their runs are done in their mode order) plus one variability task; tasks run in a
-``ProcessPoolExecutor`` with the *spawn* start method (each worker builds its own Drake and OMPL
-objects), or in this process with ``workers=1``.
+their runs are done in their mode order) plus one variability task; the tasks run on the
+engine of :mod:`.engine` (in this process with ``workers=1``, on a local Dask cluster of
+``workers`` processes, or on an existing Dask cluster with ``scheduler``; each worker builds its
+own Drake and OMPL objects). A task carries the resolved study and scenario and returns its
+results (the demo, each run's record and log, the variability plans); this process writes them,
+so workers need no shared file system.
 
 - Resumable: a run whose result file exists is not redone (files are written atomically, tmp +
-  rename, so a killed run leaves no result); failed runs are kept as done unless
+  rename, so an interrupted study leaves no half result); failed runs are kept as done unless
   ``retry_failed``. Results of a different study (another fingerprint) are refused.
 - Reproducible: every seed derives from the study seed and the run's key
   (:func:`~.config.derive_seed`), planning and simulation are deterministic given their seeds,
   so the same study gives the same numbers whatever the number of workers or the order.
   Wall-clock fields (``wall_time_s``, ``planning_time_s``) are recorded but never tabulated.
 - A failed run (planning refused, simulation error) is recorded with its error type and message
-  and the study goes on.
+  and the study goes on; a task that cannot be done at all (its workers keep dying) has its runs
+  recorded as failed with ``stage: worker``.
 """
 
 from __future__ import annotations
 
-import contextlib
 import dataclasses
 import hashlib
 import json
-import logging
 import math
-import multiprocessing
-import os
-import queue as queue_module
 import time
 import traceback
 from collections.abc import Callable
-from concurrent.futures import FIRST_COMPLETED, ProcessPoolExecutor, wait
 from dataclasses import dataclass, field
 from pathlib import Path
 
@@ -45,6 +43,7 @@ from cowlift_drake.modes import parse_mode, planner_of
 from cowlift_drake.study.config import RunKey, StudyConfig, derive_seed, load_study, mode_order
 from cowlift_drake.study.config import run_keys as all_run_keys
 from cowlift_drake.study.config import transport_names as study_transports
+from cowlift_drake.study.engine import TaskFunction, open_engine
 from cowlift_drake.study.report import write_outputs
 from cowlift_drake.study.store import (
     FAILED,
@@ -123,10 +122,6 @@ def _prepare_out_dir(out_dir: Path, study: StudyConfig) -> None:
 
 
 # ------------------------------------------------------------------------------- worker side
-def _quiet_worker() -> None:
-    logging.getLogger("drake").setLevel(logging.WARNING)
-
-
 def _transport_index(scenario, name: str) -> int:
     for i, t in enumerate(scenario.transports):
         if (t.name or f"transport_{i + 1}") == name:
@@ -134,7 +129,8 @@ def _transport_index(scenario, name: str) -> int:
     raise CowliftError(f"no transport named {name!r}")
 
 
-def _failure(exc: BaseException) -> dict:
+def failure_record(exc: BaseException) -> dict:
+    """A failure's ``error_type``, ``error`` (message) and ``traceback`` (last 4000 chars)."""
     return {"error_type": type(exc).__name__, "error": str(exc) or repr(exc),
             "traceback": "".join(traceback.format_exception(exc))[-4000:]}
 
@@ -181,91 +177,93 @@ def _measure(run, planner) -> dict:
     return out
 
 
-def _run_user_task(task: dict, progress_queue=None) -> list[tuple[str, str]]:
-    """Worker: teach the user's demo, learn the DMP, do the pending runs (see the module doc).
-
-    Returns ``(run_id, status)`` per run; never raises for a failing run.
-    """
-    _quiet_worker()
-    from cowlift_drake.demo import save_demo
-    from cowlift_drake.execution import run_transport
+def build_planner(study: StudyConfig, scenario, user) -> tuple[object, object]:
+    """Teach ``user``'s demo in the scenario's workcell and build the transport planner with
+    it: ``(demo, planner)`` (raises if the user cannot teach)."""
     from cowlift_drake.planning.transport import TransportPlanner
-    from cowlift_drake.study.users import make_user, teach_demo
+    from cowlift_drake.study.users import teach_demo
     from cowlift_drake.workcell import build_workcell_model
 
-    out_dir = Path(task["out_dir"])
-    keys = [RunKey(**k) for k in task["keys"]]
-    study, scenario = load_study(task["study_path"], overrides=task.get("overrides"))
-    cfg = study.user(task["user"])
-    user = make_user(study, cfg, scenario.human)
-    order = mode_order(study, user.name)
-    done: list[tuple[str, str]] = []
+    demo = teach_demo(user, build_workcell_model(scenario.directives), study)
+    return demo, TransportPlanner(scenario, demo=demo)
 
-    def report(key: RunKey, rec: dict) -> None:
-        _write_json(result_path(out_dir, key), rec)
-        done.append((key.run_id, rec["status"]))
-        if progress_queue is not None:
-            progress_queue.put((key.run_id, rec["status"]))
 
+def execute_run(scenario, planner, rec: dict, human, dmp_plans: dict | None = None
+                ) -> dict[str, np.ndarray] | None:
+    """Plan and simulate the run described by ``rec`` (its ``mode``, ``transport`` and
+    ``seeds``) and complete ``rec`` in place with its status and measurements (or its failure:
+    ``stage``, ``error_type``, ``error``, ``traceback``); return the compact log
+    (:data:`LOG_KEEP` columns) or None for a failed run. Never raises for a failing run.
+
+    ``dmp_plans``: a cache of DMP plans by transport (a DMP plan does not depend on a seed).
+    """
+    from cowlift_drake.execution import run_transport
+
+    wall0 = time.perf_counter()
+    stage = "planning"
     try:
-        model = build_workcell_model(scenario.directives)
-        demo = teach_demo(user, model, study)
-        demo_file = demo_path(out_dir, user.name)
-        demo_file.parent.mkdir(parents=True, exist_ok=True)
-        save_demo(demo_file, demo)
-        planner = TransportPlanner(scenario, demo=demo)
+        planner_name, _ = parse_mode(rec["mode"])
+        index = _transport_index(scenario, rec["transport"])
+        if planner_name == "dmp":
+            cache = {} if dmp_plans is None else dmp_plans
+            if rec["transport"] not in cache:
+                cache[rec["transport"]] = planner.plan(index, "dmp")
+            planned = cache[rec["transport"]]
+        else:
+            planned = planner.plan(index, planner_name, seed=rec["seeds"]["bitrrt"])
+        plan_wall = time.perf_counter() - wall0
+        stage = "execution"
+        run = run_transport(scenario, planned, rec["mode"], human=human)
+        rec.update(_measure(run, planner))
+        rec["status"] = OK if run.completed else INCOMPLETE
+        rec["wall_time_s"] = {"planning": plan_wall, "simulation": run.wall_time_s}
+        return {c: np.asarray(run.log[c]) for c in LOG_KEEP}
+    except Exception as exc:
+        rec.update(status=FAILED, stage=stage, **failure_record(exc))
+        rec["wall_time_s"] = {"total": time.perf_counter() - wall0}
+        return None
+
+
+def _user_task_items(task: dict):
+    """Worker: teach the user's demo, learn the DMP, do the pending runs (see the module doc).
+
+    Yields ``("demo", user, demo)`` then ``("run", key, record, log)`` per run (``log`` None
+    for a failed run); never raises for a failing run.
+    """
+    from cowlift_drake.study.users import make_user
+
+    study, scenario = task["study"], task["scenario"]
+    keys = [RunKey(**k) for k in task["keys"]]
+    user = make_user(study, study.user(task["user"]), scenario.human)
+    order = mode_order(study, user.name)
+    try:
+        demo, planner = build_planner(study, scenario, user)
     except Exception as exc:  # the user could not teach: all their runs fail
         for key in keys:
             rec = _record(key, study, user, order)
-            rec.update(status=FAILED, stage="teaching", **_failure(exc))
-            report(key, rec)
-        return done
-
+            rec.update(status=FAILED, stage="teaching", **failure_record(exc))
+            yield ("run", key, rec, None)
+        return
+    yield ("demo", user.name, demo)
     dmp_plans: dict[str, object] = {}
     for key in keys:
         rec = _record(key, study, user, order)
-        wall0 = time.perf_counter()
-        stage = "planning"
-        try:
-            planner_name, _ = parse_mode(key.mode)
-            index = _transport_index(scenario, key.transport)
-            if planner_name == "dmp":
-                if key.transport not in dmp_plans:
-                    dmp_plans[key.transport] = planner.plan(index, "dmp")
-                planned = dmp_plans[key.transport]
-            else:
-                planned = planner.plan(index, planner_name, seed=rec["seeds"]["bitrrt"])
-            plan_wall = time.perf_counter() - wall0
-            stage = "execution"
-            run = run_transport(scenario, planned, key.mode,
-                                human=user.human_params(rec["seeds"]["human"]))
-            rec.update(_measure(run, planner))
-            rec["status"] = OK if run.completed else INCOMPLETE
-            _write_npz(log_path(out_dir, key), {c: run.log[c] for c in LOG_KEEP})
-            rec["wall_time_s"] = {"planning": plan_wall, "simulation": run.wall_time_s}
-        except Exception as exc:
-            rec.update(status=FAILED, stage=stage, **_failure(exc))
-            rec["wall_time_s"] = {"total": time.perf_counter() - wall0}
-        report(key, rec)
-    return done
+        log = execute_run(scenario, planner, rec, user.human_params(rec["seeds"]["human"]),
+                          dmp_plans)
+        yield ("run", key, rec, log)
 
 
-def _run_variability_task(task: dict, progress_queue=None) -> list[tuple[str, str]]:
+def _variability_task_items(task: dict):
     """Worker: ``n_plans`` plans of one query per planner (DMP with the variability user's
-    demo, BiTRRT with seeds derived from ``(seed, "variability", k)``)."""
-    _quiet_worker()
-    from cowlift_drake.planning.transport import TransportPlanner
-    from cowlift_drake.study.users import make_user, teach_demo
-    from cowlift_drake.workcell import build_workcell_model
+    demo, BiTRRT with seeds derived from ``(seed, "variability", k)``); yields
+    ``("variability", planner, k, record)``."""
+    from cowlift_drake.study.users import make_user
 
-    out_dir = Path(task["out_dir"])
-    study, scenario = load_study(task["study_path"], overrides=task.get("overrides"))
+    study, scenario = task["study"], task["scenario"]
     user = make_user(study, study.user(task["user"]), scenario.human)
     index = _transport_index(scenario, task["transport"])
-    done = []
     try:
-        demo = teach_demo(user, build_workcell_model(scenario.directives), study)
-        planner = TransportPlanner(scenario, demo=demo)
+        _, planner = build_planner(study, scenario, user)
     except Exception as exc:
         planner, setup_error = None, exc
     for planner_name, k in task["plans"]:
@@ -280,21 +278,16 @@ def _run_variability_task(task: dict, progress_queue=None) -> list[tuple[str, st
                        tcp_path_m=_subsample(planner.tcp_positions(planned.path)),
                        joint_path_rad=_subsample(planned.path))
         except Exception as exc:
-            rec.update(status=FAILED, **_failure(exc))
-        _write_json(variability_path(out_dir, planner_name, k), rec)
-        run_id = f"variability/{planner_name}__{k}"
-        done.append((run_id, rec["status"]))
-        if progress_queue is not None:
-            progress_queue.put((run_id, rec["status"]))
-    return done
+            rec.update(status=FAILED, **failure_record(exc))
+        yield ("variability", planner_name, k, rec)
 
 
 # ------------------------------------------------------------------------------- driver side
 def plan_tasks(study: StudyConfig, scenario, out_dir: Path, *, users: list[str] | None = None,
-               retry_failed: bool = False, cli_overrides: list[str] | None = None,
-               ) -> tuple[list[tuple[str, dict]], list[str]]:
-    """The pending tasks (``(kind, task)``) and the run ids already done. ``cli_overrides``
-    (``cowlift study --set``) travel with each task: a worker reloads the study with them."""
+               retry_failed: bool = False) -> tuple[list[tuple[str, dict]], list[str]]:
+    """The pending tasks (``(kind, task)``) and the run ids already done. Each task carries
+    the resolved study and scenario (``--set`` overrides applied), so that a worker reads no
+    file of the study."""
     transports = study_transports(study, scenario)
     skipped: list[str] = []
     by_user: dict[str, list[dict]] = {}
@@ -304,8 +297,7 @@ def plan_tasks(study: StudyConfig, scenario, out_dir: Path, *, users: list[str] 
             skipped.append(key.run_id)
             continue
         by_user.setdefault(key.user, []).append(key.as_dict())
-    common = {"study_path": study.source, "out_dir": str(out_dir),
-              "overrides": list(cli_overrides or [])}
+    common = {"study": study, "scenario": scenario}
     tasks = [("user", {**common, "user": u, "keys": ks}) for u, ks in by_user.items()]
     var = study.variability
     if var.n_plans > 0 and users is None:
@@ -328,16 +320,20 @@ def _task_size(kind: str, task: dict) -> int:
 
 
 def run_study(study_path: str | Path, out_dir: str | Path, *, workers: int = 1,
+              scheduler: str | None = None, dashboard: bool = False,
               users: list[str] | None = None, retry_failed: bool = False,
               progress: StudyProgress | None = None, analyze: bool = True,
               on_result: Callable[[str, str], None] | None = None,
               scenario_overrides: list[str] | None = None) -> StudyRun:
     """Run (or resume) the study in ``study_path`` into ``out_dir``; see the module docstring.
 
-    ``users`` restricts the study to those users (the variability task then is not run);
-    ``analyze`` writes the tables, figures and ``report.md`` when every run is done.
+    ``workers`` / ``scheduler`` / ``dashboard``: the engine (:func:`.engine.open_engine`: in
+    this process, a local Dask cluster of ``workers`` processes, or the Dask scheduler at
+    ``scheduler``). ``users`` restricts the study to those users (the variability task then is
+    not run); ``analyze`` writes the tables, figures and ``report.md`` when every run is done.
     ``progress(done, total, failed, run_id)`` is called after every finished run (counts of
-    this call's runs), ``on_result(run_id, status)`` too.
+    this call's runs), ``on_result(run_id, status)`` too, each after the run's files are
+    written.
     """
     t0 = time.perf_counter()
     study, scenario = load_study(study_path, overrides=scenario_overrides)
@@ -349,12 +345,18 @@ def run_study(study_path: str | Path, out_dir: str | Path, *, workers: int = 1,
     out_dir = Path(out_dir)
     _prepare_out_dir(out_dir, study)
     tasks, skipped = plan_tasks(study, scenario, out_dir, users=users,
-                                retry_failed=retry_failed, cli_overrides=scenario_overrides)
+                                retry_failed=retry_failed)
+    if workers > 1 or scheduler:
+        # Longest tasks first keeps every worker busy until the end (in this process: the
+        # study's order, users first).
+        tasks.sort(key=lambda kt: -_task_size(*kt))
     total = sum(_task_size(k, t) for k, t in tasks)
     result = StudyRun(out_dir=out_dir, skipped=skipped)
     counts = {"done": 0, "failed": 0}
+    reported: set[str] = set()
 
     def handle(run_id: str, status: str) -> None:
+        reported.add(run_id)
         counts["done"] += 1
         counts["failed"] += status == FAILED
         if progress is not None:
@@ -368,94 +370,69 @@ def run_study(study_path: str | Path, out_dir: str | Path, *, workers: int = 1,
         if on_result is not None:
             on_result(run_id, status)
 
-    fns = {"user": _run_user_task, "variability": _run_variability_task}
-    if workers == 1 or len(tasks) <= 1:
-        for kind, task in tasks:
-            q = _DirectQueue(handle)
-            fns[kind](task, q)
-    else:
-        _run_parallel(tasks, fns, workers, handle)
+    def on_item(i: int, item) -> None:
+        _write_item(out_dir, item, handle)
+
+    def on_error(i: int, exc: BaseException) -> None:
+        _record_crashed_task(tasks[i], exc, out_dir, reported, handle)
+
+    with open_engine(workers, scheduler, n_tasks=len(tasks), dashboard=dashboard) as engine:
+        engine.run(STUDY_TASK, [{**t, "kind": k} for k, t in tasks], on_item, on_error)
     result.wall_time_s = time.perf_counter() - t0
     if analyze:
         write_outputs(study, scenario, out_dir)
     return result
 
 
-class _DirectQueue:
-    """A queue stand-in that forwards ``put`` to a callback (the in-process path)."""
-
-    def __init__(self, fn):
-        self.fn = fn
-
-    def put(self, item) -> None:
-        self.fn(*item)
+def _study_task_items(task: dict):
+    """One task function for both kinds of study task (``task["kind"]``)."""
+    if task["kind"] == "user":
+        yield from _user_task_items(task)
+    else:
+        yield from _variability_task_items(task)
 
 
-#: Thread pools limited to one thread in the workers (inherited environment, read when the
-#: libraries load): with one process per core, multi-threaded BLAS / OpenMP / Drake workers only
-#: contend for the cores (measured: simulations 3-5x slower with 2 workers without this).
-WORKER_THREAD_ENV = {"OMP_NUM_THREADS": "1", "OPENBLAS_NUM_THREADS": "1",
-                     "MKL_NUM_THREADS": "1", "DRAKE_NUM_THREADS": "1"}
+#: The study's task function (a user's teaching + runs, or the variability plans).
+STUDY_TASK = TaskFunction(_study_task_items)
 
 
-@contextlib.contextmanager
-def _worker_environment():
-    saved = {k: os.environ.get(k) for k in WORKER_THREAD_ENV}
-    for k, v in WORKER_THREAD_ENV.items():
-        os.environ.setdefault(k, v)
-    try:
-        yield
-    finally:
-        for k, v in saved.items():
-            if v is None:
-                os.environ.pop(k, None)
-            else:
-                os.environ[k] = v
+def _write_item(out_dir: Path, item, handle) -> None:
+    """Client side: write one result item of a task (atomic files), then report it."""
+    kind = item[0]
+    if kind == "demo":
+        from cowlift_drake.demo import save_demo
+
+        _, user, demo = item
+        path = demo_path(out_dir, user)
+        path.parent.mkdir(parents=True, exist_ok=True)
+        save_demo(path, demo)
+    elif kind == "run":
+        _, key, rec, log = item
+        if log is not None:
+            _write_npz(log_path(out_dir, key), log)
+        _write_json(result_path(out_dir, key), rec)
+        handle(key.run_id, rec["status"])
+    elif kind == "variability":
+        _, planner_name, k, rec = item
+        _write_json(variability_path(out_dir, planner_name, k), rec)
+        handle(f"variability/{planner_name}__{k}", rec["status"])
+    else:  # pragma: no cover - a programming error
+        raise ValueError(f"unknown result item {kind!r}")
 
 
-def _run_parallel(tasks, fns, workers: int, handle) -> None:
-    # Longest tasks first keeps both workers busy until the end.
-    tasks = sorted(tasks, key=lambda kt: -_task_size(*kt))
-    ctx = multiprocessing.get_context("spawn")
-    with _worker_environment(), ctx.Manager() as manager:
-        q = manager.Queue()
-        with ProcessPoolExecutor(max_workers=min(workers, len(tasks)), mp_context=ctx,
-                                 initializer=_quiet_worker) as pool:
-            futures = {pool.submit(fns[kind], task, q): (kind, task) for kind, task in tasks}
-            pending = set(futures)
-            reported: set[str] = set()
-
-            def drain() -> None:
-                while True:
-                    try:
-                        run_id, status = q.get_nowait()
-                    except queue_module.Empty:
-                        return
-                    reported.add(run_id)
-                    handle(run_id, status)
-
-            while pending:
-                finished, pending = wait(pending, timeout=0.5, return_when=FIRST_COMPLETED)
-                drain()
-                for fut in finished:
-                    exc = fut.exception()
-                    if exc is not None:
-                        _record_crashed_task(futures[fut], exc, reported, handle)
-            drain()
-
-
-def _record_crashed_task(kind_task, exc: BaseException, reported: set[str], handle) -> None:
-    """A worker died (not a failing run, which is recorded by the worker): record its unfinished
-    runs as failed so the study still completes."""
+def _record_crashed_task(kind_task, exc: BaseException, out_dir: Path, reported: set[str],
+                         handle) -> None:
+    """A task could not be done (its workers died, or it raised past its retries; a failing
+    run is recorded by the worker): record its unfinished runs as failed so the study still
+    completes."""
     kind, task = kind_task
     if kind != "user":
         return
-    out_dir = Path(task["out_dir"])
     for k in task["keys"]:
         key = RunKey(**k)
         if key.run_id in reported or result_path(out_dir, key).is_file():
             continue
         rec = {"run_id": key.run_id, **key.as_dict(), "status": FAILED, "stage": "worker",
-               **_failure(exc)}
+               **failure_record(exc)}
         _write_json(result_path(out_dir, key), rec)
         handle(key.run_id, FAILED)
