@@ -10,6 +10,7 @@ Sub-commands (each documented by ``cowlift <cmd> --help``), one module each:
 - ``cowlift driver-sim``, ``cowlift record-demo`` (:mod:`.hardware`): the simulated robot bridge
   and the teaching session.
 - ``cowlift study STUDY.yaml`` (:mod:`.study`): a simulated user study and its report.
+- ``cowlift sweep SWEEP.yaml`` (:mod:`.sweep`): a parameter sweep, its table and figures.
 - ``cowlift analyze physio|questionnaire ...`` (:mod:`.analyze`): the human-side evaluation.
 
 Every command that reads a scenario takes ``--set key.path=value`` (repeatable; see
@@ -42,7 +43,7 @@ EXIT_INTERRUPTED = 130
 
 def build_parser() -> tuple[argparse.ArgumentParser, dict[str, Handler]]:
     """The ``cowlift`` parser and the handler of each sub-command."""
-    from cowlift_drake.cli import analyze, dmp, hardware, plan, run, study
+    from cowlift_drake.cli import analyze, dmp, hardware, plan, run, study, sweep
 
     parser = argparse.ArgumentParser(
         prog="cowlift",
@@ -56,6 +57,7 @@ def build_parser() -> tuple[argparse.ArgumentParser, dict[str, Handler]]:
     run.add_run_parser(sub, handlers)
     hardware.add_hardware_commands(sub, handlers)
     study.add_study_parser(sub, handlers)
+    sweep.add_sweep_parser(sub, handlers)
     analyze.add_analyze_parser(sub, handlers)
     return parser, handlers
 

@@ -4,7 +4,7 @@ A *task function* takes one task (a picklable dict) and returns the list of its 
 it never writes a file. The caller (the *client*: :mod:`.runner`, :mod:`.sweep`) receives each
 task's items and writes them, atomically, into its output folder, so the workers need no shared
 file system: the inputs travel inside the task (the resolved study and scenario objects, see
-:func:`register_pickling`) and the results come back through Dask.
+:func:`dumps_task`) and the results come back through Dask.
 
 Engines (:func:`open_engine`):
 
@@ -32,8 +32,10 @@ from __future__ import annotations
 
 import contextlib
 import copyreg
+import io
 import logging
 import os
+import pickle
 from collections.abc import Callable, Iterator
 from dataclasses import dataclass
 from typing import Any, Protocol
@@ -69,9 +71,9 @@ class TaskFunction:
 
     items: Callable[[dict], Iterator[Any]]
 
-    def __call__(self, task: dict) -> list:
+    def __call__(self, payload: bytes) -> list:
         quiet_worker()
-        return list(self.items(task))
+        return list(self.items(pickle.loads(payload)))
 
 
 class Engine(Protocol):
@@ -121,7 +123,7 @@ class DaskEngine:
 
         if not tasks:
             return
-        futures = [self.client.submit(fn, task, pure=False, retries=self.retries,
+        futures = [self.client.submit(fn, dumps_task(task), pure=False, retries=self.retries,
                                       key=f"cowlift-task-{i}-{os.urandom(6).hex()}")
                    for i, task in enumerate(tasks)]
         index = {f.key: i for i, f in enumerate(futures)}
@@ -166,22 +168,23 @@ def quiet_dask() -> None:
 
 @contextlib.contextmanager
 def open_engine(workers: int = 1, scheduler: str | None = None, *, n_tasks: int | None = None,
-                dashboard: bool = False) -> Iterator[Engine]:
+                dashboard: bool = False,
+                connect_timeout_s: float = CONNECT_TIMEOUT_S) -> Iterator[Engine]:
     """The engine for ``workers`` / ``scheduler`` (module docstring), closed after the block.
 
     ``n_tasks``: a local cluster is not made larger than the number of tasks (or started at
     all for one task or none). ``dashboard``: serve the Dask dashboard of a local cluster on a
-    free port (its address is in ``engine.client.dashboard_link``); off by default.
+    free port (its address is logged as a warning of this module's logger, which Python prints
+    on stderr); off by default.
     """
     if workers < 1:
         raise EngineError(f"--workers {workers}: expected at least 1")
-    register_pickling()
     if scheduler:
         from distributed import Client
 
         quiet_dask()
         try:
-            client = Client(scheduler, timeout=CONNECT_TIMEOUT_S)
+            client = Client(scheduler, timeout=connect_timeout_s)
         except (OSError, TimeoutError, ValueError) as exc:
             raise EngineError(f"--scheduler {scheduler}: cannot connect ({exc})") from None
         try:
@@ -200,6 +203,8 @@ def open_engine(workers: int = 1, scheduler: str | None = None, *, n_tasks: int 
         cluster = LocalCluster(n_workers=n, threads_per_worker=1, processes=True,
                                dashboard_address=":0" if dashboard else None,
                                silence_logs=logging.ERROR, host="127.0.0.1")
+    if dashboard:
+        logging.getLogger(__name__).warning("Dask dashboard: %s", cluster.dashboard_link)
     try:
         with Client(cluster) as client:
             yield DaskEngine(client)
@@ -221,10 +226,16 @@ def _reduce_model_directive(directive):
     return _model_directive_from_yaml, (yaml_dump_typed(directive),)
 
 
-def register_pickling() -> None:
-    """Let a :class:`~cowlift_drake.scenario.Scenario` travel to a worker by pickle: Drake's
-    ``ModelDirective`` (its ``directives``) has no pickle support, so it is sent as its YAML
-    (``yaml_dump_typed`` / ``yaml_load_typed``, lossless for the schema's fields)."""
+def dumps_task(task: dict) -> bytes:
+    """``task`` pickled for a worker. A :class:`~cowlift_drake.scenario.Scenario` holds Drake
+    ``ModelDirective`` objects (its ``directives``), which have no pickle support: they are
+    sent as their YAML (``yaml_dump_typed`` / ``yaml_load_typed``, lossless for the schema's
+    fields). The task travels as these bytes, so the scheduler never unpickles Drake objects
+    (it needs neither Drake nor this package)."""
     from pydrake.multibody.parsing import ModelDirective
 
-    copyreg.pickle(ModelDirective, _reduce_model_directive)
+    buf = io.BytesIO()
+    pickler = pickle.Pickler(buf, protocol=pickle.HIGHEST_PROTOCOL)
+    pickler.dispatch_table = {**copyreg.dispatch_table, ModelDirective: _reduce_model_directive}
+    pickler.dump(task)
+    return buf.getvalue()

@@ -1,0 +1,50 @@
+"""``cowlift sweep SWEEP.yaml --out DIR [--workers N | --scheduler ADDRESS] [--set ...]``."""
+
+from __future__ import annotations
+
+import argparse
+from pathlib import Path
+
+from cowlift_drake.cli._common import StudyProgress, add_engine_arguments, add_set_argument
+
+
+def cmd_sweep(args: argparse.Namespace) -> int:
+    from cowlift_drake.study.sweep import run_sweep
+
+    bar = StudyProgress(enabled=False if args.quiet else (True if args.progress else None),
+                        label="sweep")
+    try:
+        result = run_sweep(args.sweep, args.out, workers=args.workers,
+                           scheduler=args.scheduler, dashboard=args.dashboard,
+                           retry_failed=args.retry_failed, progress=bar,
+                           scenario_overrides=args.overrides)
+    finally:
+        bar.close()
+    n_total = len(result.executed) + len(result.skipped)
+    print(f"sweep: {result.n_points} points, {len(result.executed)} runs done now, "
+          f"{len(result.skipped)} already done ({n_total} in all), {len(result.failed)} failed "
+          f"now; {result.wall_time_s:.0f} s wall time")
+    for name in ("results.parquet", "results.csv", "report.md"):
+        if (Path(args.out) / name).is_file():
+            print(f"{name.split('.')[0]}: {Path(args.out) / name}")
+    return 1 if result.failed else 0
+
+
+def add_sweep_parser(subparsers, handlers: dict) -> None:
+    """Add ``sweep`` to a ``cowlift`` sub-parser set; ``handlers["sweep"]`` runs it."""
+    p = subparsers.add_parser(
+        "sweep", help="a parameter sweep: scenario fields × users/profiles, one table",
+        description="Runs every point of the sweep file's design (factors: scenario field "
+                    "paths as --set takes them, partner profiles, users, modes) × transport × "
+                    "repetition on a Dask cluster (local worker processes by default), "
+                    "resumable and reproducible, then writes a tidy results table (Parquet, "
+                    "or CSV without pyarrow), a figure per factor and report.md into --out.")
+    p.add_argument("sweep", type=Path, help="sweep YAML (e.g. scenarios/sweep_example.yaml)")
+    p.add_argument("--out", type=Path, required=True, help="output folder (created; resumed)")
+    add_engine_arguments(p)
+    p.add_argument("--retry-failed", action="store_true", help="redo runs recorded as failed")
+    p.add_argument("--progress", action="store_true",
+                   help="show the progress bar even when stderr is not a terminal")
+    p.add_argument("--quiet", action="store_true", help="no progress bar")
+    add_set_argument(p, "base-scenario")
+    handlers["sweep"] = cmd_sweep
