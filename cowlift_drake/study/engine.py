@@ -128,15 +128,16 @@ class DaskEngine:
                    for i, task in enumerate(tasks)]
         index = {f.key: i for i, f in enumerate(futures)}
         try:
-            for fut in as_completed(futures):
+            # with_results: the results are gathered in the background as tasks finish (one
+            # round trip per batch, not per task); a failed task yields its exception.
+            for fut, res in as_completed(futures, with_results=True, raise_errors=False):
                 i = index[fut.key]
                 if fut.status == "finished":
-                    items = fut.result()
                     fut.release()
-                    for item in items:
+                    for item in res:
                         on_item(i, item)
-                else:
-                    on_error(i, fut.exception())
+                else:  # an error: (type, exception, traceback); a cancellation: the error
+                    on_error(i, res[1] if isinstance(res, tuple) else res)
         finally:
             pending = [f for f in futures if f.status == "pending"]
             if pending:

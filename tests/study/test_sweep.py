@@ -140,3 +140,30 @@ def test_bad_sweep_file_is_a_one_line_error(tmp_path, capsys, body, where, what)
     assert len(err) == 1, err
     assert str(sweep) in err[0] and where in err[0] and what in err[0], err[0]
     assert not (tmp_path / "out").exists()                 # refused before anything ran
+
+
+def test_without_pyarrow_the_table_is_csv(tmp_path, monkeypatch):
+    import csv
+    import sys
+
+    from cowlift_drake.study.sweep_report import has_pyarrow, write_sweep_outputs
+
+    sweep, base = load_sweep(MINI_SWEEP)
+    points = design_points(sweep)[:2]
+    records = [{"run_id": f"{p.point_id}/section_1__r0", "point_id": p.point_id,
+                "point": dict(p.values), "user": None, "mode": "dmp_v",
+                "transport": "section_1", "repetition": 0, "status": "incomplete",
+                "completed": False, "duration_s": 1.0, "sigma_mean": 0.25 * (1 + p.index),
+                "faults": 0} for p in points]
+    monkeypatch.setitem(sys.modules, "pyarrow", None)          # as if it were not installed
+    monkeypatch.setitem(sys.modules, "pyarrow.parquet", None)
+    assert not has_pyarrow()
+    table = write_sweep_outputs(sweep, base, points, records, tmp_path)
+    assert table == tmp_path / "results.csv" and not (tmp_path / "results.parquet").exists()
+    with open(table) as f:
+        rows = list(csv.DictReader(f))
+    assert [r["run_id"] for r in rows] == ["p00000/section_1__r0", "p00001/section_1__r0"]
+    assert [float(r["human.ready_time_s"]) for r in rows] == [0.2, 0.5]
+    assert [float(r["sigma_mean"]) for r in rows] == [0.25, 0.5]
+    assert rows[0]["mean_tcp_height_m"] == "nan" and rows[0]["completed"] == "False"
+    assert "`results.csv`" in (tmp_path / "report.md").read_text()
