@@ -93,8 +93,10 @@ def quiet_worker() -> None:
 
 
 class SerialEngine:
-    """Every task in this process, in order; an exception from ``on_item`` (Ctrl-C, a
-    callback stopping the study) ends the call, with every item before it handed over."""
+    """Every task in this process, in order, each item handed over as soon as it is made.
+    An exception from ``on_item`` (Ctrl-C, a callback stopping the study) ends the call, with
+    every item before it handed over; an exception escaping a task function (a bug: failing
+    runs are results) propagates with its traceback (``on_error`` is for lost workers)."""
 
     n_workers = 1
 

@@ -29,15 +29,15 @@ def _free_port() -> int:
 
 
 def _stop(procs) -> None:
-    for p in procs:
+    """Workers first, then the scheduler: SIGTERM, then SIGKILL after 5 s."""
+    for p in reversed(procs):
         if p.poll() is None:
             p.terminate()
-    for p in procs:
         try:
-            p.wait(timeout=15)
+            p.wait(timeout=5)
         except subprocess.TimeoutExpired:
             p.kill()
-            p.wait(timeout=15)
+            p.wait(timeout=10)
 
 
 @pytest.fixture

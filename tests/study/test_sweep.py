@@ -1,5 +1,5 @@
-"""``cowlift sweep``: the mini sweep (2 factors × 3 values × 1 transport) interrupted, resumed
-on a 2-worker local cluster, and its table against a re-run from scratch; the design; one-line
+"""``cowlift sweep``: the mini sweep (2 factors × 3 values × 1 transport) interrupted and
+resumed, its table against a re-run from scratch on a 2-worker local cluster; the design; one-line
 errors for bad sweep files."""
 
 from pathlib import Path
@@ -40,14 +40,14 @@ def test_interrupted_sweep_resumes_and_matches_a_rerun(tmp_path):
     assert not (out / "results.parquet").exists()
     snapshot = {p: (p.read_bytes(), p.stat().st_mtime_ns) for p in done}
 
-    resumed = run_sweep(MINI_SWEEP, out, workers=2)
+    resumed = run_sweep(MINI_SWEEP, out, workers=1)
     assert resumed.n_points == 9
     assert sorted(resumed.skipped) == sorted(finished)
     assert len(resumed.executed) == 5 and not set(resumed.executed) & set(finished)
     assert {p: (p.read_bytes(), p.stat().st_mtime_ns) for p in done} == snapshot
 
     again = tmp_path / "rerun"
-    rerun = run_sweep(MINI_SWEEP, again, workers=1)
+    rerun = run_sweep(MINI_SWEEP, again, workers=2)          # a 2-worker local cluster
     assert len(rerun.executed) == 9 and not rerun.failed
     assert (out / "results.parquet").read_bytes() == (again / "results.parquet").read_bytes()
     assert (out / "report.md").read_text().replace(str(out), "") == \
