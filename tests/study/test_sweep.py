@@ -167,3 +167,17 @@ def test_without_pyarrow_the_table_is_csv(tmp_path, monkeypatch):
     assert [float(r["sigma_mean"]) for r in rows] == [0.25, 0.5]
     assert rows[0]["mean_tcp_height_m"] == "nan" and rows[0]["completed"] == "False"
     assert "`results.csv`" in (tmp_path / "report.md").read_text()
+
+
+def test_the_shipped_example_sweep_loads_and_its_profiles_name_the_partner():
+    from cowlift_drake.study.sweep import human_overrides
+
+    sweep, base = load_sweep(SCENARIO.parent / "sweep_example.yaml")
+    assert base.study is not None and base.transports == ["section_1", "section_2", "section_3"]
+    points = design_points(sweep)
+    assert len(points) == 3 * 2 * 3 * 2
+    calm = next(p for p in points if p.value("partner") == "calm" and p.value("user") == "u07")
+    # Applied over the user's own timing preference (u07's pace is 0.95 in the study file).
+    assert human_overrides(calm) == {"pace": 0.9, "reaction_delay_s": 0.25, "force_noise_N": 0.5}
+    assert dict(calm.overrides)["velocity_scaling.slope_per_N"] == calm.value(
+        "velocity_scaling.slope_per_N")
