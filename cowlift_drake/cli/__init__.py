@@ -9,9 +9,16 @@ Sub-commands (each documented by ``cowlift <cmd> --help``), one module each:
   README's main command), or the controller side against an LCM robot bridge (:mod:`.hardware`).
 - ``cowlift driver-sim``, ``cowlift record-demo`` (:mod:`.hardware`): the simulated robot bridge
   and the teaching session.
+- ``cowlift calibrate-ft SCENARIO [--check]`` (:mod:`.calibrate`): the wrist sensor's bias,
+  mounting and payload from static poses, or a check of them.
+- ``cowlift gripper-bridge SCENARIO --port ...``, ``cowlift gripper-sim`` (:mod:`.gripper`):
+  the 2F-140 gripper behind its LCM channels, and its simulated double on a pseudo-terminal.
+- ``cowlift ft300-bridge``, ``cowlift fake-ft300`` (:mod:`.ft300`): the FT 300's serial bridge
+  and its pseudo-terminal test double.
 - ``cowlift study STUDY.yaml`` (:mod:`.study`): a simulated user study and its report.
 - ``cowlift sweep SWEEP.yaml`` (:mod:`.sweep`): a parameter sweep, its table and figures.
 - ``cowlift analyze physio|questionnaire ...`` (:mod:`.analyze`): the human-side evaluation.
+- ``cowlift record-lsl`` (:mod:`.lab`): record LSL streams to XDF.
 
 Every command that reads a scenario takes ``--set key.path=value`` (repeatable; see
 :func:`cowlift_drake.scenario.load_scenario`).
@@ -43,7 +50,19 @@ EXIT_INTERRUPTED = 130
 
 def build_parser() -> tuple[argparse.ArgumentParser, dict[str, Handler]]:
     """The ``cowlift`` parser and the handler of each sub-command."""
-    from cowlift_drake.cli import analyze, dmp, hardware, plan, run, study, sweep
+    from cowlift_drake.cli import (
+        analyze,
+        calibrate,
+        dmp,
+        ft300,
+        gripper,
+        hardware,
+        lab,
+        plan,
+        run,
+        study,
+        sweep,
+    )
 
     parser = argparse.ArgumentParser(
         prog="cowlift",
@@ -56,9 +75,13 @@ def build_parser() -> tuple[argparse.ArgumentParser, dict[str, Handler]]:
     plan.add_plan_parser(sub, handlers)
     run.add_run_parser(sub, handlers)
     hardware.add_hardware_commands(sub, handlers)
+    calibrate.add_calibrate_parser(sub, handlers)
+    gripper.add_gripper_commands(sub, handlers)
+    ft300.add_ft300_commands(sub, handlers)
     study.add_study_parser(sub, handlers)
     sweep.add_sweep_parser(sub, handlers)
     analyze.add_analyze_parser(sub, handlers)
+    lab.add_lab_commands(sub, handlers)
     return parser, handlers
 
 
