@@ -31,7 +31,6 @@ completion.
 from __future__ import annotations
 
 import contextlib
-import copyreg
 import io
 import logging
 import os
@@ -216,29 +215,36 @@ def open_engine(workers: int = 1, scheduler: str | None = None, *, n_tasks: int 
 
 
 # ------------------------------------------------------------------------------- transfer
-def _model_directive_from_yaml(text: str):
+def _drake_struct_from_yaml(module: str, qualname: str, text: str):
+    import importlib
+
     from pydrake.common.yaml import yaml_load_typed
-    from pydrake.multibody.parsing import ModelDirective
 
-    return yaml_load_typed(schema=ModelDirective, data=text)
+    cls = importlib.import_module(module)
+    for part in qualname.split("."):
+        cls = getattr(cls, part)
+    return yaml_load_typed(schema=cls, data=text)
 
 
-def _reduce_model_directive(directive):
-    from pydrake.common.yaml import yaml_dump_typed
+class _TaskPickler(pickle.Pickler):
+    """Pickles Drake's serializable structs (``ModelDirective``, ``MultibodyPlantConfig``, …:
+    pybind classes with ``__fields__``, which have no pickle support) as their YAML."""
 
-    return _model_directive_from_yaml, (yaml_dump_typed(directive),)
+    def reducer_override(self, obj):
+        t = type(obj)
+        if t.__module__.startswith("pydrake") and hasattr(t, "__fields__"):
+            from pydrake.common.yaml import yaml_dump_typed
+
+            return _drake_struct_from_yaml, (t.__module__, t.__qualname__,
+                                             yaml_dump_typed(obj))
+        return NotImplemented
 
 
 def dumps_task(task: dict) -> bytes:
     """``task`` pickled for a worker. A :class:`~cowlift_drake.scenario.Scenario` holds Drake
-    ``ModelDirective`` objects (its ``directives``), which have no pickle support: they are
+    structs (its ``directives``, its plant configuration) that have no pickle support: they are
     sent as their YAML (``yaml_dump_typed`` / ``yaml_load_typed``, lossless for the schema's
-    fields). The task travels as these bytes, so the scheduler never unpickles Drake objects
-    (it needs neither Drake nor this package)."""
-    from pydrake.multibody.parsing import ModelDirective
-
+    fields). The task travels as these bytes, so the scheduler never unpickles Drake objects."""
     buf = io.BytesIO()
-    pickler = pickle.Pickler(buf, protocol=pickle.HIGHEST_PROTOCOL)
-    pickler.dispatch_table = {**copyreg.dispatch_table, ModelDirective: _reduce_model_directive}
-    pickler.dump(task)
+    _TaskPickler(buf, protocol=pickle.HIGHEST_PROTOCOL).dump(task)
     return buf.getvalue()
