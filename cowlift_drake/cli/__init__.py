@@ -18,6 +18,7 @@ Sub-commands (each documented by ``cowlift <cmd> --help``), one module each:
 - ``cowlift ft300-bridge``, ``cowlift fake-ft300`` (:mod:`.ft300`): the FT 300's serial bridge
   and its pseudo-terminal test double.
 - ``cowlift study STUDY.yaml`` (:mod:`.study`): a simulated user study and its report.
+- ``cowlift sweep SWEEP.yaml`` (:mod:`.sweep`): a parameter sweep, its table and figures.
 - ``cowlift analyze physio|questionnaire ...`` (:mod:`.analyze`): the human-side evaluation.
 - ``cowlift record-lsl`` (:mod:`.lab`): record LSL streams to XDF.
 
@@ -63,6 +64,7 @@ def build_parser() -> tuple[argparse.ArgumentParser, dict[str, Handler]]:
         plan,
         run,
         study,
+        sweep,
     )
 
     parser = argparse.ArgumentParser(
@@ -81,6 +83,7 @@ def build_parser() -> tuple[argparse.ArgumentParser, dict[str, Handler]]:
     gripper.add_gripper_commands(sub, handlers)
     ft300.add_ft300_commands(sub, handlers)
     study.add_study_parser(sub, handlers)
+    sweep.add_sweep_parser(sub, handlers)
     analyze.add_analyze_parser(sub, handlers)
     lab.add_lab_commands(sub, handlers)
     return parser, handlers
