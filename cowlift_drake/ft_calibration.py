@@ -31,6 +31,11 @@ import yaml
 from pydrake.systems.framework import BasicVector, Context, DiagramBuilder, LeafSystem
 from pydrake.systems.primitives import ConstantVectorSource
 
+from cowlift_drake.calibration_defaults import (
+    CHECK_FORCE_RMS_N,
+    CHECK_TORQUE_RMS_NM,
+    DEFAULT_WRIST_OFFSETS_DEG,
+)
 from cowlift_drake.errors import CowliftError, PlanningError
 from cowlift_drake.execution import make_simulator, payload_in_sensor_frame
 from cowlift_drake.fileio import write_text_atomic
@@ -41,19 +46,8 @@ from cowlift_drake.scenario import Scenario
 from cowlift_drake.station import MakeStation, set_initial_configuration
 from cowlift_drake.station_ports import FT_SENSOR_FRAME, station_frame
 
-#: Offsets (deg) of the wrist joints J4, J5, J6 from the base configuration, one pose each: the
-#: base, tilts of ±45° about two different wrist axes and rotations of the tool about its axis,
-#: so that gravity takes clearly different directions in the sensor frame. (±30° separates the
-#: payload's weight from the z bias less well: up to 0.03 N of z-bias error seen in simulation.)
-DEFAULT_WRIST_OFFSETS_DEG: tuple[tuple[float, float, float], ...] = (
-    (0.0, 0.0, 0.0), (0.0, 45.0, 0.0), (0.0, -45.0, 0.0), (45.0, 0.0, 0.0),
-    (-45.0, 0.0, 0.0), (0.0, 45.0, 90.0), (0.0, -45.0, -90.0),
-)
 #: Points of the straight joint-space line between two poses, before the timing.
 LINE_POINTS = 50
-#: Default thresholds of ``--check`` (RMS over the poses of what the compensation leaves).
-CHECK_FORCE_RMS_N = 0.5
-CHECK_TORQUE_RMS_NM = 0.05
 
 #: A progress callback ``progress(done, total)`` over the poses.
 PoseProgress = Callable[[int, int], None]

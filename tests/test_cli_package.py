@@ -191,3 +191,17 @@ def test_debug_shows_the_traceback_for_every_command(tmp_path):
         main(["--debug", "study", str(tmp_path / "missing.yaml"), "--out", str(tmp_path / "s")])
     with pytest.raises(ScenarioError):
         main(["--debug", "plan", str(DATA / "unknown_key.yaml")])
+
+
+def test_building_the_parser_loads_no_scientific_stack():
+    """Every ``cowlift`` process builds the whole parser: bridges and ``--help`` must not pay for
+    scipy, matplotlib or the planner (about 2.5 s of start-up before the lazy imports)."""
+    import subprocess
+    import sys
+
+    code = ("import sys\nfrom cowlift_drake.cli import build_parser\nbuild_parser()\n"
+            "print(','.join(m for m in ('scipy', 'matplotlib', 'cowlift_drake.execution',"
+            " 'cowlift_drake.planning.transport') if m in sys.modules))")
+    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True,
+                         check=True, timeout=120)
+    assert out.stdout.strip() == "", f"loaded at parser build: {out.stdout.strip()}"

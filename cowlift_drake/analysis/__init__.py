@@ -16,25 +16,31 @@ Modules (one concept each):
 Input formats and the method are documented in ``docs/analysis.md``.
 """
 
-from cowlift_drake.analysis.eda import clean_eda, skin_conductance_level
-from cowlift_drake.analysis.eeg import (
-    band_power,
-    filter_eeg,
-    theta_alpha_index,
-    theta_alpha_powers,
-    welch_psd,
-)
-from cowlift_drake.analysis.modes import MODES
-from cowlift_drake.analysis.phases import Phase, read_phases
-from cowlift_drake.analysis.physio import PhysioConfig, analyze_physio, load_study
-from cowlift_drake.analysis.questionnaire import read_questionnaire, score_tables
-from cowlift_drake.analysis.recording import Recording, read_recordings
-from cowlift_drake.analysis.stats import (
-    SubjectModeTable,
-    p_stars,
-    pairwise_tests,
-    shapiro_per_mode,
-)
+import importlib
+
+#: Where each name of the package's API lives; imported on first use (PEP 562), so that
+#: importing one light submodule (e.g. :mod:`.options` for the command line's ``--help``) does
+#: not load scipy.
+_API = {
+    "clean_eda": "eda", "skin_conductance_level": "eda",
+    "band_power": "eeg", "filter_eeg": "eeg", "theta_alpha_index": "eeg",
+    "theta_alpha_powers": "eeg", "welch_psd": "eeg",
+    "MODES": "modes",
+    "Phase": "phases", "read_phases": "phases",
+    "PhysioConfig": "physio", "analyze_physio": "physio", "load_study": "physio",
+    "read_questionnaire": "questionnaire", "score_tables": "questionnaire",
+    "Recording": "recording", "read_recordings": "recording",
+    "SubjectModeTable": "stats", "p_stars": "stats", "pairwise_tests": "stats",
+    "shapiro_per_mode": "stats",
+}
+
+
+def __getattr__(name: str):
+    module = _API.get(name)
+    if module is None:
+        raise AttributeError(f"module {__name__!r} has no attribute {name!r}")
+    return getattr(importlib.import_module(f"{__name__}.{module}"), name)
+
 
 __all__ = [
     "MODES",

@@ -22,6 +22,11 @@ from dataclasses import dataclass
 import numpy as np
 from scipy import signal
 
+from cowlift_drake.analysis.options import (
+    INDEX_CHANNELS,
+    WELCH_OVERLAP,
+    WELCH_WINDOW_S,
+)
 from cowlift_drake.errors import AnalysisError
 
 #: Band-pass edges [Hz].
@@ -34,12 +39,8 @@ EEG_FILTER_ORDER = 2
 THETA_BAND_HZ: tuple[float, float] = (4.0, 8.0)
 #: α band [Hz].
 ALPHA_BAND_HZ: tuple[float, float] = (8.0, 13.0)
-#: Welch segment length [s] and overlap fraction.
-WELCH_WINDOW_S = 2.0
-WELCH_OVERLAP = 0.5
+#: Welch window; segment length, overlap and the index's channels: :mod:`.options`.
 WELCH_WINDOW = "hann"
-#: Channels used by the index: frontal θ over parietal α, left and right.
-INDEX_CHANNELS: tuple[str, str, str, str] = ("F3", "F4", "P3", "P4")
 
 
 def eeg_filter_sos(

@@ -25,6 +25,7 @@ import numpy as np
 from cowlift_drake.analysis import eda, eeg
 from cowlift_drake.analysis._csv import parse_float, read_table
 from cowlift_drake.analysis.modes import MODES
+from cowlift_drake.analysis.options import SIGNALS
 from cowlift_drake.analysis.phases import Phase, read_phases
 from cowlift_drake.analysis.recording import Recording, read_recordings
 from cowlift_drake.analysis.stats import SubjectModeTable
@@ -34,7 +35,6 @@ RECORDINGS_FILE = "recordings.csv"
 PHASES_FILE = "phases.csv"
 #: Allowed relative mismatch between the declared and the measured sampling rate.
 RATE_TOLERANCE = 0.005
-SIGNALS = ("eda", "eeg")
 
 
 @dataclass(frozen=True)

@@ -10,10 +10,7 @@ from __future__ import annotations
 
 from pathlib import Path
 
-from cowlift_drake.analysis.eeg import INDEX_CHANNELS, WELCH_OVERLAP, WELCH_WINDOW_S
-from cowlift_drake.analysis.physio import SIGNALS, PhysioConfig, analyze_physio, load_study
-from cowlift_drake.analysis.questionnaire import read_questionnaire
-from cowlift_drake.analysis.report import write_physio_report, write_questionnaire_report
+from cowlift_drake.analysis.options import INDEX_CHANNELS, SIGNALS, WELCH_OVERLAP, WELCH_WINDOW_S
 from cowlift_drake.errors import CowliftError
 
 TEST_CHOICES = ("paper", "mannwhitney", "wilcoxon")
@@ -71,6 +68,12 @@ def add_analyze_parser(subparsers, handlers: dict | None = None) -> None:
 
 def cmd_analyze(args) -> int:
     """Run the parsed ``analyze`` command; 0 on success (errors: :func:`cowlift_drake.cli.run_handler`)."""
+    # imported here, not at the top: they load scipy, which every other command's start-up
+    # (and ``cowlift --help``) would pay for
+    from cowlift_drake.analysis.physio import PhysioConfig, analyze_physio, load_study
+    from cowlift_drake.analysis.questionnaire import read_questionnaire
+    from cowlift_drake.analysis.report import write_physio_report, write_questionnaire_report
+
     if args.analyze_command == "physio":
         channels = tuple(c.strip() for c in args.eeg_channels.split(","))
         if len(channels) != 4 or not all(channels):

@@ -31,7 +31,7 @@ def _wrist_offsets(text: str) -> list[list[float]]:
 
 def add_calibrate_parser(subparsers, handlers: dict) -> None:
     """Add ``calibrate-ft`` to ``subparsers`` and register its handler."""
-    from cowlift_drake.ft_calibration import (
+    from cowlift_drake.calibration_defaults import (
         CHECK_FORCE_RMS_N,
         CHECK_TORQUE_RMS_NM,
         DEFAULT_WRIST_OFFSETS_DEG,

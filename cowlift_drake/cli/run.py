@@ -21,14 +21,13 @@ from cowlift_drake.cli._common import (
     require_writable_file,
     transport_indices,
 )
-from cowlift_drake.execution import EXIT_PROTECTIVE_STOP
 from cowlift_drake.fileio import write_text_atomic
 from cowlift_drake.modes import MODE_NAMES, parse_mode
 
 
 def cmd_run(args: argparse.Namespace) -> int:
     from cowlift_drake.commands import write_csv_atomic, write_json_atomic
-    from cowlift_drake.execution import run_transport
+    from cowlift_drake.execution import EXIT_PROTECTIVE_STOP, run_transport
     from cowlift_drake.planning.transport import TransportPlanner
     from cowlift_drake.report import write_run_outputs
     from cowlift_drake.run_log import LOG_COLUMNS

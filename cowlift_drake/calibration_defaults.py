@@ -1,0 +1,22 @@
+"""Defaults of ``cowlift calibrate-ft`` (:mod:`cowlift_drake.ft_calibration`), in a module that
+imports nothing, so the command line's ``--help`` does not load the planner to show them.
+
+- :data:`DEFAULT_WRIST_OFFSETS_DEG`: the static poses, as offsets (J4, J5, J6, degrees) of the
+  wrist joints from the base configuration: the base, ±45° about J5 and J4, and two J6 turns.
+- :data:`CHECK_FORCE_RMS_N` (N), :data:`CHECK_TORQUE_RMS_NM` (N·m): ``--check``'s thresholds on
+  the RMS over the poses of what the compensation leaves at rest, per axis.
+"""
+
+from __future__ import annotations
+
+#: Offsets (deg) of the wrist joints J4, J5, J6 from the base configuration, one pose each: the
+#: base, tilts of ±45° about two different wrist axes and rotations of the tool about its axis,
+#: so that gravity takes clearly different directions in the sensor frame. (±30° separates the
+#: payload's weight from the z bias less well: up to 0.03 N of z-bias error seen in simulation.)
+DEFAULT_WRIST_OFFSETS_DEG: tuple[tuple[float, float, float], ...] = (
+    (0.0, 0.0, 0.0), (0.0, 45.0, 0.0), (0.0, -45.0, 0.0), (45.0, 0.0, 0.0),
+    (-45.0, 0.0, 0.0), (0.0, 45.0, 90.0), (0.0, -45.0, -90.0),
+)
+#: Default thresholds of ``--check`` (RMS over the poses of what the compensation leaves).
+CHECK_FORCE_RMS_N = 0.5
+CHECK_TORQUE_RMS_NM = 0.05
