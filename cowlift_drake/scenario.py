@@ -388,6 +388,7 @@ FIELD_RANGES: dict[str, Range] = {
     "hardware.status_timeout_s": _POS,
     "hardware.ft_timeout_s": _POS,
     "hardware.resume_after_s": _NONNEG,
+    "hardware.resync_tolerance_rad": _POS,
     "hardware.ft_force_range_N": _POS,
     "hardware.ft_torque_range_Nm": _POS,
     "hardware.connect_timeout_s": _POS,

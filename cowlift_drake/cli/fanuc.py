@@ -100,6 +100,7 @@ def _install(obj) -> None:
 
 
 def cmd_fanuc_bridge(args: argparse.Namespace) -> int:
+    from cowlift_drake.hardware.config import robot_state_publish_channel
     from cowlift_drake.hardware.fanuc_bridge import FanucBridge, write_report
 
     scenario = _scenario_with_overrides(args)
@@ -109,7 +110,7 @@ def cmd_fanuc_bridge(args: argparse.Namespace) -> int:
     if not args.quiet:
         print(f"fanuc-bridge: controller {args.robot} (udp {bridge.port}, rmi {bridge.rmi_port});"
               f" LCM {cfg.resolved_url()}: commands on {cfg.command_channel!r}, status on "
-              f"{cfg.status_channel!r}, robot state on {cfg.fanuc.robot_state_channel!r}",
+              f"{cfg.status_channel!r}, robot state on {robot_state_publish_channel(cfg)!r}",
               file=sys.stderr, flush=True)
     try:
         report = bridge.run(args.duration, idle_exit_s=args.exit_after_idle)

@@ -224,6 +224,25 @@ class CommandGateCore:
                 step *= allowed / dp
         sp += step
 
+    def skip_to_newest(self, x: np.ndarray, move_setpoint: bool = True) -> None:
+        """After a hold of the robot (playback paused while commands kept arriving): move the
+        playback clock to ``u_newest − buffer`` (never back) and, with ``move_setpoint``, the
+        setpoint to the commands interpolated there, so the robot does not replay the held
+        period with its lag. The owner moves the robot to the new setpoint at a limited speed
+        (the FANUC bridge's re-sync splice); without ``move_setpoint`` :meth:`play` moves the
+        setpoint there, speed-clamped. No-op while inactive."""
+        d = self.tail
+        if not x[d + 5]:
+            return
+        head = int(x[d + 6])
+        c = max(x[d], x[head] - self._buffer)
+        target = self._interpolate(x, head, c)
+        if target is None:
+            return
+        x[d] = c
+        if move_setpoint:
+            x[self.sp] = target
+
     def newest_command_age_s(self, x: np.ndarray) -> float:
         """How far the playback clock trails the newest accepted command (s)."""
         return float(x[int(x[self.tail + 6])] - x[self.tail])

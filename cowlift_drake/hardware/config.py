@@ -266,6 +266,16 @@ class HardwareConfig:
       status and FT messages before giving up.
     - ``start_tolerance_rad`` (0.02 rad): the measured configuration must be this close (every
       joint) to the plan's start, or the run is refused.
+    - ``robot_state_channel`` (``""`` = not used): the robot-state channel (``lcmt_robot_state``,
+      :func:`~cowlift_drake.hardware.protocol.decode_robot_state`) the watchdog consumes. Set it
+      (e.g. ``COWLIFT_ROBOT_STATE``) with ``cowlift fanuc-bridge``, which then publishes there;
+      ``driver-sim`` publishes none, so leave it empty. When set, an E-stop, an error, a contact
+      stop or "motion not possible" holds the robot (σ = 0, jerk-limited), an E-stop ends the
+      run, and the hold is released only after a **re-sync**: the flags are clear and every
+      measured joint is within ``resync_tolerance_rad`` of the command, continuously for
+      ``resume_after_s``. A robot-state stream older than ``status_timeout_s`` holds too, and
+      one silent for ``stream_give_up_s`` is lost (the run ends).
+    - ``resync_tolerance_rad`` (0.005 rad): the re-sync tolerance above.
     - ``realtime_priority`` (0 = off): run the control loops (``cowlift run --hardware``,
       ``cowlift driver-sim``) with Linux ``SCHED_FIFO`` at this priority (1–99; needs
       ``CAP_SYS_NICE``). Recommended on a dedicated control PC.
@@ -305,6 +315,8 @@ class HardwareConfig:
     connect_timeout_s: float = 10.0
     start_tolerance_rad: float = 0.02
     realtime_priority: int = 0
+    robot_state_channel: str = ""
+    resync_tolerance_rad: float = 0.005
     fanuc_j3_convention: bool = True
     driver_speed_limit_fraction: float = 1.0
     driver_position_margin_rad: float = 0.0
@@ -356,6 +368,8 @@ def validate_hardware_config(cfg: HardwareConfig, where: str = "hardware",
                                                      "ft_channel")]
     named += [(f"gripper.{name}", getattr(cfg.gripper, name))
               for name in ("command_channel", "status_channel")]
+    if cfg.robot_state_channel != "":
+        named.append(("robot_state_channel", cfg.robot_state_channel))
     for name, value in named:
         if not isinstance(value, str) or not _CHANNEL_RE.match(value):
             raise ScenarioError(
@@ -369,7 +383,8 @@ def validate_hardware_config(cfg: HardwareConfig, where: str = "hardware",
         channels[value] = name
     for name in ("status_period_s", "ft_period_s", "status_timeout_s", "ft_timeout_s",
                  "connect_timeout_s", "start_tolerance_rad", "ft_force_range_N",
-                 "ft_torque_range_Nm", "lcm_poll_period_s", "stream_give_up_s"):
+                 "ft_torque_range_Nm", "lcm_poll_period_s", "stream_give_up_s",
+                 "resync_tolerance_rad"):
         value = getattr(cfg, name)
         if not (isinstance(value, int | float) and math.isfinite(value) and value > 0):
             raise ScenarioError(f"{where}.{name}: expected a positive number, got {value!r}")
@@ -428,6 +443,12 @@ def validate_hardware_config(cfg: HardwareConfig, where: str = "hardware",
             f"{where}.ft_timeout_s: {cfg.ft_timeout_s} s must exceed "
             f"{where}.ft_period_s = {cfg.ft_period_s} s, or every message is stale"
         )
+
+
+def robot_state_publish_channel(cfg: HardwareConfig) -> str:
+    """Where a bridge publishes the robot state: ``hardware.robot_state_channel`` if set (the
+    controller then consumes it), else ``hardware.fanuc.robot_state_channel``."""
+    return cfg.robot_state_channel or cfg.fanuc.robot_state_channel
 
 
 def hardware_config(scenario) -> HardwareConfig:

@@ -36,15 +36,17 @@ bins, full payload): ``v_d = (x − q) / T``, ``a = clamp((v_d − v) / T)``, je
 ``v += a T``, ``q += v T``. A feasible setpoint passes unchanged.
 
 Holds and re-sync: while motion is not possible the command is the measured position with
-``do_motn_ctrl = 0``; when it becomes possible again (contact stop cleared) and when the
+``do_motn_ctrl = 0``; when it becomes possible again (contact stop cleared; the gate's playback
+skips to the newest command, :meth:`CommandGateCore.skip_to_newest`, so the held period is not
+replayed with its lag) and when the
 first command of a stream is farther from the robot than one period's speed but within
 ``hardware.start_tolerance_rad`` (the **start splice**), the command moves from the measured
 position to the gate's setpoint at ``splice_speed_fraction`` of the model's speed limits while
 the gate's playback waits; ``COWLIFT_ROBOT_STATE`` reports motion not possible until then, so
 the controller side holds.
 
-Robot-state channel (``hardware.fanuc.robot_state_channel``, ``lcmt_robot_state``, one per
-status): ``utime`` as the status, ``joint_name`` = the flag names of
+Robot-state channel (``hardware.robot_state_channel`` if set, else
+``hardware.fanuc.robot_state_channel``; ``lcmt_robot_state``, one per status): ``utime`` as the status, ``joint_name`` = the flag names of
 :data:`ROBOT_STATE_FIELDS` and ``joint_position`` their values (1/0, the safety scale 0–1,
 the count of sequence gaps).
 
@@ -65,7 +67,7 @@ import time
 from dataclasses import asdict, dataclass, field
 
 import numpy as np
-from drake import lcmt_force_torque, lcmt_iiwa_command, lcmt_robot_state
+from drake import lcmt_force_torque, lcmt_iiwa_command
 from pydrake.lcm import DrakeLcm, DrakeLcmInterface
 from pydrake.math import RigidTransform, RollPitchYaw
 
@@ -73,7 +75,12 @@ from cowlift_drake.errors import CowliftError
 from cowlift_drake.fileio import write_json_atomic
 from cowlift_drake.hardware import stream_motion as sm
 from cowlift_drake.hardware.command_gate import CommandGateCore
-from cowlift_drake.hardware.config import J3_CONVENTIONS, HardwareConfig, hardware_config
+from cowlift_drake.hardware.config import (
+    J3_CONVENTIONS,
+    HardwareConfig,
+    hardware_config,
+    robot_state_publish_channel,
+)
 from cowlift_drake.hardware.driver_sim import TcpPoint
 from cowlift_drake.hardware.fake_fanuc import (
     FlangePose,
@@ -81,7 +88,12 @@ from cowlift_drake.hardware.fake_fanuc import (
     j3_from_wire,
     j3_to_wire,
 )
+from cowlift_drake.hardware.protocol import (  # the robot-state codec: re-exported
+    ROBOT_STATE_FIELDS as ROBOT_STATE_FIELDS,
+)
 from cowlift_drake.hardware.protocol import decode_command, encode_status, utime_us
+from cowlift_drake.hardware.protocol import decode_robot_state as decode_robot_state
+from cowlift_drake.hardware.protocol import encode_robot_state as encode_robot_state
 from cowlift_drake.hardware.realtime import realtime_loop
 from cowlift_drake.hardware.rmi import RmiClient
 from cowlift_drake.hardware.shaping import JerkShaper
@@ -91,35 +103,8 @@ from cowlift_drake.workcell import build_workcell_model
 
 LOGGER = logging.getLogger("cowlift_drake.hardware.fanuc")
 
-#: The flags of the robot-state message, in order (``joint_name`` / ``joint_position``).
-ROBOT_STATE_FIELDS = ("e_stop", "in_error", "motion_possible", "contact_stop",
-                      "safety_scale", "sequence_gaps", "ready")
-
-
 class FanucBridgeError(CowliftError):
     """The bridge refused to start or lost the controller (the message says why)."""
-
-
-def encode_robot_state(utime: int, flags: dict[str, float]) -> lcmt_robot_state:
-    """The robot-state message (:data:`ROBOT_STATE_FIELDS`)."""
-    msg = lcmt_robot_state()
-    msg.utime = int(utime)
-    msg.num_joints = len(ROBOT_STATE_FIELDS)
-    msg.joint_name = list(ROBOT_STATE_FIELDS)
-    msg.joint_position = [float(flags.get(k, 0.0)) for k in ROBOT_STATE_FIELDS]
-    return msg
-
-
-def decode_robot_state(msg: lcmt_robot_state) -> dict[str, float] | None:
-    """The flags of a robot-state message, or ``None`` if it is not one."""
-    if msg.num_joints != len(msg.joint_name) or msg.num_joints != len(msg.joint_position):
-        return None
-    flags = dict(zip(msg.joint_name, msg.joint_position, strict=True))
-    if not all(k in flags for k in ROBOT_STATE_FIELDS):
-        return None
-    if not all(math.isfinite(v) for v in flags.values()):
-        return None
-    return flags
 
 
 @dataclass
@@ -197,6 +182,7 @@ class FanucBridge:
         self._last_command_wall: float | None = None
         self._splice = False
         self._motion_possible_prev = False
+        self._gap_prev = False
         self._ready_since: float | None = None
         self._ready_since_seq = 0
         self._first: sm.Status | None = None
@@ -389,7 +375,8 @@ class FanucBridge:
         possible = self.motion_possible(st)
         if possible and not self._motion_possible_prev and self.report.motion_commands:
             self._event(t, "resume", "motion possible again: re-sync from the measured "
-                        "position")
+                        "position to the newest command")
+            core.skip_to_newest(x)   # the held period is not replayed (no lag after a hold)
             self._start_splice(q)
         if not possible and self._motion_possible_prev:
             self._held_cause = self._cause(st)
@@ -398,6 +385,14 @@ class FanucBridge:
         stream = core.active(x)
         gap = (self._last_command_wall is not None
                and now - self._last_command_wall > self.fc.command_timeout_s)
+        if gap and not self._gap_prev:
+            self._event(t, "command_gap", f"no command for more than "
+                        f"{self.fc.command_timeout_s:g} s (hardware.fanuc.command_timeout_s): "
+                        "the gate holds its last setpoint (shaped stop); motion reported not "
+                        "possible")
+        elif self._gap_prev and not gap:
+            self._event(t, "commands_resumed", "commands arrive again")
+        self._gap_prev = gap
         if possible and stream:
             if self.report.motion_commands == 0:
                 target = shaper.q.copy()         # the first motion command: where it is
@@ -467,6 +462,8 @@ class FanucBridge:
                 and np.max(np.abs(sh.v)) <= self.SPLICE_DONE_RAD_S):
             sh.v_lim = self._v_lim_full
             self._splice = False
+            # The playback waited during the splice: do not replay that time with its lag.
+            self.core.skip_to_newest(self.x, move_setpoint=False)
             self._event((self.seq_last - self.seq0) * self.T, "splice_done",
                         "the command reached the controller's setpoint")
         return q
@@ -484,7 +481,7 @@ class FanucBridge:
                  "motion_possible": float(possible and not gap),
                  "contact_stop": float(st.contact_stop), "safety_scale": st.safety_scale,
                  "sequence_gaps": float(self.report.sequence_gaps), "ready": float(st.ready)}
-        self.lcm.Publish(self.fc.robot_state_channel, encode_robot_state(utime, flags).encode())
+        self.lcm.Publish(robot_state_publish_channel(cfg), encode_robot_state(utime, flags).encode())
         slot = math.floor(t / cfg.ft_period_s + 1e-9)
         if st.force is not None and slot != self._ft_slot:
             self._ft_slot = slot

@@ -10,6 +10,12 @@ channel (default)   type                    direction           content (units)
 ``COWLIFT_FT``      ``lcmt_force_torque``   robot → controller  wrist wrench (N, N·m)
 ==================  ======================  ==================  ===============================
 
+A fourth, optional one (``hardware.robot_state_channel``, e.g. ``COWLIFT_ROBOT_STATE``, published
+by ``cowlift fanuc-bridge``, not by ``driver-sim``) carries the robot's state flags as an
+``lcmt_robot_state`` (robot → controller): ``joint_name`` = :data:`ROBOT_STATE_FIELDS`,
+``joint_position`` their values (1/0; ``contact_stop`` the controller's code, 0 = none; the
+safety speed scale 0–1; the count of sequence gaps), ``utime`` as the status.
+
 Field use:
 
 - command: ``utime`` is the controller's clock (µs since the run started, one command period per
@@ -35,17 +41,20 @@ import math
 from dataclasses import dataclass
 
 import numpy as np
-from drake import lcmt_force_torque, lcmt_iiwa_command, lcmt_iiwa_status
+from drake import lcmt_force_torque, lcmt_iiwa_command, lcmt_iiwa_status, lcmt_robot_state
 
 __all__ = [
     "J2",
     "J3",
+    "ROBOT_STATE_FIELDS",
     "DecodedStatus",
     "decode_command",
     "decode_ft",
+    "decode_robot_state",
     "decode_status",
     "encode_command",
     "encode_ft",
+    "encode_robot_state",
     "encode_status",
     "from_wire",
     "ft_out_of_range",
@@ -190,3 +199,30 @@ def ft_out_of_range(wrench: np.ndarray, force_range_N: float, torque_range_Nm: f
 def utime_us(t_s: float) -> int:
     """Seconds → integer microseconds (rounded)."""
     return math.floor(t_s * 1e6 + 0.5)
+
+
+#: The flags of the robot-state message, in order (``joint_name`` / ``joint_position``).
+ROBOT_STATE_FIELDS = ("e_stop", "in_error", "motion_possible", "contact_stop",
+                      "safety_scale", "sequence_gaps", "ready")
+
+
+def encode_robot_state(utime: int, flags: dict[str, float]) -> lcmt_robot_state:
+    """The robot-state message (:data:`ROBOT_STATE_FIELDS`)."""
+    msg = lcmt_robot_state()
+    msg.utime = int(utime)
+    msg.num_joints = len(ROBOT_STATE_FIELDS)
+    msg.joint_name = list(ROBOT_STATE_FIELDS)
+    msg.joint_position = [float(flags.get(k, 0.0)) for k in ROBOT_STATE_FIELDS]
+    return msg
+
+
+def decode_robot_state(msg: lcmt_robot_state) -> dict[str, float] | None:
+    """The flags of a robot-state message, or ``None`` if it is not one."""
+    if msg.num_joints != len(msg.joint_name) or msg.num_joints != len(msg.joint_position):
+        return None
+    flags = dict(zip(msg.joint_name, msg.joint_position, strict=True))
+    if not all(k in flags for k in ROBOT_STATE_FIELDS):
+        return None
+    if not all(math.isfinite(v) for v in flags.values()):
+        return None
+    return flags

@@ -36,6 +36,7 @@ from cowlift_drake.hardware.station import (
     get_receiver,
     get_watchdog,
     take_received,
+    take_robot_state,
     wait_for_bridge,
 )
 from cowlift_drake.hardware.watchdog import FaultEvent, StreamLost
@@ -68,7 +69,8 @@ class HardwareRun(TransportRun):
     clock: tuple[np.ndarray, np.ndarray] = (np.zeros(0), np.zeros(0))
     #: ``utime`` (µs) of the newest accepted status at every command publication.
     published_status_utime: np.ndarray = field(default_factory=lambda: np.zeros(0, int))
-    #: Why the run ended: ``completed``, ``status_lost`` / ``ft_lost`` (the watchdog gave up on
+    #: Why the run ended: ``completed``, ``status_lost`` / ``ft_lost`` / ``robot_state_lost`` /
+    #: ``e_stop`` (the robot-state channel reported an E-stop) (the watchdog gave up on
     #: a stream, see ``hardware.stream_give_up_s``), ``interrupted`` or ``duration_limit``.
     end_reason: str = ""
     end_detail: str = ""
@@ -108,7 +110,20 @@ def _check_start(loop, context, scenario: Scenario, planned: PlannedTransport, c
             f"rad (|Δ| = {err[worst]:.4f} > hardware.start_tolerance_rad = "
             f"{cfg.start_tolerance_rad:g}); move the robot there first"
         )
-    get_watchdog(loop.station).set_initial_status(context, decoded, int(ft.timestamp), wrench)
+    robot_state = None
+    if cfg.robot_state_channel:
+        robot_state = take_robot_state(loop.station, min(cfg.connect_timeout_s, 2.0))
+        if robot_state is None:
+            raise BridgeError(
+                f"hardware.robot_state_channel = {cfg.robot_state_channel!r}: no valid robot-state "
+                f"message on it ({cfg.resolved_url()}): does the bridge publish one ('cowlift "
+                "fanuc-bridge' does; 'cowlift driver-sim' does not: set "
+                "hardware.robot_state_channel: \"\")?")
+        if robot_state[1]["e_stop"] > 0.5:
+            raise BridgeError("the robot reports an E-stop (robot-state channel): release it "
+                              "and reset the controller first")
+    get_watchdog(loop.station).set_initial_status(context, decoded, int(ft.timestamp), wrench,
+                                                  robot_state)
 
 
 def run_hardware_transport(
@@ -191,9 +206,11 @@ def run_hardware_transport(
         watchdog.events.append(FaultEvent(context.get_time(), "controller", "interrupted",
                                           "stopped by the user; the bridge holds the last setpoint"))
     if lost is not None:
+        holds = ("the robot was stopped by its controller" if lost.reason.startswith("e_stop")
+                 else "the bridge holds the last setpoint")
         watchdog.events.append(FaultEvent(lost.t_s, "controller", "stopped",
-                                          f"{lost.reason}: the run ends (not completed); the "
-                                          "bridge holds the last setpoint"))
+                                          f"{lost.reason}: the run ends (not completed); "
+                                          f"{holds}"))
     trip = loop.protective_stop.trip_report(context)
     if trip is not None:
         watchdog.events.append(FaultEvent(

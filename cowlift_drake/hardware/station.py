@@ -4,7 +4,7 @@
 
     robot.position_commanded ─► CommandEncoder ─► CommandOutbox ─► CommandStreamer (its own
                                                   thread) ─► COWLIFT_COMMAND
-    COWLIFT_STATUS, COWLIFT_FT ─► UdpmReceiver (its own socket and thread: every message)
+    COWLIFT_STATUS, COWLIFT_FT (and hardware.robot_state_channel, if set) ─► UdpmReceiver (its own socket and thread: every message)
         ─► LcmReceiver (each period's messages) ─► HardwareWatchdog ─► q, v, wrench, ft.fault,
                                                                         watchdog.fault
                                               [q; v] ─► FrameKinematics(plant) ─► poses, velocities
@@ -41,7 +41,7 @@ from __future__ import annotations
 
 import functools
 
-from drake import lcmt_force_torque, lcmt_iiwa_command, lcmt_iiwa_status
+from drake import lcmt_force_torque, lcmt_iiwa_command, lcmt_iiwa_status, lcmt_robot_state
 from pydrake.common.value import Value
 from pydrake.geometry import Meshcat, MeshcatVisualizer, MeshcatVisualizerParams, Role, SceneGraph
 from pydrake.lcm import DrakeLcm, DrakeLcmInterface
@@ -55,7 +55,7 @@ from pydrake.systems.rendering import MultibodyPositionToGeometryPose
 from cowlift_drake.errors import ScenarioError
 from cowlift_drake.hardware.config import HardwareConfig, hardware_config
 from cowlift_drake.hardware.outbox import CommandOutbox, CommandStreamer
-from cowlift_drake.hardware.protocol import encode_command, utime_us
+from cowlift_drake.hardware.protocol import decode_robot_state, encode_command, utime_us
 from cowlift_drake.hardware.streams import LcmReceiver, message_queues
 from cowlift_drake.hardware.watchdog import HardwareWatchdog
 from cowlift_drake.scenario import Scenario
@@ -186,18 +186,23 @@ def MakeHardwareStation(
     # Every status and FT message, in arrival order: a DrakeLcm subscription would keep only the
     # first message arriving between two simulator steps (hardware.streams). With a udpm URL a
     # socket and thread of their own receive; the diagram takes each period's messages.
-    queues = message_queues(lcm, [cfg.status_channel, cfg.ft_channel])
-    receiver = builder.AddNamedSystem("lcm_receiver", LcmReceiver(
-        queues, {"status_messages": cfg.status_channel, "ft_messages": cfg.ft_channel}, period))
+    # With hardware.robot_state_channel set, the robot-state messages too (the watchdog holds on
+    # the robot's flags and re-syncs against the command).
+    streams = {"status_messages": cfg.status_channel, "ft_messages": cfg.ft_channel}
+    if cfg.robot_state_channel:
+        streams["robot_state_messages"] = cfg.robot_state_channel
+    queues = message_queues(lcm, list(streams.values()))
+    receiver = builder.AddNamedSystem("lcm_receiver", LcmReceiver(queues, streams, period))
     watchdog = builder.AddNamedSystem("watchdog", HardwareWatchdog(
         cfg, period, n, velocity_limits=plant.GetVelocityUpperLimits(),
-        joint_names=_joint_names(plant, n)))
-    builder.Connect(receiver.GetOutputPort("status_messages"),
-                    watchdog.GetInputPort("status_messages"))
-    builder.Connect(receiver.GetOutputPort("ft_messages"), watchdog.GetInputPort("ft_messages"))
+        joint_names=_joint_names(plant, n), robot_state=bool(cfg.robot_state_channel)))
+    for name in streams:
+        builder.Connect(receiver.GetOutputPort(name), watchdog.GetInputPort(name))
 
     encoder = builder.AddNamedSystem("command_encoder",
                                      CommandEncoder(n, cfg.fanuc_j3_convention))
+    commanded = builder.AddNamedSystem("position_commanded", PassThrough(n))
+    builder.Connect(commanded.get_output_port(), encoder.GetInputPort("position"))
     # Commands leave at a fixed phase of the period after the controller's update, released on
     # time by a thread of their own (hardware.outbox). The first one at t = (1 + phase) periods:
     # nothing is published by Simulator.Initialize(), so a caller can check the bridge's first
@@ -207,7 +212,9 @@ def MakeHardwareStation(
         CommandStreamer(lcm, cfg.command_channel), period, offset))
     builder.Connect(encoder.GetOutputPort("message"), outbox.GetInputPort("message"))
     builder.Connect(watchdog.GetOutputPort("status_utime"), outbox.GetInputPort("status_utime"))
-    export_in(encoder.GetInputPort("position"), "robot.position_commanded")
+    if cfg.robot_state_channel:
+        builder.Connect(commanded.get_output_port(), watchdog.GetInputPort("position_commanded"))
+    export_in(commanded.get_input_port(), "robot.position_commanded")
     ignored = builder.AddNamedSystem("ignored_human_force", PassThrough(6))
     export_in(ignored.get_input_port(), "human.handle_spatial_force")
 
@@ -271,6 +278,26 @@ def wait_for_bridge(station: Diagram, timeout_s: float) -> bool:
     """Block until a status and an FT message have arrived, or ``timeout_s`` (False)."""
     cfg = get_watchdog(station).config
     return get_receiver(station).queues.wait_for([cfg.status_channel, cfg.ft_channel], timeout_s)
+
+
+def take_robot_state(station: Diagram, timeout_s: float) -> tuple[int, dict] | None:
+    """With ``hardware.robot_state_channel`` set: wait up to ``timeout_s`` for a robot-state
+    message, take every one that arrived and return ``(utime, flags)`` of the newest valid one
+    (``None`` if there is none)."""
+    cfg = get_watchdog(station).config
+    queues = get_receiver(station).queues
+    queues.wait_for([cfg.robot_state_channel], timeout_s)
+    queues.poll()
+    newest = None
+    for _, data in queues.drain(cfg.robot_state_channel):
+        try:
+            msg = lcmt_robot_state.decode(data)
+        except Exception:   # undecodable: skipped
+            continue
+        flags = decode_robot_state(msg)
+        if flags is not None:
+            newest = (int(msg.utime), flags)
+    return newest
 
 
 def take_received(station: Diagram) -> tuple[lcmt_iiwa_status | None, lcmt_force_torque | None]:

@@ -14,7 +14,7 @@ import math
 from dataclasses import dataclass
 
 import numpy as np
-from drake import lcmt_force_torque, lcmt_iiwa_status
+from drake import lcmt_force_torque, lcmt_iiwa_status, lcmt_robot_state
 from pydrake.common.value import Value
 from pydrake.systems.framework import BasicVector, Context, DiscreteValues, EventStatus, LeafSystem
 
@@ -22,6 +22,7 @@ from cowlift_drake.hardware.config import HardwareConfig
 from cowlift_drake.hardware.protocol import (
     DecodedStatus,
     decode_ft,
+    decode_robot_state,
     decode_status,
     ft_out_of_range,
 )
@@ -39,16 +40,32 @@ FT_OUT_OF_RANGE = 32
 STATUS_IMPLAUSIBLE = 64
 STATUS_LOST = 128
 FT_LOST = 256
+# The robot-state channel (``hardware.robot_state_channel``; only when it is set).
+ROBOT_E_STOP = 512
+ROBOT_IN_ERROR = 1024
+ROBOT_CONTACT_STOP = 2048
+ROBOT_NO_MOTION = 4096
+ROBOT_STATE_STALE = 8192
+ROBOT_STATE_INVALID = 16384
+ROBOT_STATE_LOST = 32768
+#: A robot-state hold waits for the re-sync of measured and commanded positions.
+OUT_OF_SYNC = 65536
+#: Causes of the robot-state channel (a hold with any of them ends only after a re-sync).
+ROBOT_CAUSES = (ROBOT_E_STOP | ROBOT_IN_ERROR | ROBOT_CONTACT_STOP | ROBOT_NO_MOTION
+                | ROBOT_STATE_STALE | ROBOT_STATE_INVALID | ROBOT_STATE_LOST)
 #: Causes that hold the robot (``watchdog.fault``).
 WATCHDOG_CAUSES = (STATUS_STALE | STATUS_WRONG_JOINTS | STATUS_NON_FINITE | STATUS_IMPLAUSIBLE
-                   | STATUS_LOST | FT_STALE | FT_NON_FINITE | FT_LOST)
+                   | STATUS_LOST | FT_STALE | FT_NON_FINITE | FT_LOST | ROBOT_CAUSES
+                   | OUT_OF_SYNC)
 #: Causes that make the FT reading unusable (``ft.fault``).
 FT_CAUSES = FT_STALE | FT_NON_FINITE | FT_OUT_OF_RANGE | FT_LOST
 #: Causes that end the run (the watchdog gives up).
-LOST_CAUSES = STATUS_LOST | FT_LOST
+LOST_CAUSES = STATUS_LOST | FT_LOST | ROBOT_STATE_LOST | ROBOT_E_STOP
 # Causes that belong to the newest message of a stream (until the next one replaces them).
 _STATUS_MSG = STATUS_WRONG_JOINTS | STATUS_NON_FINITE | STATUS_IMPLAUSIBLE
 _FT_MSG = FT_NON_FINITE | FT_OUT_OF_RANGE
+_ROBOT_MSG = ROBOT_E_STOP | ROBOT_IN_ERROR | ROBOT_CONTACT_STOP | ROBOT_NO_MOTION \
+    | ROBOT_STATE_INVALID
 CAUSE_NAMES = {
     STATUS_STALE: ("status", "stale"),
     STATUS_WRONG_JOINTS: ("status", "wrong_joint_count"),
@@ -59,6 +76,14 @@ CAUSE_NAMES = {
     FT_NON_FINITE: ("ft", "non_finite"),
     FT_OUT_OF_RANGE: ("ft", "out_of_range"),
     FT_LOST: ("ft", "lost"),
+    ROBOT_E_STOP: ("robot", "e_stop"),
+    ROBOT_IN_ERROR: ("robot", "in_error"),
+    ROBOT_CONTACT_STOP: ("robot", "contact_stop"),
+    ROBOT_NO_MOTION: ("robot", "motion_not_possible"),
+    ROBOT_STATE_STALE: ("robot_state", "stale"),
+    ROBOT_STATE_INVALID: ("robot_state", "invalid"),
+    ROBOT_STATE_LOST: ("robot_state", "lost"),
+    OUT_OF_SYNC: ("watchdog", "out_of_sync"),
 }
 #: At most this many out-of-order / replayed messages per stream get a row of their own in the
 #: fault log (a bridge replaying for minutes would otherwise fill it); all are counted.
@@ -97,14 +122,25 @@ _FIELDS = (
     "jump_allowed",     # the plausible bound (rad),
     "jump_dt",          # the utime difference to the last accepted status (s),
     "jump_utime",       # and its utime (µs)
+    "robot_stamp",      # utime of the newest robot-state message seen in order, µs
+    "t_robot",          # controller time the newest valid robot state was taken up, s
+    "t_robot_any",      # controller time of the last robot-state message of any kind, s
+    "robot_seq",        # sequence number of the last robot-state batch processed
+    "n_robot",          # accepted robot-state messages
+    "n_robot_rejected",
+    "robot_hold",       # the current hold involves a robot-state cause: resume needs a re-sync
+    "robot_contact",    # the contact-stop code of the last message reporting one
+    "robot_scale",      # the safety speed scale of the newest robot state (0-1)
+    "robot_gaps",       # the bridge's count of sequence gaps (newest robot state)
+    "sync_error",       # max |q_measured - q_commanded| at the last update, rad
 )
 
 
 class StreamLost(RuntimeError):
     """Raised out of the simulator when the watchdog gives up on a lost stream (the status or
     FT stream had no accepted message for ``hardware.stream_give_up_s``). ``reason`` is
-    ``"status_lost"`` or ``"ft_lost"`` (both joined by ``+`` if both are lost), ``t_s`` the
-    controller time."""
+    ``"status_lost"``, ``"ft_lost"``, ``"robot_state_lost"`` or ``"e_stop"`` (the robot-state
+    channel reported an E-stop; joined by ``+`` if several), ``t_s`` the controller time."""
 
     def __init__(self, reason: str, t_s: float, detail: str):
         super().__init__(f"t = {t_s:.3f} s: {reason}: {detail}")
@@ -169,6 +205,23 @@ class HardwareWatchdog(LeafSystem):
       or it is out of range (no latch here; the velocity-scaling law latches its own
       ``sensor_fault``).
 
+    With the robot-state channel (``robot_state=True``, ``hardware.robot_state_channel`` set):
+
+    - each newer robot-state message (``lcmt_robot_state``,
+      :func:`~cowlift_drake.hardware.protocol.decode_robot_state`) is accepted if it carries
+      every flag, finite (``robot_state invalid`` otherwise); its flags become causes that hold:
+      ``robot e_stop`` (``e_stop`` = 1), ``robot in_error``, ``robot contact_stop`` (code ≠ 0)
+      and ``robot motion_not_possible`` (``motion_possible`` = 0). The stream is stale after
+      ``status_timeout_s`` and lost after ``stream_give_up_s`` like the status stream.
+    - an E-stop ends the run: it latches like a lost stream and, with ``stop_on_loss``, raises
+      :class:`StreamLost` with reason ``e_stop``.
+    - **re-sync**: a hold that involved a robot-state cause is released only when the flags
+      are clear *and* ``max_i |q_measured,i − q_commanded,i| ≤ resync_tolerance_rad``
+      (``position_commanded`` input: the command the station sends), both continuously for
+      ``resume_after_s``; while the positions differ the cause ``watchdog out_of_sync`` is
+      present. The bridge's count of sequence gaps is logged when it grows (at most once a
+      second), the safety speed scale is kept for the summary.
+
     Every change is logged with its controller time and cause (:attr:`events`, and the
     ``cowlift_drake.hardware`` logger; out-of-order messages get a row each, up to
     :data:`MAX_ORDER_EVENTS` per stream, and a logger warning at most once a second); the
@@ -183,6 +236,8 @@ class HardwareWatchdog(LeafSystem):
         input_ports:
         - status_messages
         - ft_messages
+        - robot_state_messages
+        - position_commanded
         output_ports:
         - position_measured
         - velocity_estimated
@@ -197,7 +252,8 @@ class HardwareWatchdog(LeafSystem):
 
     - input ``status_messages``, ``ft_messages`` (abstract
       :class:`~cowlift_drake.hardware.streams.MessageBatch` of encoded ``lcmt_iiwa_status`` /
-      ``lcmt_force_torque``).
+      ``lcmt_force_torque``); ``robot_state_messages`` (the same, of ``lcmt_robot_state``) and
+      ``position_commanded`` (n, rad, model convention): read only with ``robot_state=True``.
     - output ``position_measured`` (n, rad), ``velocity_estimated`` (n, rad/s), ``state`` (2n,
       ``[q; v]``), ``wrench`` (6, ``[τ; f]`` sensor frame, N·m and N), ``ft.fault`` (1),
       ``watchdog.fault`` (1), ``status_utime`` (1, µs of the newest accepted status), ``causes``
@@ -206,7 +262,8 @@ class HardwareWatchdog(LeafSystem):
 
     def __init__(self, config: HardwareConfig, period_s: float, n_joints: int = 6, *,
                  velocity_limits: np.ndarray | None = None,
-                 joint_names: list[str] | None = None, stop_on_loss: bool = True):
+                 joint_names: list[str] | None = None, stop_on_loss: bool = True,
+                 robot_state: bool = False):
         super().__init__()
         self.config = config
         self._n = n = int(n_joints)
@@ -216,18 +273,21 @@ class HardwareWatchdog(LeafSystem):
         self.joint_names = list(joint_names) if joint_names else [f"joint_{k + 1}"
                                                                   for k in range(n)]
         self._stop_on_loss = stop_on_loss
+        self.robot_state = bool(robot_state)
         self._q, self._v, self._w = slice(0, n), slice(n, 2 * n), slice(2 * n, 2 * n + 6)
         self._i = {name: 2 * n + 6 + k for k, name in enumerate(_FIELDS)}
         #: Sequence accounting of the two streams (diagnostics).
         self.status_stream = SequenceTracker(config.status_period_s)
         self.ft_stream = SequenceTracker(config.ft_period_s)
+        self.robot_stream = SequenceTracker(config.status_period_s)
+        self._gaps_logged = self._last_gaps = 0.0
         self.events: list[FaultEvent] = []
         # Out-of-order messages seen by the update, logged by the next publish event.
         self._pending: list[FaultEvent] = []
         self._order_logged = {"status": 0, "ft": 0}
         self._order_warned = {"status": (-math.inf, 0), "ft": (-math.inf, 0)}
         # The initial condition (no data yet, holding) is not an event; changes from it are.
-        self._logged_causes = STATUS_STALE | FT_STALE
+        self._logged_causes = self._initial_causes()
         self._logged_latched = 1.0
         self._hold_started: float | None = 0.0
         self._missing_logged = {"status": 0, "ft": 0}
@@ -237,6 +297,9 @@ class HardwareWatchdog(LeafSystem):
 
         self._status_in = self.DeclareAbstractInputPort("status_messages", Value(MessageBatch()))
         self._ft_in = self.DeclareAbstractInputPort("ft_messages", Value(MessageBatch()))
+        self._robot_in = self.DeclareAbstractInputPort("robot_state_messages",
+                                                       Value(MessageBatch()))
+        self._commanded_in = self.DeclareVectorInputPort("position_commanded", n)
         self.DeclareDiscreteState(self._initial_state())
         self.DeclarePeriodicDiscreteUpdateEvent(period_s, 0.0, self._update)
         self.DeclarePeriodicPublishEvent(period_s, 0.0, self._log)
@@ -263,12 +326,18 @@ class HardwareWatchdog(LeafSystem):
         x = np.zeros(2 * self._n + 6 + len(_FIELDS))
         i = self._i
         for name in ("status_stamp", "ft_stamp", "t_status", "t_ft", "t_status_any",
-                     "t_ft_any", "status_seq", "ft_seq"):
+                     "t_ft_any", "status_seq", "ft_seq", "robot_stamp", "t_robot",
+                     "t_robot_any", "robot_seq"):
             x[i[name]] = -math.inf
-        x[i["causes"]] = STATUS_STALE | FT_STALE
+        x[i["causes"]] = self._initial_causes()
+        x[i["robot_hold"]] = 1.0 if self.robot_state else 0.0
+        x[i["robot_scale"]] = 1.0
         x[i["latched"]] = 1.0
         x[i["clean_since"]] = math.inf
         return x
+
+    def _initial_causes(self) -> int:
+        return STATUS_STALE | FT_STALE | (ROBOT_STATE_STALE if self.robot_state else 0)
 
     def _x(self, context: Context) -> np.ndarray:
         return context.get_discrete_state_vector().value()
@@ -277,17 +346,29 @@ class HardwareWatchdog(LeafSystem):
         return float(self._x(context)[self._i[name]])
 
     def stream_stats(self, source: str) -> StreamStats:
-        """The sequence accounting of ``"status"`` or ``"ft"``."""
-        return (self.status_stream if source == "status" else self.ft_stream).stats
+        """The sequence accounting of ``"status"``, ``"ft"`` or ``"robot_state"``."""
+        return {"status": self.status_stream, "ft": self.ft_stream,
+                "robot_state": self.robot_stream}[source].stats
+
+    def _sources(self) -> tuple[str, ...]:
+        return ("status", "ft", "robot_state") if self.robot_state else ("status", "ft")
 
     def set_initial_status(self, context: Context, status: DecodedStatus, ft_timestamp_us: int,
-                           wrench: np.ndarray) -> None:
+                           wrench: np.ndarray, robot_state: tuple[int, dict] | None = None
+                           ) -> None:
         """Start from a status and FT reading received just before t = 0 (both fresh, no fault):
         later messages must be newer than these, the status's steps are measured from it, and
         the streams' accounting starts with them.
 
+        With the robot-state channel, ``robot_state`` = ``(utime, flags)`` of the newest
+        robot-state message (required): if its flags hold the robot, the run starts held and
+        the hold is logged by the first publish.
+
         ``context`` is the root context (or this system's own context if it is the root).
         """
+        if self.robot_state and robot_state is None:
+            raise ValueError("set_initial_status: the robot-state channel is used: pass the "
+                             "newest robot state")
         own = self.GetMyMutableContextFromRoot(context)
         t = own.get_time()
         x = self._initial_state()
@@ -299,7 +380,20 @@ class HardwareWatchdog(LeafSystem):
             x[i[name]] = t
         x[i["causes"]] = 0.0
         x[i["latched"]] = 0.0
+        x[i["robot_hold"]] = 0.0
         x[i["clean_since"]] = t - self.config.resume_after_s
+        if self.robot_state:
+            utime, flags = robot_state
+            causes = self._robot_causes(x, flags)
+            x[i["robot_stamp"]] = utime
+            x[i["t_robot"]] = x[i["t_robot_any"]] = t
+            x[i["n_robot"]] = 1
+            x[i["msg_causes"]] = x[i["causes"]] = causes
+            self._gaps_logged = self._last_gaps = float(x[i["robot_gaps"]])
+            self.robot_stream.reset(int(utime))
+            if causes:
+                x[i["latched"]] = x[i["robot_hold"]] = 1.0
+                x[i["clean_since"]] = math.inf
         own.SetDiscreteState(x)
         self.status_stream.reset(int(status.utime))
         self.ft_stream.reset(int(ft_timestamp_us))
@@ -391,6 +485,45 @@ class HardwareWatchdog(LeafSystem):
             return FT_OUT_OF_RANGE
         return 0
 
+    def _robot_causes(self, x: np.ndarray, flags: dict[str, float]) -> int:
+        """The hold causes of one robot state's flags (and its values kept in ``x``)."""
+        i = self._i
+        causes = 0
+        if flags["e_stop"] > 0.5:
+            causes |= ROBOT_E_STOP
+        if flags["in_error"] > 0.5:
+            causes |= ROBOT_IN_ERROR
+        if flags["contact_stop"] != 0.0:
+            causes |= ROBOT_CONTACT_STOP
+            x[i["robot_contact"]] = flags["contact_stop"]
+        if flags["motion_possible"] < 0.5:
+            causes |= ROBOT_NO_MOTION
+        x[i["robot_scale"]] = flags["safety_scale"]
+        x[i["robot_gaps"]] = flags["sequence_gaps"]
+        return causes
+
+    def _robot_message(self, x: np.ndarray, t: float, arrival: float, data: bytes) -> int | None:
+        """Take up one robot-state message; returns None (ignored) or its cause bits."""
+        i = self._i
+        try:
+            msg = lcmt_robot_state.decode(data)
+        except Exception:
+            self.robot_stream.stats.undecodable += 1
+            return None
+        stamp = int(msg.utime)
+        self.robot_stream.classify(stamp, arrival)
+        x[i["t_robot_any"]] = t
+        if stamp <= x[i["robot_stamp"]]:
+            return None
+        x[i["robot_stamp"]] = stamp
+        flags = decode_robot_state(msg)
+        if flags is None:
+            x[i["n_robot_rejected"]] += 1
+            return ROBOT_STATE_INVALID
+        x[i["t_robot"]] = t
+        x[i["n_robot"]] += 1
+        return self._robot_causes(x, flags)
+
     def _update(self, context: Context, discrete_state: DiscreteValues) -> None:
         cfg = self.config
         t = context.get_time()
@@ -398,9 +531,11 @@ class HardwareWatchdog(LeafSystem):
         i = self._i
         carry = int(x[i["msg_causes"]])   # the causes of each stream's newest message
         seen = 0                          # causes of messages rejected during this period
-        for port, seq, handle, mask in (
-                (self._status_in, "status_seq", self._status_message, _STATUS_MSG),
-                (self._ft_in, "ft_seq", self._ft_message, _FT_MSG)):
+        streams = [(self._status_in, "status_seq", self._status_message, _STATUS_MSG),
+                   (self._ft_in, "ft_seq", self._ft_message, _FT_MSG)]
+        if self.robot_state:
+            streams.append((self._robot_in, "robot_seq", self._robot_message, _ROBOT_MSG))
+        for port, seq, handle, mask in streams:
             batch: MessageBatch = port.Eval(context)
             if batch.seq == x[i[seq]]:
                 continue
@@ -417,13 +552,30 @@ class HardwareWatchdog(LeafSystem):
             causes |= STATUS_STALE
         if t - x[i["t_ft"]] > cfg.ft_timeout_s + slack:
             causes |= FT_STALE
-        lost = int(x[i["lost"]])
-        for name, bit in (("t_status", STATUS_LOST), ("t_ft", FT_LOST)):
+        clocks = [("t_status", STATUS_LOST), ("t_ft", FT_LOST)]
+        if self.robot_state:
+            clocks.append(("t_robot", ROBOT_STATE_LOST))
+            if t - x[i["t_robot"]] > cfg.status_timeout_s + slack:
+                causes |= ROBOT_STATE_STALE
+            lost_e_stop = causes & ROBOT_E_STOP
+        else:
+            lost_e_stop = 0
+        lost = int(x[i["lost"]]) | lost_e_stop
+        for name, bit in clocks:
             since = x[i[name]] if math.isfinite(x[i[name]]) else x[i["t_start"]]
             if t - since > cfg.stream_give_up_s + slack:
                 lost |= bit
         x[i["lost"]] = lost
         causes |= lost
+        if self.robot_state:
+            if causes & ROBOT_CAUSES:
+                x[i["robot_hold"]] = 1.0
+            q_c = self._commanded_in.Eval(context)
+            error = float(np.max(np.abs(x[self._q] - q_c)))
+            x[i["sync_error"]] = error
+            if (x[i["latched"]] and x[i["robot_hold"]] and not (causes & ROBOT_CAUSES)
+                    and not error <= cfg.resync_tolerance_rad):
+                causes |= OUT_OF_SYNC
         if causes & WATCHDOG_CAUSES:
             x[i["latched"]] = 1.0
             x[i["clean_since"]] = math.inf
@@ -432,6 +584,7 @@ class HardwareWatchdog(LeafSystem):
                 x[i["clean_since"]] = t
             if x[i["latched"]] and t - x[i["clean_since"]] >= cfg.resume_after_s - 1e-9:
                 x[i["latched"]] = 0.0
+                x[i["robot_hold"]] = 0.0
         x[i["msg_causes"]] = carry
         x[i["causes"]] = causes
         x[i["t_update"]] = t
@@ -478,6 +631,30 @@ class HardwareWatchdog(LeafSystem):
                     f"(hardware.stream_give_up_s; last accepted {self._age(x, t, key)}, last "
                     f"{name} message of any kind {self._age(x, t, key + '_any')}): giving up, "
                     "the run ends")
+        if bit == ROBOT_STATE_LOST:
+            return (f"no valid robot-state message on {cfg.robot_state_channel!r} for "
+                    f"{cfg.stream_give_up_s:g} s (hardware.stream_give_up_s; last valid "
+                    f"{self._age(x, t, 't_robot')}): giving up, the run ends")
+        if bit == ROBOT_STATE_STALE:
+            if math.isinf(x[i["t_robot"]]):
+                return f"no robot-state message on {cfg.robot_state_channel!r} received yet"
+            return (f"no valid robot state for {t - x[i['t_robot']]:.3f} s "
+                    f"(> {cfg.status_timeout_s:g} s)")
+        if bit == ROBOT_STATE_INVALID:
+            return "robot-state message without every flag or with non-finite values: rejected"
+        if bit == ROBOT_E_STOP:
+            return "the robot reports an E-stop: holding; the run ends"
+        if bit == ROBOT_IN_ERROR:
+            return "the robot reports an error (alarm): holding"
+        if bit == ROBOT_CONTACT_STOP:
+            return (f"the robot reports a contact stop (code {x[i['robot_contact']]:g}): "
+                    "holding")
+        if bit == ROBOT_NO_MOTION:
+            return "the robot bridge reports motion not possible: holding"
+        if bit == OUT_OF_SYNC:
+            return (f"the robot's flags are clear; waiting for the re-sync: max |q_measured − "
+                    f"q_commanded| = {x[i['sync_error']]:.4f} rad > "
+                    f"hardware.resync_tolerance_rad = {cfg.resync_tolerance_rad:g}")
         if bit == STATUS_WRONG_JOINTS:
             return (f"status message with {int(x[i['bad_joints']])} joints, expected {self._n}: "
                     "rejected")
@@ -517,6 +694,7 @@ class HardwareWatchdog(LeafSystem):
         t = float(x[i["t_update"]])
         if self._pending:
             self._flush_order_events()
+        self._last_gaps = float(x[i["robot_gaps"]])
         causes = int(x[i["causes"]])
         new = causes & ~self._logged_causes
         for bit, (source, cause) in CAUSE_NAMES.items():
@@ -531,9 +709,11 @@ class HardwareWatchdog(LeafSystem):
             self._event(t, "watchdog", "hold", "holding position (σ = 0): " + ", ".join(names))
         elif not latched and self._logged_latched:
             held = t - self._hold_started if self._hold_started is not None else math.nan
+            resync = (f", measured within {self.config.resync_tolerance_rad:g} rad of the "
+                      "command (re-synced)" if self.robot_state else "")
             self._event(t, "watchdog", "resume",
-                        f"fresh valid data for {self.config.resume_after_s:g} s; resumed after "
-                        f"{held:.3f} s of hold")
+                        f"fresh valid data for {self.config.resume_after_s:g} s{resync}; "
+                        f"resumed after {held:.3f} s of hold")
             self._hold_started = None
         self._logged_latched = latched
         if t - self._last_missing_log >= 1.0:
@@ -542,12 +722,20 @@ class HardwareWatchdog(LeafSystem):
         if lost and self._stop_on_loss and not self._raised:
             self._raised = True
             self._log_stream_counts(t)
-            bit = STATUS_LOST if lost & STATUS_LOST else FT_LOST
+            bit = next(b for b in (ROBOT_E_STOP, STATUS_LOST, FT_LOST, ROBOT_STATE_LOST)
+                       if lost & b)
             raise StreamLost(_lost_reason(lost), t, self._detail(bit, x, t))
         return EventStatus.Succeeded()
 
     def _log_stream_counts(self, t: float) -> None:
         self._last_missing_log = t
+        if self.robot_state:
+            gaps = self._last_gaps
+            if gaps > self._gaps_logged:
+                self._event(t, "robot", "sequence_gaps",
+                            f"the bridge missed {gaps - self._gaps_logged:g} controller statuses "
+                            f"in the last second ({gaps:g} in total)")
+                self._gaps_logged = gaps
         for source in ("status", "ft"):
             stats = self.stream_stats(source)
             missing = stats.missing - self._missing_logged[source]
@@ -596,11 +784,22 @@ class HardwareWatchdog(LeafSystem):
             out[f"{source}_out_of_order"] = stats.out_of_order
             out[f"{source}_late"] = stats.late
             out[f"{source}_replayed"] = stats.replayed
+        if self.robot_state:
+            stats = self.robot_stream.stats
+            out["robot_state_accepted"] = int(x[i["n_robot"]])
+            out["robot_state_rejected"] = int(x[i["n_robot_rejected"]])
+            out["robot_state_received"] = stats.received
+            out["robot_state_missing"] = stats.missing
+            out["robot_state_undecodable"] = stats.undecodable
+            out["robot_safety_scale"] = float(x[i["robot_scale"]])
+            out["robot_sequence_gaps"] = int(x[i["robot_gaps"]])
         out["holds"] = sum(1 for e in self.events if e.cause == "hold")
         out["lost"] = _lost_reason(int(x[i["lost"]]))
         return out
 
 
 def _lost_reason(lost: int) -> str:
-    return "+".join(name for bit, name in ((STATUS_LOST, "status_lost"), (FT_LOST, "ft_lost"))
+    return "+".join(name for bit, name in ((ROBOT_E_STOP, "e_stop"), (STATUS_LOST, "status_lost"),
+                                           (FT_LOST, "ft_lost"),
+                                           (ROBOT_STATE_LOST, "robot_state_lost"))
                     if lost & bit)

@@ -73,8 +73,10 @@ def _bridge(url, ports, tmp_path, *extra):
 def test_dmp_v_through_the_stream_motion_bridge_matches_the_in_process_simulation(
         scenario, planned, tmp_path):
     url = unique_url()
+    # As on a real cell: the controller side consumes the bridge's robot-state channel.
     scenario_path = scenario_file(tmp_path, url, realtime_priority=REALTIME_PRIORITY,
-                                  status_timeout_s=0.2, ft_timeout_s=0.2)
+                                  status_timeout_s=0.2, ft_timeout_s=0.2,
+                                  robot_state_channel="COWLIFT_ROBOT_STATE")
     fake_cmd, fake_report, ports_file = _start_fake(tmp_path, "--version4", "--limit-mode",
                                                     "smooth")
     fake_log, bridge_log = tmp_path / "fake.log", tmp_path / "bridge.log"
@@ -97,6 +99,7 @@ def test_dmp_v_through_the_stream_motion_bridge_matches_the_in_process_simulatio
 
     ref = run_transport(scenario, planned, "dmp_v").summary
     assert summary["completed"] and ref["completed"]
+    assert summary["hardware"]["messages"]["robot_state_accepted"] > 1000
     assert abs(summary["duration_s"] - ref["duration_s"]) <= 0.05 * ref["duration_s"], (
         summary["duration_s"], ref["duration_s"])
     sim = run_transport(scenario, planned, "dmp_v").log
@@ -203,10 +206,64 @@ def test_a_start_offset_of_15_mrad_is_spliced_not_rejected(scenario, tmp_path):
     assert 0.0 in possible and possible[-1] == 1.0
 
 
-def test_contact_stop_holds_and_resumes_and_an_e_stop_ends_the_session(scenario, tmp_path):
-    """A contact stop (0.5 s into the motion, for 0.4 s) holds the robot and is reported; when
-    it clears, the bridge re-syncs from the measured position and resumes. An E-stop (at 2 s)
-    ends the session: reported by both sides, clean shutdown."""
+def test_contact_stop_holds_and_resumes_and_an_e_stop_ends_the_session(tmp_path):
+    """``cowlift run --hardware`` (robot-state channel on) ⇄ fanuc-bridge ⇄ fake-fanuc. A contact
+    stop (0.8 s into the motion, for 0.4 s) holds the robot and is reported by both sides; when
+    it clears, the bridge re-syncs from the measured position, the controller side resumes after
+    its own re-sync. An E-stop (at 3 s) ends the session and the run: reported by both sides,
+    clean shutdown."""
+    url = unique_url()
+    scenario_path = scenario_file(tmp_path, url, realtime_priority=REALTIME_PRIORITY,
+                                  status_timeout_s=0.2, ft_timeout_s=0.2,
+                                  robot_state_channel="COWLIFT_ROBOT_STATE")
+    fake_cmd, fake_report, ports_file = _start_fake(tmp_path, "--version4",
+                                                    "--contact-stop", "0.8:0.4",
+                                                    "--estop", "3.0:1.0",
+                                                    "--limit-mode", "smooth")
+    fake_log, bridge_log = tmp_path / "fake.log", tmp_path / "bridge.log"
+    out = tmp_path / "out"
+    with spawned(fake_cmd, fake_log) as fake:
+        ports = _ports(ports_file, fake_log)
+        bridge_cmd, bridge_report = _bridge(url, ports, tmp_path)
+        with spawned(bridge_cmd, bridge_log) as bridge:
+            wait_for_status(url, bridge_log)
+            rc = cowlift_main(["run", str(scenario_path), "--hardware", "--mode", "dmp",
+                               "--transport", "1", "--out", str(out), "--quiet", "--no-html"])
+            assert wait(bridge, bridge_log, 30) == 0, bridge_log.read_text()[-3000:]
+        assert wait(fake, fake_log, 30) == 0, fake_log.read_text()[-3000:]
+    bridge = read_json(bridge_report)
+    fake = read_json(fake_report)
+    details = [(e["cause"], e["detail"]) for e in bridge["events"]]
+    causes = [c for c, _ in details]
+    assert ("hold", "robot: contact_stop") in details, details
+    assert causes.index("hold") < causes.index("resume") < causes.index("splice_done"), (
+        details, fake["events"])
+    assert "e_stop" in causes and bridge["stop_reason"] == "e_stop"
+    assert bridge["shutdown"]["aborted"] and bridge["shutdown"]["stop_sent"]
+    assert bridge["gate"]["rejected"] == 0
+    kinds = [e["kind"] for e in fake["events"]]
+    assert "contact_stop" in kinds and "contact_clear" in kinds
+    assert [a["code"] for a in fake["alarms"]] == ["SRVO-001"]
+    # The controller side: held on the contact stop, resumed after the re-sync, ended on the
+    # E-stop (exit status 1: not completed), each with its cause in summary.json.
+    assert rc == 1
+    summary = json.loads((out / "section_1_dmp_hardware" / "summary.json").read_text())
+    hw = summary["hardware"]
+    assert not summary["completed"] and hw["end_reason"] == "e_stop", hw
+    events = hw["fault_events"]
+    assert events.get("robot.contact_stop", 0) >= 1, events
+    assert events.get("robot.e_stop", 0) == 1 and events.get("controller.stopped", 0) == 1
+    assert events.get("watchdog.hold", 0) >= 2 and events.get("watchdog.resume", 0) >= 1
+    # After the re-sync the robot follows without the held period's lag (the bridge's gate
+    # skips it): no protective stop for tracking error.
+    assert not any(k.startswith("protective_stop") for k in events), events
+    assert hw["messages"]["robot_state_accepted"] > 200
+    assert 0.4 <= hw["held_s"] < 3.0, hw["held_s"]
+
+
+def test_a_command_gap_holds_the_robot_within_its_limits(scenario, tmp_path):
+    """A controller (this process) moves J6 at up to 0.5 rad/s, then stops sending. The bridge
+    reports the gap (report and robot-state channel) and the robot stops within its limits."""
     from drake import lcmt_robot_state
     from pydrake.lcm import DrakeLcm
 
@@ -216,8 +273,6 @@ def test_contact_stop_holds_and_resumes_and_an_e_stop_ends_the_session(scenario,
     q0 = TransportPlanner(scenario).query(0).q_start
     url = unique_url()
     fake_cmd, fake_report, ports_file = _start_fake(tmp_path, "--human", "none",
-                                                    "--contact-stop", "0.5:0.4",
-                                                    "--estop", "2.0:1.0",
                                                     "--limit-mode", "smooth")
     fake_log, bridge_log = tmp_path / "fake.log", tmp_path / "bridge.log"
     lcm = DrakeLcm(url)
@@ -226,37 +281,38 @@ def test_contact_stop_holds_and_resumes_and_an_e_stop_ends_the_session(scenario,
                   lambda d: states.append(decode_robot_state(lcmt_robot_state.decode(d))))
     with spawned(fake_cmd, fake_log) as fake:
         ports = _ports(ports_file, fake_log)
-        bridge_cmd, bridge_report = _bridge(url, ports, tmp_path)
+        bridge_cmd, bridge_report = _bridge(url, ports, tmp_path, "--exit-after-idle", "1.0")
         with spawned(bridge_cmd, bridge_log) as bridge:
             wait_for_status(url, bridge_log)
             t0 = time.monotonic()
             k = 0
-            # A slow J6 motion (0.05 rad/s) from the start, until the bridge ends.
-            while bridge.poll() is None and time.monotonic() - t0 < 20:
-                q = q0 + np.r_[0, 0, 0, 0, 0, 0.05 * min(k * 0.004, 1.0)]
+            s = 0.0
+            while time.monotonic() - t0 < 1.5:      # J6: ramp to 0.5 rad/s in 0.5 s, then cut
+                t = k * 0.004
+                s += 0.004 * 0.5 * min(t / 0.5, 1.0)
+                q = q0 + np.r_[0, 0, 0, 0, 0, s]
                 lcm.Publish("COWLIFT_COMMAND", encode_command(k * 4000, q, True).encode())
                 k += 1
                 end = t0 + k * 0.004
                 while time.monotonic() < end:
                     lcm.HandleSubscriptions(1)
+            while bridge.poll() is None and time.monotonic() - t0 < 30:
+                lcm.HandleSubscriptions(10)
             assert wait(bridge, bridge_log, 30) == 0, bridge_log.read_text()[-3000:]
         assert wait(fake, fake_log, 30) == 0, fake_log.read_text()[-3000:]
     bridge = read_json(bridge_report)
     fake = read_json(fake_report)
-    details = [(e["cause"], e["detail"]) for e in bridge["events"]]
-    causes = [c for c, _ in details]
-    assert ("hold", "robot: contact_stop") in details, details
-    assert causes.index("hold") < causes.index("resume") < causes.index("splice_done")
-    assert "e_stop" in causes and bridge["stop_reason"] == "e_stop"
-    assert bridge["shutdown"]["aborted"] and bridge["shutdown"]["stop_sent"]
-    assert bridge["gate"]["rejected"] == 0
-    kinds = [e["kind"] for e in fake["events"]]
-    assert "contact_stop" in kinds and "contact_clear" in kinds
-    assert [a["code"] for a in fake["alarms"]] == ["SRVO-001"]
-    # The controller side saw the causes on the robot-state channel.
-    seen = [s for s in states if s is not None]
-    assert any(s["contact_stop"] == 2.0 and s["motion_possible"] == 0.0 for s in seen)
-    assert any(s["e_stop"] == 1.0 and s["in_error"] == 1.0 for s in seen)
+    causes = [e["cause"] for e in bridge["events"]]
+    assert "command_gap" in causes and bridge["stop_reason"] == "idle", bridge["events"]
+    seen = [x for x in states if x is not None]
+    assert any(x["motion_possible"] == 0.0 for x in seen[-100:])      # reported after the cut
+    assert seen[-1]["motion_possible"] == 0.0
+    # The robot stopped within its limits: no alarm, the commands' jerk within the tables.
+    assert fake["alarms"] == [] and fake["max_jerk_ratio"] <= 1.0 + 1e-6, fake["alarms"]
+    assert fake["max_joint_speed_deg_s"][5] <= 180.0
+    # ... and it did move (the check is not empty), then came to rest near the last command.
+    assert fake["max_joint_speed_deg_s"][5] > 0.8 * np.degrees(0.5)
+    assert abs(fake["q_final_rad"][5] - (q0[5] + s)) < 0.01
 
 
 def test_a_version_1_controller_is_driven_in_version_1_and_a_second_peer_is_refused(tmp_path):
