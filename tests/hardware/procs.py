@@ -93,3 +93,18 @@ def read_json(path: Path) -> dict:
 
 
 SCENARIO = str(DEFAULT_SCENARIO)
+
+
+def hold_ramp_s(scenario, planned) -> float:
+    """The longest jerk-limited hold of ``planned`` on hardware (SigmaGate with hold_rates, as
+    ``build_transport_diagram`` makes it): from σ ≤ 1 to rest within 1/R + R/Q (+ 20 ms)."""
+    from cowlift_drake.execution import hold_rates, make_protective_stop
+    from cowlift_drake.workcell import build_workcell_model
+
+    plant = build_workcell_model(scenario.directives).plant
+    accel = make_protective_stop(scenario, plant,
+                                 plant.GetModelInstanceByName(scenario.robot_model_instance),
+                                 hardware=True).accel_limit_rad_s2
+    rate, rate2 = hold_rates(planned.timed.trajectory, accel, scenario.safety.stop_jerk_rad_s3,
+                             scenario.velocity_scaling.sigma_max)
+    return 1.0 / rate + rate / rate2 + 0.02

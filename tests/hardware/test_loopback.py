@@ -23,6 +23,7 @@ from tests.hardware.procs import (
     REALTIME_PRIORITY,
     SCENARIO,
     hardware_cli,
+    hold_ramp_s,
     read_json,
     scenario_file,
     spawned,
@@ -176,14 +177,15 @@ def test_faults_on_the_wire_hold_resume_and_are_reported(scenario, planned, tmp_
     assert missing >= 0.9 * (injected["status_dropped"] + injected["status_stalled"])
     assert times("status", "missing")
 
-    # The robot holds during the stall (σ = 0, the commanded position does not move) and
-    # resumes after it, once fresh data has flowed for resume_after_s.
+    # The robot holds during the stall (σ brought to 0 jerk-limited within hold_ramp_s, then
+    # the commanded position does not move) and resumes after it, once fresh data has flowed
+    # for resume_after_s.
     log_t = run.log["t_s"]
     stall_hold = max(t for t in holds if t <= stale[0] + 1e-9)
     resume = min(t for t in resumes if t > stall_hold)
     assert resume >= stall_end + cfg.resume_after_s - 0.02
-    during = (log_t > stall_hold + 0.02) & (log_t < resume - 0.02)
-    assert during.sum() > 20
+    during = (log_t > stall_hold + hold_ramp_s(scenario, planned)) & (log_t < resume - 0.02)
+    assert during.sum() > 10
     assert np.all(run.log["sigma"][during] == 0.0)
     assert np.ptp(run.log["s_s"][during]) < 1e-9
     qd = np.column_stack([run.log[f"qd{i}_rad"] for i in range(1, 7)])

@@ -24,6 +24,7 @@ from tests.hardware.procs import (
     REALTIME_PRIORITY,
     SCENARIO,
     hardware_cli,
+    hold_ramp_s,
     read_json,
     scenario_file,
     spawned,
@@ -160,8 +161,11 @@ def test_replayed_reordered_and_jumping_status_hold_or_are_ignored_with_cause_an
     replay_resume = min(t for t in resumes if t > replay_hold)
     assert replay_resume >= end + cfg.resume_after_s - 0.02
     log_t = run.log["t_s"]
-    during = (log_t > replay_hold + 0.02) & (log_t < replay_resume - 0.02)
-    assert during.sum() > 20
+    # The hold stops the trajectory jerk-limited (SigmaGate): at rest after hold_ramp_s, and
+    # from then on until the resume it does not advance.
+    ramp = hold_ramp_s(scenario, planned)
+    during = (log_t > replay_hold + ramp) & (log_t < replay_resume - 0.02)
+    assert during.sum() > 10
     assert np.ptp(run.log["s_s"][during]) < 1e-9   # the trajectory did not advance
 
 
