@@ -63,7 +63,16 @@ def cmd_fake_fanuc(args: argparse.Namespace) -> int:
                           contact_stop=args.contact_stop)
     if args.start_offset:
         q_start = q_start + np.r_[args.start_offset, np.zeros(len(q_start) - 1)]
-    fake = FakeFanuc(scenario, planned, options,
+    hand_guide = None
+    if args.hand_guide is not None:   # RMI reports a scripted hand-guided motion
+        from cowlift_drake.demo import load_demo
+        from cowlift_drake.hardware.driver_sim import hand_guide_trajectory
+
+        demo = load_demo(args.hand_guide)
+        hand_guide = hand_guide_trajectory(demo, args.lead_in, args.tail)
+        if planned is None:
+            q_start = demo.q[0]
+    fake = FakeFanuc(scenario, planned, options, hand_guide=hand_guide,
                      port=args.port if args.port is not None else cfg.fanuc.port,
                      rmi_port=args.rmi_port if args.rmi_port is not None else cfg.fanuc.rmi_port,
                      partner=args.human != "none", q_start=q_start)
@@ -162,6 +171,12 @@ def add_fanuc_commands(subparsers, handlers: dict) -> None:
                    help="contact-stop window (s of motion)")
     p.add_argument("--start-offset", type=float, default=0.0, metavar="RAD",
                    help="start J1 this far from the plan's start (rad)")
+    p.add_argument("--hand-guide", type=Path, metavar="DEMO.csv",
+                   help="RMI's FRC_ReadJointAngles reports this joint motion, as if guided by "
+                   "hand (its clock starts with the first reading; for record-demo --source rmi)")
+    p.add_argument("--lead-in", type=float, default=1.0,
+                   help="rest before the hand-guided motion (s, 1.0)")
+    p.add_argument("--tail", type=float, default=1.5, help="rest after it (s, 1.5)")
     p.add_argument("--duration", type=float, help="simulation time to run (s)")
     p.add_argument("--exit-after-idle", type=float, metavar="S",
                    help="after a session, stop when nothing arrived for S seconds")

@@ -132,10 +132,29 @@ def cmd_record_demo(args: argparse.Namespace) -> int:
         if not args.quiet:
             print(f"record-demo: {text}", file=sys.stderr, flush=True)
 
-    log(f"listening on {cfg.status_channel!r} ({cfg.resolved_url()}); trigger: {args.trigger}"
-        + (" (press Enter to start and to stop)" if args.trigger == "enter" else ""))
-    demo, counts = record_demo(cfg, n, params, wait_s=args.wait, max_duration_s=args.max_duration,
-                               joint_names=names, log=log)
+    enter = " (press Enter to start and to stop)" if args.trigger == "enter" else ""
+    if args.source == "rmi":
+        from cowlift_drake.hardware.record import record_demo_rmi
+
+        if not args.robot:
+            raise CowliftError("record-demo --source rmi: --robot HOST is required (the "
+                               "controller's address)")
+        if args.trigger == "enter":
+            raise CowliftError("record-demo --source rmi: --trigger enter is not supported "
+                               "(use the motion trigger)")
+        port = args.rmi_port if args.rmi_port is not None else cfg.fanuc.rmi_port
+        log(f"reading joints through RMI from {args.robot}:{port} every {args.rmi_period:g} s "
+            f"(stop STREAM_MOTN first: hand-guiding is impossible while it runs); trigger: "
+            f"{args.trigger}")
+        demo, counts = record_demo_rmi(args.robot, port, n, params, period_s=args.rmi_period,
+                                       resample_s=args.resample, timeout_s=cfg.fanuc.reply_timeout_s,
+                                       max_duration_s=args.max_duration, joint_names=names,
+                                       log=log)
+    else:
+        log(f"listening on {cfg.status_channel!r} ({cfg.resolved_url()}); trigger: "
+            f"{args.trigger}{enter}")
+        demo, counts = record_demo(cfg, n, params, wait_s=args.wait,
+                                   max_duration_s=args.max_duration, joint_names=names, log=log)
     args.out.parent.mkdir(parents=True, exist_ok=True)
     save_demo(args.out, demo)
     moved = (demo.q.max(axis=0) - demo.q.min(axis=0))
@@ -218,6 +237,15 @@ def add_hardware_commands(subparsers, handlers: dict) -> None:
     p.add_argument("--max-duration", type=float, default=600.0,
                    help="end the session after this (s, 600)")
     p.add_argument("--lcm-url", help="override hardware.lcm_url")
+    p.add_argument("--source", choices=("lcm", "rmi"), default="lcm",
+                   help="the robot bridge's status channel (lcm, default) or FANUC RMI's "
+                   "FRC_ReadJointAngles (rmi: a real CRX guided by hand, no STREAM_MOTN)")
+    p.add_argument("--robot", metavar="HOST", help="the controller's address (--source rmi)")
+    p.add_argument("--rmi-port", type=int, help="RMI TCP port (hardware.fanuc.rmi_port, 16001)")
+    p.add_argument("--rmi-period", type=float, default=1.0 / 15.0, metavar="S",
+                   help="time between two joint readings through RMI (s, 1/15)")
+    p.add_argument("--resample", type=float, default=0.01, metavar="S",
+                   help="sample period of the demo written from RMI readings (s, 0.01)")
     p.add_argument("--quiet", action="store_true", help="no progress lines")
     handlers["record-demo"] = cmd_record_demo
 

@@ -258,7 +258,7 @@ class RmiResponder:
             elif name == "FRC_Abort":
                 c.rmi_abort()
             elif name == "FRC_ReadJointAngles":
-                q = j3_to_wire(c.measured_q(), "coupled")
+                q = j3_to_wire(c.rmi_joints(), "coupled")
                 angles = {f"J{i + 1}": round(math.degrees(x), 3) for i, x in enumerate(q)}
                 angles.update({f"J{i}": 0.0 for i in range(len(q) + 1, 10)})
                 reply.update(JointAngle=angles, TimeTag=int(time.monotonic() * 1000) & 0xFFFFFF,
@@ -293,8 +293,14 @@ class FakeFanuc:
 
     def __init__(self, scenario: Scenario, planned, options: FakeOptions | None = None, *,
                  port: int = 0, rmi_port: int = 0, host: str = "127.0.0.1",
-                 partner: bool = True, q_start: np.ndarray | None = None):
+                 partner: bool = True, q_start: np.ndarray | None = None,
+                 hand_guide=None):
         self.options = opt = options if options is not None else FakeOptions()
+        #: A scripted hand-guided motion (a Trajectory of the model's joints, rad, of seconds
+        #: since the first FRC_ReadJointAngles): what RMI reports instead of the simulated
+        #: plant, as a person guiding the robot while no STREAM_MOTN runs.
+        self.hand_guide = hand_guide
+        self._hand_guide_t0: float | None = None
         self.scenario = scenario
         self.program = scenario.hardware.fanuc.program if scenario.hardware else "STREAM_MOTN"
         self.T = opt.sampling_ms * 1e-3
@@ -363,6 +369,17 @@ class FakeFanuc:
         self._before_late = (self.q_cmd.copy(), self.v_cmd.copy(), self.a_cmd.copy())
 
     # ---- RMI hooks (called from the RMI thread) ---------------------------------------------
+    def rmi_joints(self) -> np.ndarray:
+        """The joints FRC_ReadJointAngles reports (model convention, rad): the hand-guided
+        motion if there is one (its clock starts with the first reading), else the plant's."""
+        if self.hand_guide is None:
+            return self.measured_q()
+        now = time.monotonic()
+        if self._hand_guide_t0 is None:
+            self._hand_guide_t0 = now
+        t = min(now - self._hand_guide_t0, self.hand_guide.end_time())
+        return np.asarray(self.hand_guide.value(t)).ravel()
+
     def measured_q(self) -> np.ndarray:
         with self._lock:
             return np.array(self.plant.GetPositions(

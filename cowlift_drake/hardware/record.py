@@ -1,4 +1,5 @@
-"""``cowlift record-demo``: record a hand-guided teaching session from the status stream.
+"""``cowlift record-demo``: record a hand-guided teaching session from the status stream (or,
+with ``--source rmi``, from FANUC RMI's joint readings: :func:`record_demo_rmi`).
 
 The robot bridge publishes the joint status while the user guides the robot by hand (the robot in
 its lead-through mode; with ``cowlift driver-sim --hand-guide`` a scripted motion). The recorder
@@ -206,4 +207,100 @@ def record_demo(
     demo = recorder.demo(names)
     counts["samples"] = demo.n_samples
     counts["reasons"] = reasons
+    return demo, counts
+
+
+#: FRC_ReadJointAngles' period (s): about 15 Hz is what a real controller answers.
+RMI_PERIOD_S = 1.0 / 15.0
+#: The demo's sample period after resampling (s).
+RESAMPLE_PERIOD_S = 0.01
+
+
+def resample_demo(demo: Demo, period_s: float) -> Demo:
+    """``demo`` on a uniform grid ``t_k = k · period_s`` (s): shape-preserving piecewise cubic
+    (PCHIP: no overshoot between the readings, so a rest stays a rest) through its samples."""
+    from scipy.interpolate import PchipInterpolator
+
+    t = demo.t_s - demo.t_s[0]
+    grid = np.arange(0.0, t[-1] + 1e-9, period_s)
+    q = PchipInterpolator(t, demo.q, axis=0)(grid)
+    return Demo(t_s=grid, q=q, joint_names=demo.joint_names)
+
+
+def record_demo_rmi(
+    host: str,
+    port: int,
+    n_joints: int,
+    params: RecorderParams,
+    *,
+    period_s: float = RMI_PERIOD_S,
+    resample_s: float = RESAMPLE_PERIOD_S,
+    timeout_s: float = 2.0,
+    max_duration_s: float = 600.0,
+    joint_names=None,
+    log=None,
+) -> tuple[Demo, dict]:
+    """Record a hand-guided demonstration through FANUC RMI (``cowlift record-demo --source
+    rmi``): hand-guiding is impossible while ``STREAM_MOTN`` runs, so the joints are read with
+    ``FRC_ReadJointAngles`` every ``period_s`` (≈ 15 Hz).
+
+    Each reply gives J1..J6 in degrees (0.001° resolution) in RMI's convention, J3 relative to
+    J2; the model's joints are ``q = from_wire(radians(J), fanuc_j3=True)`` (``q3 = J3 + J2``),
+    stamped with this host's clock at the reply (s). The speed the motion trigger needs is the
+    finite difference of consecutive readings. The recording (start/stop as
+    :class:`DemoRecorder`) is resampled to ``resample_s`` (:func:`resample_demo`).
+
+    Raises :class:`RecordingError` if the controller does not answer (``timeout_s`` per reply)
+    or nothing was recorded; ``max_duration_s`` (wall clock) bounds the session.
+    """
+    from cowlift_drake.hardware.protocol import from_wire
+    from cowlift_drake.hardware.rmi import RmiClient, RmiError
+
+    if not (period_s > 0 and resample_s > 0):
+        raise RecordingError("record-demo: the RMI period and the resample period must be > 0")
+    recorder = DemoRecorder(params)
+    counts = {"received": 0, "rejected": 0, "duplicates": 0}
+    client = RmiClient(host, port, timeout_s)
+    try:
+        client.connect()
+    except RmiError as exc:
+        raise RecordingError(f"record-demo: {exc} (is the controller's RMI option running?)"
+                             ) from None
+    t0 = time.monotonic()
+    prev: tuple[float, np.ndarray] | None = None
+    state = recorder.state
+    try:
+        next_at = t0
+        while recorder.state != "done" and time.monotonic() - t0 <= max_duration_s:
+            try:
+                degrees, _tag = client.read_joint_angles()
+            except RmiError as exc:
+                raise RecordingError(f"record-demo: {exc}") from None
+            t = time.monotonic()
+            counts["received"] += 1
+            wire = np.radians(np.asarray(degrees[:n_joints], dtype=float))
+            if not np.all(np.isfinite(wire)):
+                counts["rejected"] += 1
+                continue
+            q = from_wire(wire, True)
+            if prev is not None and t - prev[0] > 1e-6:
+                recorder.add(t, q, (q - prev[1]) / (t - prev[0]))
+            prev = (t, q)
+            if recorder.state != state and log:
+                span = recorder.t[-1] - recorder.t[0] if recorder.t else math.nan
+                log(f"{recorder.state} ({len(recorder.t)} readings, {span:.2f} s)")
+            state = recorder.state
+            next_at += period_s
+            time.sleep(max(0.0, next_at - time.monotonic()))
+            next_at = max(next_at, time.monotonic() - period_s)
+    except KeyboardInterrupt:
+        pass
+    finally:
+        client.close()
+    names = joint_names or [f"joint_{i + 1}" for i in range(n_joints)]
+    raw = recorder.demo(names)
+    demo = resample_demo(raw, resample_s)
+    counts["readings"] = raw.n_samples
+    counts["samples"] = demo.n_samples
+    counts["reasons"] = []
     return demo, counts
