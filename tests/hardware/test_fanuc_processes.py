@@ -264,7 +264,7 @@ def test_contact_stop_holds_and_resumes_and_an_e_stop_ends_the_session(tmp_path)
 def test_a_command_gap_holds_the_robot_within_its_limits(scenario, tmp_path):
     """A controller (this process) moves J6 at up to 0.5 rad/s, then stops sending. The bridge
     reports the gap (report and robot-state channel) and the robot stops within its limits."""
-    from drake import lcmt_robot_state
+    from drake import lcmt_iiwa_status, lcmt_robot_state
     from pydrake.lcm import DrakeLcm
 
     from cowlift_drake.hardware.fanuc_bridge import decode_robot_state
@@ -279,6 +279,9 @@ def test_a_command_gap_holds_the_robot_within_its_limits(scenario, tmp_path):
     states = []
     lcm.Subscribe("COWLIFT_ROBOT_STATE",
                   lambda d: states.append(decode_robot_state(lcmt_robot_state.decode(d))))
+    sent = {}      # utime (µs, = sequence × T) → J6 of the command the bridge sent
+    lcm.Subscribe("COWLIFT_STATUS", lambda d: sent.__setitem__(
+        (m := lcmt_iiwa_status.decode(d)).utime, m.joint_position_commanded[5]))
     with spawned(fake_cmd, fake_log) as fake:
         ports = _ports(ports_file, fake_log)
         bridge_cmd, bridge_report = _bridge(url, ports, tmp_path, "--exit-after-idle", "1.0")
@@ -307,9 +310,23 @@ def test_a_command_gap_holds_the_robot_within_its_limits(scenario, tmp_path):
     seen = [x for x in states if x is not None]
     assert any(x["motion_possible"] == 0.0 for x in seen[-100:])      # reported after the cut
     assert seen[-1]["motion_possible"] == 0.0
-    # The robot stopped within its limits: no alarm, the commands' jerk within the tables.
-    assert fake["alarms"] == [] and fake["max_jerk_ratio"] <= 1.0 + 1e-6, fake["alarms"]
+    # The robot stopped within its limits: no alarm, and the commands the bridge sent (one per
+    # status, on the controller's sequence clock, so a late answer on a loaded machine does not
+    # distort them) stay within the shaping fraction of the threshold tables.
+    assert fake["alarms"] == [], fake["alarms"]
     assert fake["max_joint_speed_deg_s"][5] <= 180.0
+    u = np.array(sorted(sent))
+    q6 = np.array([sent[k] for k in u])
+    T = 0.004
+    ok3 = (np.diff(u[:-1]) == 4000) & (np.diff(u[1:]) == 4000)
+    acc = np.diff(q6, n=2)[ok3] / T ** 2
+    ok4 = ok3[:-1] & (np.diff(u[2:]) == 4000)
+    jerk = np.diff(q6, n=3)[ok4] / T ** 3
+    assert ok4.sum() > 300
+    a_lim = np.radians(bridge["thresholds"]["acceleration"][5]) * 0.9
+    j_lim = np.radians(bridge["thresholds"]["jerk"][5]) * 0.9
+    assert np.max(np.abs(acc)) <= a_lim * (1 + 1e-6), (np.max(np.abs(acc)), a_lim)
+    assert np.max(np.abs(jerk)) <= j_lim * (1 + 1e-6), (np.max(np.abs(jerk)), j_lim)
     # ... and it did move (the check is not empty), then came to rest near the last command.
     assert fake["max_joint_speed_deg_s"][5] > 0.8 * np.degrees(0.5)
     assert abs(fake["q_final_rad"][5] - (q0[5] + s)) < 0.01
