@@ -65,7 +65,12 @@ def variability_path(out_dir: Path, planner: str, k: int) -> Path:
 # ------------------------------------------------------------------------------- readers
 def read_result(out_dir: Path, key: RunKey) -> dict | None:
     """The stored result of ``key`` (None if the run has not finished)."""
-    p = result_path(out_dir, key)
+    return read_result_file(result_path(out_dir, key))
+
+
+def read_result_file(p: Path) -> dict | None:
+    """A run's stored JSON result (None if the run has not finished); a damaged file is a
+    :class:`StudyOutputError` naming it."""
     if not p.is_file():
         return None
     try:

@@ -36,7 +36,7 @@ from cowlift_drake.modes import parse_mode
 from cowlift_drake.study.config import derive_seed
 from cowlift_drake.study.engine import TaskFunction, open_engine
 from cowlift_drake.study.runner import StudyProgress, build_planner, execute_run, failure_record
-from cowlift_drake.study.store import FAILED, StudyOutputError
+from cowlift_drake.study.store import FAILED, StudyOutputError, read_result_file
 from cowlift_drake.study.sweep_config import (
     MODE_FACTOR,
     USER_FACTOR,
@@ -79,14 +79,7 @@ def sweep_log_path(out_dir: Path, run_id: str) -> Path:
 
 def read_sweep_result(out_dir: Path, run_id: str) -> dict | None:
     """The stored result of ``run_id`` (None if the run has not finished)."""
-    p = sweep_result_path(out_dir, run_id)
-    if not p.is_file():
-        return None
-    try:
-        return json.loads(p.read_text())
-    except (OSError, json.JSONDecodeError) as exc:
-        raise StudyOutputError(f"{p}: unreadable run result ({exc}); delete it to redo the run"
-                               ) from None
+    return read_result_file(sweep_result_path(out_dir, run_id))
 
 
 def sweep_fingerprint(sweep: SweepConfig, base: SweepBase) -> str:
