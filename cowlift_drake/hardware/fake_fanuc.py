@@ -73,6 +73,10 @@ LOGGER = logging.getLogger("cowlift_drake.hardware.fake_fanuc")
 
 Window = tuple[float, float]
 
+#: The simulation advances to ``(k − PERIOD_EDGE_FRACTION) T`` at the end of period k: far
+#: above the rounding of ``k T`` (1e-16 relative), far below a plant step.
+PERIOD_EDGE_FRACTION = 1e-6
+
 
 def j3_to_wire(q_model: np.ndarray, convention: str) -> np.ndarray:
     """Model joints (rad) → the controller's joint angles (rad) in ``convention``:
@@ -332,6 +336,8 @@ class FakeFanuc:
         set_initial_configuration(station, self.context, self.q0, scenario.robot_model_instance)
         self._cmd_port = self.diagram.get_input_port(0)
         self._cmd_port.FixValue(self.context, self.q0)
+        #: Periods simulated since the first motion command (the simulation's clock).
+        self.periods = 0
         self.simulator = Simulator(self.diagram, self.context)
         self.simulator.Initialize()
 
@@ -431,7 +437,9 @@ class FakeFanuc:
                                                 self.robot))
 
     def sim_time(self) -> float:
-        return self.context.get_time()
+        """The simulation's clock: ``periods × T`` (s), counted, not read off the context
+        (whose time stops just short of each period's end, see :meth:`_period_end`)."""
+        return self.periods * self.T
 
     def _estop_active(self) -> bool:
         return self.moving_started and _active(self.options.estop, self.sim_time())
@@ -647,7 +655,14 @@ class FakeFanuc:
             self.ready = True
         if self.moving_started:
             self._cmd_port.FixValue(self.context, self.q_cmd)
-            self.simulator.AdvanceTo(self.sim_time() + self.T)
+            self.periods += 1
+            # To just short of the period's end, from a period count: every plant update of
+            # this period runs with this period's command, and none of the next. (Advancing to
+            # ``get_time() + T`` drifts by rounding: after 1005 periods of 4 ms the target fell
+            # 1 ulp short of the plant's update time, which then ran a period late — a period
+            # without motion, then one with two updates: a jolt the FT read as 180 N and the
+            # controller side as 0.30 m/s.)
+            self.simulator.AdvanceTo((self.periods - PERIOD_EDGE_FRACTION) * self.T)
             q = self._measured_unlocked()
             if len(self.path) == 0 or self.sim_time() - self.path[-1][0] >= 0.02 - 1e-9:
                 self.path.append([self.sim_time(), *[float(x) for x in q]])
@@ -674,7 +689,7 @@ class FakeFanuc:
             w = self.diagram.GetOutputPort("wrench").Eval(self.context)
             force = [float(x) for x in (*w[3:], *w[:3])]
         return sm.encode_status(sm.Status(
-            self.seq, status, robot, contact, int(self.sim_time() * 1000) & 0xFFFFFFFF,
+            self.seq, status, robot, contact, round(self.sim_time() * 1000) & 0xFFFFFFFF,
             pose, list(joints), [0.0] * self.n, scale, force, 1 if force else None,
             self.version))
 

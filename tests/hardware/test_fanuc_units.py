@@ -81,3 +81,38 @@ def test_rmi_client_fails_clearly_without_a_controller():
         port = s.getsockname()[1]
     with pytest.raises(RmiError, match=f"cannot connect to 127.0.0.1:{port}"):
         RmiClient("127.0.0.1", port, timeout_s=0.5).connect()
+
+
+def test_every_period_of_the_fake_controller_runs_exactly_its_own_plant_updates():
+    """A constant-velocity command for 1500 periods of 4 ms (6 s): the simulated robot moves by
+    the same step in every period. Advancing the simulation to ``get_time() + T`` drifted by
+    rounding and, at period 1005, ran a plant update a period late (a period with no motion,
+    then one with two: a jolt the FT read as 180 N in ``dmp_v`` through the bridge)."""
+    from cowlift_drake.hardware.fake_fanuc import FakeFanuc
+    from cowlift_drake.planning.transport import TransportPlanner
+    from cowlift_drake.scenario import load_scenario
+    from tests.hardware.procs import SCENARIO
+
+    scenario = load_scenario(SCENARIO)
+    q0 = TransportPlanner(scenario).query(0).q_start
+    fake = FakeFanuc(scenario, None, partner=False, q_start=q0)
+    try:
+        speed = np.full(6, 0.05)                       # rad/s on every joint
+        fake.moving_started = True
+        steps = []
+        q_prev = fake.measured_q()
+        for k in range(1, 1501):
+            fake.q_cmd = q0 + speed * k * fake.T
+            fake._period_end()
+            q = fake.measured_q()
+            steps.append(float(np.max(np.abs(q - q_prev))))
+            q_prev = q
+        assert fake.sim_time() == pytest.approx(1500 * fake.T)
+        steady = np.asarray(steps[250:])               # after the servo's transient
+        nominal = 0.05 * fake.T
+        assert np.all(np.abs(steady / nominal - 1.0) < 0.05), (
+            int(np.argmax(np.abs(steady / nominal - 1.0))) + 250,
+            float(steady.min() / nominal), float(steady.max() / nominal))
+    finally:
+        fake.rmi.close()
+        fake.sock.close()
