@@ -362,6 +362,7 @@ class FakeFanuc:
         self.moving_started = False         # the simulation clock runs (first motion command)
         self.ended = False                  # is_last received: motion ended
         self.coasting_since: float | None = None
+        self.coast_stopped = False          # stopped after coasting: ready stays dropped
         self.q_cmd = self.q0.copy()         # model convention, rad
         self.v_cmd = np.zeros(n)
         self.a_cmd = np.zeros(n)
@@ -503,6 +504,7 @@ class FakeFanuc:
         self.ready = not self.in_error
         self.ended = False
         self.coasting_since = None
+        self.coast_stopped = False
         self.report.sessions += 1
         self._event("start", f"streaming to {addr[0]}:{addr[1]}, version {version}")
 
@@ -632,6 +634,7 @@ class FakeFanuc:
             else:
                 self._event("stopped", f"no command for {self.options.coast_s:g} s: stopped, "
                             "ready dropped")
+                self.coast_stopped = True
                 self.ready = False
                 self.v_cmd[:] = 0.0
                 self.a_cmd[:] = 0.0
@@ -645,11 +648,14 @@ class FakeFanuc:
         if contact and self.ready:
             self._event("contact_stop", "contact stop: robot stopped")
             self.ready = False
+            # Stopped, not coasting: a late command just before the contact must neither keep
+            # ready dropped after the contact clears nor count towards a later coast's limit.
+            self.coasting_since = None
             self.v_cmd[:] = 0.0
             self.a_cmd[:] = 0.0
             self.q_cmd = self._measured_unlocked()
         elif (not contact and self.streaming and not self.ready and not self.in_error
-              and not self.ended and self.program_running and self.coasting_since is None):
+              and not self.ended and self.program_running and not self.coast_stopped):
             if self.report.events and self.report.events[-1]["kind"] == "contact_stop":
                 self._event("contact_clear", "contact stop cleared: ready")
             self.ready = True

@@ -6,6 +6,8 @@ import socket
 import numpy as np
 import pytest
 
+from cowlift_drake.hardware import stream_motion as sm
+from cowlift_drake.hardware.fake_fanuc import FakeFanuc, FakeOptions
 from cowlift_drake.hardware.fanuc_bridge import (
     ROBOT_STATE_FIELDS,
     decode_robot_state,
@@ -13,9 +15,19 @@ from cowlift_drake.hardware.fanuc_bridge import (
 )
 from cowlift_drake.hardware.rmi import RmiClient, RmiError, decode_line, encode_line
 from cowlift_drake.hardware.shaping import JerkShaper
+from cowlift_drake.planning.transport import TransportPlanner
+from cowlift_drake.scenario import load_scenario
+from tests.hardware.procs import SCENARIO
 
 T = 0.004
 V, A, J = np.array([1.4]), np.array([9.0]), np.array([225.0])
+
+
+@pytest.fixture(scope="module")
+def fake_start():
+    """The default scenario and its first transport's start (the fake robot's home)."""
+    scenario = load_scenario(SCENARIO)
+    return scenario, TransportPlanner(scenario).query(0).q_start
 
 
 def _diffs(q):
@@ -83,18 +95,12 @@ def test_rmi_client_fails_clearly_without_a_controller():
         RmiClient("127.0.0.1", port, timeout_s=0.5).connect()
 
 
-def test_every_period_of_the_fake_controller_runs_exactly_its_own_plant_updates():
+def test_every_period_of_the_fake_controller_runs_exactly_its_own_plant_updates(fake_start):
     """A constant-velocity command for 1500 periods of 4 ms (6 s): the simulated robot moves by
     the same step in every period. Advancing the simulation to ``get_time() + T`` drifted by
     rounding and, at period 1005, ran a plant update a period late (a period with no motion,
     then one with two: a jolt the FT read as 180 N in ``dmp_v`` through the bridge)."""
-    from cowlift_drake.hardware.fake_fanuc import FakeFanuc
-    from cowlift_drake.planning.transport import TransportPlanner
-    from cowlift_drake.scenario import load_scenario
-    from tests.hardware.procs import SCENARIO
-
-    scenario = load_scenario(SCENARIO)
-    q0 = TransportPlanner(scenario).query(0).q_start
+    scenario, q0 = fake_start
     fake = FakeFanuc(scenario, None, partner=False, q_start=q0)
     try:
         speed = np.full(6, 0.05)                       # rad/s on every joint
@@ -114,5 +120,37 @@ def test_every_period_of_the_fake_controller_runs_exactly_its_own_plant_updates(
             int(np.argmax(np.abs(steady / nominal - 1.0))) + 250,
             float(steady.min() / nominal), float(steady.max() / nominal))
     finally:
+        fake.rmi.close()
+        fake.sock.close()
+
+
+def test_a_contact_stop_that_begins_while_the_fake_coasts_clears_to_ready(fake_start):
+    """The fake's state machine, driven period by period over a real UDP socket as its peer:
+    the command for one status is missing (the fake coasts) in the very period a contact stop
+    begins; the bridge then answers every status with motion off while not ready. When the
+    contact clears, the fake is ready again. (Before: the coast's start time survived the
+    contact stop, so ready never came back, and the bridge never resumed: a flaky
+    ``test_contact_stop_holds_and_resumes_and_an_e_stop_ends_the_session`` under load.)"""
+    scenario, q0 = fake_start
+    fake = FakeFanuc(scenario, None, FakeOptions(contact_stop=(0.095, 0.1)), partner=False,
+                     q_start=q0)
+    peer = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+    peer.bind(("127.0.0.1", 0))
+    try:
+        fake.peer = peer.getsockname()
+        fake.program_running = fake.streaming = fake.ready = True
+        joints = [*np.degrees(q0), 0.0, 0.0, 0.0]
+        ready = []
+        for k in range(100):                       # 0.4 s of 4 ms periods
+            if k != 24:                             # period 24 (t = 0.096 s): no command
+                fake._command(sm.Command(fake.seq, joints, do_motion=fake.ready))
+            fake._period_end()
+            ready.append(fake.ready)
+        kinds = [e["kind"] for e in fake.report.events]
+        assert "coast" in kinds and "contact_stop" in kinds and "contact_clear" in kinds, kinds
+        assert not any(ready[25:48]) and all(ready[50:]), ready
+        assert fake.report.alarms == []
+    finally:
+        peer.close()
         fake.rmi.close()
         fake.sock.close()

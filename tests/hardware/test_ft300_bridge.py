@@ -182,12 +182,22 @@ def test_missing_port_reopens_until_the_end_and_reports_it(tmp_path):
     cfg = HardwareConfig(lcm_url=url, ft300=Ft300Config(backoff_initial_s=0.05,
                                                         backoff_max_s=0.2))
     bridge = Ft300Bridge(cfg, port=str(tmp_path / "nothing"), lcm=DrakeLcm(url))
-    timer = threading.Timer(0.8, lambda: setattr(bridge, "stop_requested", True))
-    timer.start()
-    report = bridge.run(5.0)
-    timer.join()
+
+    def stop_after_three_reopens():
+        # Watches the bridge rather than the clock: on a loaded machine the run may start late.
+        deadline = time.monotonic() + 20.0
+        while bridge.report.reopens < 3 and time.monotonic() < deadline:
+            time.sleep(0.01)
+        bridge.stop_requested = True
+
+    watcher = threading.Thread(target=stop_after_three_reopens)
+    watcher.start()
+    report = bridge.run(30.0)
+    watcher.join()
     assert report.stop_reason == "signal" and report.frames_published == 0
-    assert 3 <= report.reopens <= 10 and "nothing" in report.errors[0]["error"]
+    assert report.reopens >= 3 and "nothing" in report.errors[0]["error"]
+    # The back-off is honoured: no more reopens than one per initial back-off interval.
+    assert report.reopens <= 1 + report.wall_time_s / 0.05, (report.reopens, report.wall_time_s)
 
 
 def test_a_drifting_sensor_clock_is_followed_without_faking_gaps():
