@@ -35,13 +35,27 @@ from pydrake.systems.framework import DiagramBuilder, LeafSystem
 from pydrake.systems.primitives import ConstantVectorSource
 
 from cowlift_drake.errors import CowliftError, PlanningError
+from cowlift_drake.hardware.gripper_protocol import (
+    GraspRefused,
+    encode_command,
+    grasp_done,
+    release_done,
+    state_of,
+)
+from cowlift_drake.hardware.robotiq import GripperError
 from cowlift_drake.modes import MODES as _MODE_TABLE
 from cowlift_drake.modes import parse_mode
 from cowlift_drake.planning.timing import speed_limits_from_plant
 from cowlift_drake.planning.transport import PlannedTransport
 from cowlift_drake.run_log import RunLogger
 from cowlift_drake.scenario import Scenario
-from cowlift_drake.station import FtModelArg, MakeStation, get_plant, set_initial_configuration
+from cowlift_drake.station import (
+    FtModelArg,
+    MakeStation,
+    get_gripper,
+    get_plant,
+    set_initial_configuration,
+)
 from cowlift_drake.station_ports import FT_SENSOR_FRAME, HANDLE_FRAME, TCP_FRAME, station_frame
 from cowlift_drake.systems.force_scaling import ForceProjectionSigmoid
 from cowlift_drake.systems.frame_path import frame_position_path
@@ -272,6 +286,7 @@ def build_transport_diagram(
     protective_stop: ProtectiveStop | None = None,
     ft_model: FtModelArg = None,
     robot_stream: LeafSystem | None = None,
+    gripper_faulted: bool = False,
 ) -> TransportLoop:
     """Assemble station + trajectory source + sensing + velocity scaling + simulated human.
 
@@ -297,6 +312,11 @@ def build_transport_diagram(
     ``tcp_velocity``, ``progress``), wired to the σ the trajectory source receives, the
     sigmoid's ρ, the station's TCP velocity and the source's progress (the lab session's 100 Hz
     LSL robot stream). Off by default; a publish-only system changes none of the loop's numbers.
+
+    ``station.grasp: constraint`` (simulated station): the station gets the plan's start and goal
+    for the part's support and clamps (:mod:`cowlift_drake.station_grasp`) and the wrench
+    compensation the welded model's payload; ``gripper_faulted`` makes its simulated 2F-140
+    report a fault (tests). The gripper steps are :func:`run_transport`'s.
     """
     planner, scaled = parse_mode(mode)
     if planned.planner != planner:
@@ -308,14 +328,26 @@ def build_transport_diagram(
             f"transport {planned.query.name!r}: the plan collides with the scene; refusing to "
             "execute it"
         )
+    traj = planned.timed.trajectory
     sim = scenario.simulation
     builder = DiagramBuilder()
+    grasp_steps = not hardware and scenario.station.grasp == "constraint"
+    station_kwargs = {}
+    if grasp_steps:   # the part waits on the table at the pick, the fixture at the place
+        station_kwargs["pick_place_q"] = (traj.value(traj.start_time()).ravel(),
+                                          traj.value(traj.end_time()).ravel())
+        if gripper_faulted:
+            station_kwargs["gripper_faulted"] = True
     station = builder.AddNamedSystem(
-        "station", MakeStation(scenario, hardware=hardware, meshcat=meshcat, ft_model=ft_model)
+        "station", MakeStation(scenario, hardware=hardware, meshcat=meshcat, ft_model=ft_model,
+                               **station_kwargs)
     )
     plant = get_plant(station)
+    if grasp_steps:
+        # The lip is a free body in the station's plant: the kinematics of the plan (paths, the
+        # protective stop's limits, the log's TCP, the payload) are the welded model's.
+        plant = get_gripper(station).attachment.control_plant
     robot = plant.GetModelInstanceByName(scenario.robot_model_instance)
-    traj = planned.timed.trajectory
     tcp_frame, handle_frame, sensor_frame = (station_frame(plant, f, scenario.source) for f in
                                              (TCP_FRAME, HANDLE_FRAME, FT_SENSOR_FRAME))
     tcp_path = frame_position_path(plant, tcp_frame, traj, model_instance=robot)
@@ -454,6 +486,10 @@ class TransportRun:
     #: Peak measured TCP speed (m/s) the protective stop sampled (every controller period)
     #: before its trip (whole run if none) and after it.
     monitored_peak_m_s: tuple[float, float] = (math.nan, math.nan)
+    #: The gripper steps, in order (``station.grasp: constraint``; empty otherwise):
+    #: ``{"step", "t_s", "detail"}``, ``t_s`` the step's end on the steps' own simulated clock
+    #: (the carry's log keeps its t = 0 at the carry's start).
+    steps: list[dict] = field(default_factory=list)
 
 
 def make_simulator(diagram, context, config: SimulatorConfig, *,
@@ -468,6 +504,123 @@ def make_simulator(diagram, context, config: SimulatorConfig, *,
     return simulator
 
 
+@dataclass
+class SimulatedGripperStep:
+    """How a simulated grasp or release ended (as
+    :class:`~cowlift_drake.hardware.gripper_link.GripperStep` on hardware): the final state,
+    whether an object is held, its simulated duration (s) and end time (s, steps' clock)."""
+
+    kind: str
+    state: object
+    object_detected: bool
+    duration_s: float
+    at_s: float
+
+
+class SimulatedGripperSteps:
+    """Grasp and release on the simulated station (``station.grasp: constraint``), with the
+    hardware's step logic: a request on ``gripper.command`` (opening 0 mm to close, the
+    stroke to open; force 0 = the configured one), then the station simulated, the robot
+    holding ``q``, until ``gripper.status`` answers it
+    (:func:`~cowlift_drake.hardware.gripper_protocol.grasp_done` /
+    :func:`~cowlift_drake.hardware.gripper_protocol.release_done`, the predicates
+    :class:`~cowlift_drake.hardware.gripper_link.GripperLink` waits on), within
+    ``station.step_timeout_s`` of simulated time, else
+    :class:`~cowlift_drake.hardware.robotiq.GripperError` (also for a fault: a NaN opening).
+
+    The part's constraints follow the status (:mod:`cowlift_drake.station_grasp`): the grasp
+    constraint on (and the table's support off) once the status shows the object held; at the
+    place the fixture's clamps on before the opening, the grasp off as soon as the status
+    shows the fingers no longer holding. The steps run on their own context of ``station``
+    (the transport loop's station subsystem); :meth:`to_loop` / :meth:`from_loop` copy the
+    station's state and parameters (constraint statuses included) into and out of the loop's
+    context around the carry."""
+
+    def __init__(self, scenario: Scenario, station, loop_context, q_hold: np.ndarray):
+        self.scenario = scenario
+        self.station = station
+        self.plant = get_plant(station)
+        self.gripper = get_gripper(station)
+        self.attachment = self.gripper.attachment
+        # The station's own context (a subsystem's: look-ups through the station, not the root).
+        self.context = station.CreateDefaultContext()
+        self.context.SetStateAndParametersFrom(station.GetMyContextFromRoot(loop_context))
+        self._carry_start_s = 0.0
+        self.hold(q_hold)
+        station.GetInputPort("human.handle_spatial_force").FixValue(self.context, np.zeros(6))
+        self.simulator = Simulator(station, self.context)
+        self.simulator.Initialize()
+
+    def hold(self, q: np.ndarray) -> None:
+        """Command the robot to stay at ``q`` (rad)."""
+        self.station.GetInputPort("robot.position_commanded").FixValue(
+            self.context, np.asarray(q, dtype=float))
+
+    def status(self):
+        return state_of(self.station.GetOutputPort("gripper.status").Eval(self.context))
+
+    def _plant_context(self):
+        return self.station.GetMutableSubsystemContext(self.plant, self.context)
+
+    def _request(self, kind: str, opening_mm: float, done, on_state=None
+                 ) -> SimulatedGripperStep:
+        t0 = self.context.get_time()
+        self.station.GetInputPort("gripper.command").FixValue(
+            self.context, encode_command(round(t0 * 1e6), opening_mm, 0.0))
+        period = self.gripper.period_s
+        timeout = self.scenario.station.step_timeout_s
+        while True:
+            self.simulator.AdvanceTo(self.context.get_time() + period)
+            state = self.status()
+            if state.faulted:
+                raise GripperError(f"{kind}: the simulated gripper reports a fault (NaN "
+                                   "opening on gripper.status)")
+            if on_state is not None:
+                on_state(state)
+            if done(state):
+                t = self.context.get_time()
+                return SimulatedGripperStep(kind, state, state.object_held, t - t0, t)
+            if self.context.get_time() - t0 > timeout:
+                raise GripperError(
+                    f"{kind}: the simulated gripper did not answer within "
+                    f"station.step_timeout_s = {timeout:g} s (opening {state.opening_mm:.1f} "
+                    f"mm, speed {state.speed_mm_s:g} mm/s)")
+
+    def grasp(self) -> SimulatedGripperStep:
+        """Close; on an object, the grasp constraint takes the part from the table."""
+        step = self._request("grasp", 0.0, grasp_done)
+        if step.object_detected:
+            self.attachment.set_held(self.plant, self._plant_context(), grasp=True)
+        return step
+
+    def release(self) -> SimulatedGripperStep:
+        """Clamp the part in the fixture (if it is held), then open fully."""
+        plant_context = self._plant_context()
+        grasped = self.attachment.grasped(self.plant, plant_context)
+        if grasped:
+            self.attachment.set_held(self.plant, plant_context, grasp=True, clamp=True)
+
+        def follow(state) -> None:
+            if grasped and not state.object_held:   # the fingers let go
+                self.attachment.set_held(self.plant, plant_context, grasp=False, clamp=True)
+
+        stroke = self.gripper.stroke_mm
+        return self._request("release", stroke, lambda st: release_done(st, stroke), follow)
+
+    def to_loop(self, loop_context) -> None:
+        """Continue the carry from the steps' station state (the loop's time stays its own)."""
+        self.station.GetMyMutableContextFromRoot(loop_context).SetStateAndParametersFrom(
+            self.context)
+        self._carry_start_s = self.context.get_time()
+
+    def from_loop(self, loop_context) -> None:
+        """Continue the steps from the station state the carry ended in (the steps' clock
+        advanced by the carry's duration)."""
+        self.context.SetStateAndParametersFrom(self.station.GetMyContextFromRoot(loop_context))
+        self.context.SetTime(self._carry_start_s + loop_context.get_time())
+        self.simulator.Initialize()
+
+
 def run_transport(
     scenario: Scenario,
     planned: PlannedTransport,
@@ -480,6 +633,8 @@ def run_transport(
     protective_stop: ProtectiveStop | None = None,
     ft_model: FtModelArg = None,
     robot_stream: LeafSystem | None = None,
+    log: Callable[[str], None] | None = None,
+    gripper_faulted: bool = False,
 ) -> TransportRun:
     """Simulate one transport in ``mode`` until the trajectory is done (plus ``settle_s``), a
     protective stop has brought the robot to rest (plus ``settle_s``), or
@@ -488,13 +643,51 @@ def run_transport(
     ``progress(fraction, t_s)``: called every :data:`ADVANCE_CHUNK_S` of simulated time with
     the nominal progress s/T in [0, 1] and the simulated time (s).
     ``ft_model``: the station's sensor model or a fault schedule (see :func:`MakeStation`).
-    ``robot_stream``: an optional publisher of the loop's state (:func:`build_transport_diagram`)."""
+    ``robot_stream``: an optional publisher of the loop's state (:func:`build_transport_diagram`).
+
+    With ``station.grasp: constraint`` a transport is three steps, as ``cowlift run --hardware
+    --gripper``: **grasp** at the pick (:class:`SimulatedGripperSteps`; no object →
+    :class:`~cowlift_drake.hardware.gripper_protocol.GraspRefused`, the robot never moved),
+    **carry** (the closed loop; its log, duration and indexes are the carry's alone, t = 0 at
+    its start) and **release** at the place (after a completed carry only). The steps are in
+    :attr:`TransportRun.steps` and the summary's ``gripper_steps``; ``log(text)`` gets one line
+    per step. ``gripper_faulted``: the simulated gripper reports a fault (tests)."""
     loop = build_transport_diagram(scenario, planned, mode, human=human, meshcat=meshcat,
                                    protective_stop=protective_stop, ft_model=ft_model,
-                                   robot_stream=robot_stream)
+                                   robot_stream=robot_stream, gripper_faulted=gripper_faulted)
     context = loop.diagram.CreateDefaultContext()
-    set_initial_configuration(loop.station, context, planned.timed.trajectory.value(0).ravel(),
+    traj = planned.timed.trajectory
+    set_initial_configuration(loop.station, context, traj.value(0).ravel(),
                               scenario.robot_model_instance)
+    steps: list[dict] = []
+    gripper = None
+    name = planned.query.name
+
+    def step(kind: str, at_s: float, detail: str) -> None:
+        steps.append({"step": kind, "t_s": at_s, "detail": detail})
+        if log is not None:
+            log(f"{name}: {kind}: {detail}")
+
+    if scenario.station.grasp == "constraint":
+        # Grasp at the pick (the robot holds the plan's start), as on hardware.
+        gripper = SimulatedGripperSteps(scenario, loop.station, context,
+                                        traj.value(0).ravel())
+        grasp = gripper.grasp()
+        if not grasp.object_detected:
+            step("grasp", grasp.at_s, f"no object (fingers closed to "
+                 f"{grasp.state.opening_mm:.1f} mm)")
+            opened = gripper.release()
+            step("release", opened.at_s, f"opened to {opened.state.opening_mm:.1f} mm after "
+                 "the failed grasp")
+            raise GraspRefused(
+                f"transport {name!r}: the grasp at the pick reported no object (the fingers "
+                f"closed to {grasp.state.opening_mm:.1f} mm; station.part_grasp_width_mm = "
+                f"{scenario.station.part_grasp_width_mm:g}); refusing to move it")
+        step("grasp", grasp.at_s, f"object held at {grasp.state.opening_mm:.1f} mm, "
+             f"{grasp.state.force_N:.0f} N ({grasp.duration_s:.2f} s)")
+        gripper.to_loop(context)
+        step("carry", grasp.at_s, f"{mode} along the checked plan ({planned.duration_s:.2f} s "
+             "nominal)")
     simulator = make_simulator(loop.diagram, context, scenario.simulator)
     limit = scenario.simulation.duration_limit_s
     if meshcat is not None:
@@ -503,6 +696,17 @@ def run_transport(
     simulator.Initialize()
     done_at = advance_until_done(simulator, loop, context, limit, settle_s, progress)
     wall = time.perf_counter() - wall0
+    if gripper is not None:
+        if done_at is None:
+            step("release", gripper.context.get_time(), "skipped: the carry did not complete; "
+                 "the part stays held")
+        else:
+            gripper.from_loop(context)
+            step("carry", gripper.context.get_time(), f"completed in {done_at:.2f} s")
+            gripper.hold(traj.value(traj.end_time()).ravel())
+            released = gripper.release()
+            step("release", released.at_s, f"opened to {released.state.opening_mm:.1f} mm "
+                 f"({released.duration_s:.2f} s); the part is in the fixture's clamps")
     if meshcat is not None:
         meshcat.StopRecording()
         meshcat.PublishRecording()
@@ -512,8 +716,11 @@ def run_transport(
     run = TransportRun(mode=mode, planned=planned, log=log, completed=completed,
                        duration_s=duration, wall_time_s=wall,
                        protective_stop=loop.protective_stop.trip_report(context),
-                       monitored_peak_m_s=loop.protective_stop.peak_speeds(context))
+                       monitored_peak_m_s=loop.protective_stop.peak_speeds(context),
+                       steps=steps)
     run.summary = summarize(run, scenario)
+    if steps:
+        run.summary["gripper_steps"] = steps
     return run
 
 

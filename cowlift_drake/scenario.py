@@ -196,6 +196,34 @@ class WrenchCompensationConfig:
     payload_com_m: list[float] | None = None
 
 
+#: The simulated station's ways of attaching the part (``station.grasp``).
+GRASP_MODELS = ("weld", "constraint")
+
+
+@dataclass
+class StationConfig:
+    """The simulated station's part attachment and gripper (docs/hardware.md, "The gripper in
+    simulation"; the hardware station ignores this section: its model stays welded).
+
+    - ``grasp`` (``"weld"``): ``"weld"``: the part is welded to ``gripper::tcp`` as the
+      directives say, and a simulated transport is the carry alone (the default study's
+      numbers). ``"constraint"``: that weld is removed, the lip is a free body attached by
+      SAP weld constraints (the gripper's, active while the fingers hold it; the table's support
+      at the pick; the fixture's clamps at the place), and a simulated transport is grasp →
+      carry → release, as ``cowlift run --hardware --gripper``.
+    - ``part_grasp_width_mm`` (40 mm): the width of the lip's flange between the fingers, where
+      a closing simulated 2F-140 stops with an object detected; ``0``: nothing between the
+      fingers (they close to 0 mm and the grasp finds no object). Below
+      ``hardware.gripper.stroke_mm``.
+    - ``step_timeout_s`` (5 s, simulated time): a grasp or release whose fingers have not
+      stopped within this is an error.
+    """
+
+    grasp: str = "weld"
+    part_grasp_width_mm: float = 40.0
+    step_timeout_s: float = 5.0
+
+
 @dataclass
 class Scenario:
     """The whole scenario (see the module docstring).
@@ -253,6 +281,8 @@ class Scenario:
     ft_sensor: FtSensorParams = field(default_factory=FtSensorParams)
     #: The LCM interface to a robot bridge (``MakeStation(..., hardware=True)``, docs/hardware.md).
     hardware: HardwareConfig = field(default_factory=HardwareConfig)
+    #: The simulated station's part attachment and gripper model (``grasp: weld`` by default).
+    station: StationConfig = field(default_factory=StationConfig)
     #: Set by :func:`load_scenario`: the file the scenario came from. Not a YAML field: a
     #: ``source:`` key in a file is refused as an unknown key.
     source: str = field(default="", metadata={
@@ -381,6 +411,8 @@ FIELD_RANGES: dict[str, Range] = {
     "ft_sensor.mounting_rpy_deg": Range(lo=-180.0, hi=180.0, length=3,
                                         why="roll, pitch, yaw in degrees"),
     # hardware (see HardwareConfig: s, fraction, N, N·m, rad)
+    "station.part_grasp_width_mm": _NONNEG,
+    "station.step_timeout_s": _POS,
     "hardware.status_period_s": _period(1.0),
     "hardware.ft_period_s": _period(1.0),
     "hardware.command_phase": Range(lo=0.05, hi=0.95),
@@ -651,6 +683,15 @@ def validate_scenario(s: Scenario, n_joints: int = 6) -> None:
         validate_hardware_config(s.hardware, duration_limit_s=s.simulation.duration_limit_s)
     except ScenarioError as exc:
         raise ValueError(str(exc)) from None
+
+    st = s.station
+    if st.grasp not in GRASP_MODELS:
+        raise ValueError(f"station.grasp: expected one of {list(GRASP_MODELS)}, got {st.grasp!r}")
+    if st.part_grasp_width_mm >= s.hardware.gripper.stroke_mm:
+        raise ValueError(
+            f"station.part_grasp_width_mm: {st.part_grasp_width_mm} mm is not below "
+            f"hardware.gripper.stroke_mm = {s.hardware.gripper.stroke_mm} mm: the open fingers "
+            "would not clear the part")
 
     if not s.demo:
         raise ValueError("demo: expected the path of a demonstration CSV file")

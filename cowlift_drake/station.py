@@ -44,7 +44,7 @@ from pydrake.multibody.parsing import Parser
 from pydrake.multibody.plant import (
     AddMultibodyPlant,
 )
-from pydrake.multibody.tree import JointActuatorIndex, JointIndex, PdControllerGains
+from pydrake.multibody.tree import JointActuatorIndex, PdControllerGains
 from pydrake.systems.controllers import InverseDynamics
 from pydrake.systems.framework import Diagram, DiagramBuilder, System
 from pydrake.systems.primitives import (
@@ -56,10 +56,13 @@ from pydrake.systems.primitives import (
 from cowlift_drake.errors import ScenarioError
 from cowlift_drake.hardware.station import MakeHardwareStation
 from cowlift_drake.scenario import Scenario
+from cowlift_drake.station_grasp import PartAttachment, add_part_attachment, place_part
+from cowlift_drake.station_gripper import SimulatedGripper2F140
 from cowlift_drake.station_ports import (  # noqa: F401  (the frame names: re-exported)
     FT_SENSOR_FRAME,
     FT_TOOL_MODEL,
     HANDLE_FRAME,
+    PART_GRASP_FRAME,
     TCP_FRAME,
     check_station_ports,
     export_input,
@@ -82,8 +85,8 @@ FtModelArg = FtSensorModel | Sequence[SensorFault] | None
 def _tool_weld(plant, sensor_frame, scenario: Scenario):
     """The weld joint whose parent body is the FT sensor body and child is the tool."""
     sensor_body = sensor_frame.body()
-    for j in range(plant.num_joints()):
-        joint = plant.get_joint(JointIndex(j))
+    for j in plant.GetJointIndices():
+        joint = plant.get_joint(j)
         if joint.parent_body().index() == sensor_body.index() and joint.num_velocities() == 0:
             return joint
     raise ScenarioError(
@@ -117,9 +120,16 @@ def make_ft_model(scenario: Scenario, ft_model: FtModelArg = None):
 
 def MakeStation(
     scenario: Scenario, hardware: bool = False, meshcat: Meshcat | None = None, *,
-    ft_model: FtModelArg = None,
+    ft_model: FtModelArg = None, pick_place_q: tuple[np.ndarray, np.ndarray] | None = None,
+    gripper_faulted: bool = False,
 ) -> Diagram:
     """Build the station diagram for ``scenario`` (ports: :mod:`cowlift_drake.station_ports`).
+
+    ``station.grasp: constraint`` (simulated station; module docstring): the lip is a free body
+    held by SAP weld constraints; ``pick_place_q`` (the plan's start and goal, rad) places the
+    table's support at the pick and the fixture's clamps at the place (without it the lip
+    starts, and stays, in the gripper). ``gripper_faulted``: the simulated 2F-140 reports a
+    fault (tests of the steps' error path).
 
     ``hardware=True`` returns the LCM interface with the same port names (``hardware.lcm``).
     ``ft_model`` (simulated station only): the sensor model, or a fault schedule (a sequence of
@@ -133,6 +143,9 @@ def MakeStation(
                                 "sensor measures on hardware)")
         return MakeHardwareStation(scenario, meshcat=meshcat)
 
+    if pick_place_q is not None and scenario.station.grasp != "constraint":
+        raise ScenarioError(f"{scenario.source}: station.grasp: pick_place_q needs 'constraint' "
+                            f"(got {scenario.station.grasp!r})")
     builder = DiagramBuilder()
     plant, scene_graph = add_scene(builder, scenario)
     try:
@@ -155,6 +168,11 @@ def MakeStation(
     sensor = station_frame(plant, FT_SENSOR_FRAME, scenario.source)
     handle = station_frame(plant, HANDLE_FRAME, scenario.source)
     weld = _tool_weld(plant, sensor, scenario)
+    attachment: PartAttachment | None = None
+    if scenario.station.grasp == "constraint":
+        attachment = add_part_attachment(plant, scene_graph, scenario, tcp,
+                                         station_frame(plant, PART_GRASP_FRAME, scenario.source),
+                                         pick_place_q)
     plant.Finalize()
 
     # Command: q_c → [q_c, q̇_c] at the controller period.
@@ -167,7 +185,16 @@ def MakeStation(
     builder.Connect(interp.get_output_port(), plant.get_desired_state_input_port(robot))
     export_input(builder, interp.get_input_port(), "robot.position_commanded")
 
-    if scenario.driver.gravity_feedforward:
+    if scenario.driver.gravity_feedforward and attachment is not None:
+        # The robot controller's payload setting: τ_g of the welded model (lip in the gripper).
+        gravity = builder.AddNamedSystem("gravity_feedforward", InverseDynamics(
+            attachment.control_plant, InverseDynamics.InverseDynamicsMode.kGravityCompensation
+        ))
+        builder.Connect(plant.get_state_output_port(robot),
+                        gravity.get_input_port_estimated_state())
+        builder.Connect(gravity.get_output_port_generalized_force(),
+                        plant.get_actuation_input_port(robot))
+    elif scenario.driver.gravity_feedforward:
         # u = −τ_g(q) (payload included), in C++: Drake's InverseDynamics in gravity mode.
         if plant.num_velocities() != n:
             raise ScenarioError(
@@ -215,6 +242,16 @@ def MakeStation(
     builder.Connect(applier.GetOutputPort("applied"), plant.get_applied_spatial_force_input_port())
     export_input(builder, applier.GetInputPort("spatial_force"), "human.handle_spatial_force")
 
+    gcfg = scenario.hardware.gripper
+    gripper = builder.AddNamedSystem("gripper", SimulatedGripper2F140(
+        stroke_mm=gcfg.stroke_mm, speed_counts=gcfg.speed, force_counts=gcfg.force,
+        part_width_mm=scenario.station.part_grasp_width_mm, period_s=gcfg.status_period_s,
+        # Without a pick, the part starts in the gripper (welded, or grasped): closed on it.
+        initial_held=pick_place_q is None, faulted=gripper_faulted))
+    gripper.attachment = attachment
+    export_input(builder, gripper.GetInputPort("command"), "gripper.command")
+    export_output(builder, gripper.GetOutputPort("status"), "gripper.status")
+
     export_output(builder, plant.get_state_output_port(), "plant.state")
     export_output(builder, scene_graph.get_query_output_port(), "query_object")
 
@@ -235,6 +272,12 @@ def get_plant(station: Diagram):
     return station.GetSubsystemByName("plant")
 
 
+def get_gripper(station: Diagram) -> SimulatedGripper2F140:
+    """The simulated station's 2F-140 (its ``attachment``: the part's constraints, ``None``
+    with ``station.grasp: weld``)."""
+    return station.GetSubsystemByName("gripper")
+
+
 def set_initial_configuration(station: Diagram, root_context, q0: np.ndarray,
                               robot_model_instance: str = "crx25ia") -> None:
     """Put the simulated robot at ``q0`` at rest and hold it there (command = q0).
@@ -246,5 +289,8 @@ def set_initial_configuration(station: Diagram, root_context, q0: np.ndarray,
     robot = plant.GetModelInstanceByName(robot_model_instance)
     plant.SetPositions(plant_context, robot, q0)
     plant.SetVelocities(plant_context, robot, np.zeros_like(q0))
+    attachment = get_gripper(station).attachment
+    if attachment is not None:   # station.grasp: constraint: the free lip, where it is held
+        place_part(attachment, plant, plant_context)
     interp = station.GetSubsystemByName("command_interpolator")
     interp.set_initial_position(interp.GetMyMutableContextFromRoot(root_context), q0)

@@ -39,6 +39,14 @@ port                               dir  size      meaning (units)
 ``ft.wrench_true``                 out  6         SIMULATION ONLY (a "cheat" port): the ideal
                                                   wrench from the weld's reaction force, before
                                                   the sensor model (N·m, N)
+``gripper.command``                in   abstract  SIMULATION ONLY: the simulated 2F-140's request
+                                                  (``lcmt_schunk_wsg_command``: opening mm, N);
+                                                  on hardware the same message goes on
+                                                  ``hardware.gripper.command_channel``
+``gripper.status``                 out  abstract  SIMULATION ONLY: its state
+                                                  (``lcmt_schunk_wsg_status``: opening mm, speed
+                                                  mm/s, force N > 0 = object held, NaN = fault);
+                                                  on hardware ``hardware.gripper.status_channel``
 =================================  ===  ========  ===========================================
 """
 
@@ -52,6 +60,8 @@ from cowlift_drake.errors import CowliftError, ScenarioError
 TCP_FRAME = "gripper::tcp"
 FT_SENSOR_FRAME = "ft300::ft_sensor"
 HANDLE_FRAME = "cowl_lip::handle"
+#: The part's frame the gripper holds (``station.grasp: constraint`` attaches it to the TCP).
+PART_GRASP_FRAME = "cowl_lip::grasp"
 #: The model instance welded to the FT sensor (the tool whose weight the sensor carries).
 FT_TOOL_MODEL = "gripper"
 #: The frames every station needs, in this order.
@@ -125,6 +135,14 @@ PORTS: tuple[PortSpec, ...] = (
     PortSpec("ft.wrench_true", "out", 6, "N·m, N",
              "SIMULATION ONLY: the ideal wrench (weld reaction force) before the sensor model",
              simulation_only=True),
+    PortSpec("gripper.command", "in", None, "mm, N",
+             "SIMULATION ONLY: the simulated 2F-140's request (opening, grip force); on hardware "
+             "the same message is published on hardware.gripper.command_channel",
+             simulation_only=True, type="lcmt_schunk_wsg_command"),
+    PortSpec("gripper.status", "out", None, "mm, mm/s, N",
+             "SIMULATION ONLY: the simulated 2F-140's state (opening, speed, force > 0 = object "
+             "held, NaN opening = fault); on hardware hardware.gripper.status_channel",
+             simulation_only=True, type="lcmt_schunk_wsg_status"),
 )
 
 PORTS_BY_NAME: dict[str, PortSpec] = {p.name: p for p in PORTS}
@@ -205,6 +223,7 @@ __all__ = [
     "FT_SENSOR_FRAME",
     "FT_TOOL_MODEL",
     "HANDLE_FRAME",
+    "PART_GRASP_FRAME",
     "PORTS",
     "PORTS_BY_NAME",
     "STATION_FRAMES",

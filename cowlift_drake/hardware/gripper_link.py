@@ -19,10 +19,11 @@ from pydrake.lcm import DrakeLcm, DrakeLcmInterface
 
 from cowlift_drake.hardware.config import HardwareConfig
 from cowlift_drake.hardware.gripper_protocol import (
-    POSITION_TOLERANCE_MM,
     GripperState,
     decode_status,
     encode_command,
+    grasp_done,
+    release_done,
 )
 from cowlift_drake.hardware.robotiq import GripperError
 
@@ -117,11 +118,9 @@ class GripperLink:
 
     def grasp(self) -> GripperStep:
         """Close; ``object_detected`` if the fingers stopped on an object."""
-        return self._request("grasp", 0.0, lambda s: s.stopped and (
-            s.object_held or s.opening_mm <= POSITION_TOLERANCE_MM))
+        return self._request("grasp", 0.0, grasp_done)
 
     def release(self) -> GripperStep:
         """Open fully."""
         stroke = self.cfg.stroke_mm
-        return self._request("release", stroke, lambda s: s.stopped and not s.object_held
-                             and s.opening_mm >= stroke - POSITION_TOLERANCE_MM)
+        return self._request("release", stroke, lambda s: release_done(s, stroke))

@@ -36,6 +36,8 @@ from dataclasses import dataclass
 
 from drake import lcmt_schunk_wsg_command, lcmt_schunk_wsg_status
 
+from cowlift_drake.errors import CowliftError
+
 #: The 2F-140's grip force range (N) that rFR 0…255 spans.
 FORCE_RANGE_N = (10.0, 125.0)
 #: Position tolerance (mm) of "at the request".
@@ -107,7 +109,30 @@ class GripperState:
         return self.stopped and self.force_N > 0.0 and not self.faulted
 
 
-def decode_status(data: bytes) -> GripperState:
-    msg = lcmt_schunk_wsg_status.decode(data)
+def state_of(msg: lcmt_schunk_wsg_status) -> GripperState:
+    """The :class:`GripperState` of a status message (the simulated station's status port
+    carries the message itself)."""
     return GripperState(int(msg.utime), float(msg.actual_position_mm),
                         float(msg.actual_speed_mm_per_s), float(msg.actual_force))
+
+
+def decode_status(data: bytes) -> GripperState:
+    return state_of(lcmt_schunk_wsg_status.decode(data))
+
+
+def grasp_done(state: GripperState) -> bool:
+    """A close request is answered: the fingers stopped on an object, or closed on nothing
+    (within :data:`POSITION_TOLERANCE_MM` of 0)."""
+    return state.stopped and (state.object_held or state.opening_mm <= POSITION_TOLERANCE_MM)
+
+
+def release_done(state: GripperState, stroke_mm: float) -> bool:
+    """An open request (to ``stroke_mm``) is answered: the fingers stopped, nothing held, at
+    the opening (within :data:`POSITION_TOLERANCE_MM`)."""
+    return (state.stopped and not state.object_held
+            and state.opening_mm >= stroke_mm - POSITION_TOLERANCE_MM)
+
+
+class GraspRefused(CowliftError):
+    """The grasp at the pick did not report an object: the transport is refused (on hardware
+    and in the simulated station alike)."""

@@ -28,6 +28,7 @@ import numpy as np
 from cowlift_drake.errors import CowliftError, ScenarioError
 from cowlift_drake.execution import Progress, TransportRun, make_simulator
 from cowlift_drake.hardware.config import hardware_config
+from cowlift_drake.hardware.gripper_protocol import GraspRefused
 from cowlift_drake.hardware.protocol import decode_ft, decode_status
 from cowlift_drake.hardware.realtime import realtime_loop
 from cowlift_drake.hardware.station import (
@@ -48,10 +49,6 @@ FAULT_COLUMNS = ["t_s", "source", "cause", "detail"]
 
 class BridgeError(CowliftError):
     """The robot bridge is absent, or the robot is not where the plan starts."""
-
-
-class GraspRefused(CowliftError):
-    """The grasp at the pick did not report an object: the transport is refused."""
 
 
 @dataclass
