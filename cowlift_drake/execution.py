@@ -529,7 +529,8 @@ class SimulatedGripperSteps:
     :class:`~cowlift_drake.hardware.robotiq.GripperError` (also for a fault: a NaN opening).
 
     The part's constraints follow the status (:mod:`cowlift_drake.station_grasp`): the grasp
-    constraint on (and the table's support off) once the status shows the object held; at the
+    constraint on (and the table's support off) once the status shows the object held, then
+    ``station.grasp_settle_s`` of standing still before the carry; at the
     place the fixture's clamps on before the opening, the grasp off as soon as the status
     shows the fingers no longer holding. The steps run on their own context of ``station``
     (the transport loop's station subsystem); :meth:`to_loop` / :meth:`from_loop` copy the
@@ -591,6 +592,11 @@ class SimulatedGripperSteps:
         step = self._request("grasp", 0.0, grasp_done)
         if step.object_detected:
             self.attachment.set_held(self.plant, self._plant_context(), grasp=True)
+            settle = self.scenario.station.grasp_settle_s
+            if settle > 0.0:   # the arm takes the part's weight before the carry
+                self.simulator.AdvanceTo(self.context.get_time() + settle)
+                step.duration_s += settle
+                step.at_s = self.context.get_time()
         return step
 
     def release(self) -> SimulatedGripperStep:

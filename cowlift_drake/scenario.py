@@ -217,11 +217,16 @@ class StationConfig:
       ``hardware.gripper.stroke_mm``.
     - ``step_timeout_s`` (5 s, simulated time): a grasp or release whose fingers have not
       stopped within this is an error.
+    - ``grasp_settle_s`` (0.2 s, simulated time): how long the robot stands still after the
+      grasp before the carry starts: the arm takes the part's weight off the table (its gravity
+      feed-forward carries the part throughout, like a controller's fixed payload setting, so
+      before the grasp the arm stands about 0.3 mm high) and the reading settles.
     """
 
     grasp: str = "weld"
     part_grasp_width_mm: float = 40.0
     step_timeout_s: float = 5.0
+    grasp_settle_s: float = 0.2
 
 
 @dataclass
@@ -413,6 +418,7 @@ FIELD_RANGES: dict[str, Range] = {
     # hardware (see HardwareConfig: s, fraction, N, N·m, rad)
     "station.part_grasp_width_mm": _NONNEG,
     "station.step_timeout_s": _POS,
+    "station.grasp_settle_s": Range(lo=0.0, hi=5.0),
     "hardware.status_period_s": _period(1.0),
     "hardware.ft_period_s": _period(1.0),
     "hardware.command_phase": Range(lo=0.05, hi=0.95),

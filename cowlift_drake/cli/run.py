@@ -37,8 +37,8 @@ def cmd_run(args: argparse.Namespace) -> int:
     if args.gripper and not args.hardware:
         from cowlift_drake.errors import CowliftError
 
-        raise CowliftError("--gripper needs --hardware (the simulated part is held by the "
-                           "model)")
+        raise CowliftError("--gripper needs --hardware (in simulation, --set "
+                           "station.grasp=constraint grasps and releases the part)")
     if args.hardware:
         from cowlift_drake.cli.hardware import cmd_run_hardware
 
@@ -63,6 +63,8 @@ def cmd_run(args: argparse.Namespace) -> int:
             run = run_transport(scenario, planned, args.mode, meshcat=meshcat, progress=bar)
         finally:
             bar.close()
+        for step in run.steps:   # station.grasp: constraint: grasp, carry, release
+            print(f"{planned.query.name}: {step['step']}: {step['detail']}")
         summaries.append(run.summary)
         if args.out:
             folder = args.out / f"{planned.query.name}_{args.mode}"
