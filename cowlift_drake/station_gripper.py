@@ -24,19 +24,6 @@ non-finite opening is ignored (as the bridge does). ``faulted=True`` models a gr
 failed its activation: every status has a NaN opening and the fingers never move.
 ``initial_held``: the fingers start closed on the part (W, held, the default force), else
 fully open.
-
-.. pydrake_system::
-
-    name: SimulatedGripper2F140
-    input_ports:
-    - command
-    output_ports:
-    - status
-
-Ports: input ``command`` (abstract ``lcmt_schunk_wsg_command``; unconnected or without a value:
-no request, the fingers stay), output ``status`` (abstract ``lcmt_schunk_wsg_status``, from the
-state: one period of delay, as a polled status). State (discrete, 4): opening (mm), signed
-speed (mm/s), held (0/1), grip force (N).
 """
 
 from __future__ import annotations
@@ -60,7 +47,21 @@ def speed_counts_to_mm_s(counts: int) -> float:
 
 
 class SimulatedGripper2F140(LeafSystem):
-    """A simulated 2F-140 (module docstring)."""
+    """A simulated 2F-140: the model of the module docstring.
+
+    .. pydrake_system::
+
+        name: SimulatedGripper2F140
+        input_ports:
+        - command
+        output_ports:
+        - status
+
+    Ports: input ``command`` (abstract ``lcmt_schunk_wsg_command``; unconnected or without a
+    value: no request, the fingers stay), output ``status`` (abstract
+    ``lcmt_schunk_wsg_status``, from the state: one period of delay, as a polled status).
+    State (discrete, 4): opening (mm), signed speed (mm/s), held (0/1), grip force (N).
+    """
 
     def __init__(self, *, stroke_mm: float = 140.0, speed_counts: int = 128,
                  force_counts: int = 128, part_width_mm: float = 40.0,

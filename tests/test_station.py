@@ -13,11 +13,11 @@ from cowlift_drake.station import MakeStation, get_plant, set_initial_configurat
 
 G = 9.81
 
-EXPECTED_PORTS_IN = {"robot.position_commanded", "human.handle_spatial_force"}
+EXPECTED_PORTS_IN = {"robot.position_commanded", "human.handle_spatial_force", "gripper.command"}
 EXPECTED_PORTS_OUT = {
     "robot.position_measured", "robot.velocity_estimated", "ft.wrench_sensor", "ft.pose",
     "tcp.pose", "tcp.velocity", "lip.handle_pose", "lip.handle_velocity",
-    "ft.fault", "watchdog.fault", "ft.wrench_true",
+    "ft.fault", "watchdog.fault", "ft.wrench_true", "gripper.status",
 }
 
 

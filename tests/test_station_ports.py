@@ -35,8 +35,9 @@ def test_the_table_itself():
     names = [p.name for p in PORTS]
     assert len(names) == len(set(names))
     assert {p.name for p in PORTS if p.direction == "in"} == {
-        "robot.position_commanded", "human.handle_spatial_force"}
-    assert [p.name for p in PORTS if p.simulation_only] == ["ft.wrench_true"]
+        "robot.position_commanded", "human.handle_spatial_force", "gripper.command"}
+    assert [p.name for p in PORTS if p.simulation_only] == [
+        "ft.wrench_true", "gripper.command", "gripper.status"]
     sizes = _table(hardware=False)
     assert sizes[("out", "plant.state")] == 12
     assert sizes[("out", "ft.wrench_sensor")] == 6 and sizes[("out", "tcp.pose")] is None
