@@ -85,8 +85,12 @@ def test_the_fingers_travel_at_the_configured_speed_and_stop_on_the_part():
     moving = [s for s in trace if not s.stopped]
     assert moving and all(s.speed_mm_s == -v and s.force_N == 0.0 for s in moving)
     openings = [s.opening_mm for s in trace]
-    assert all(a >= b for a, b in zip(openings, openings[1:], strict=False))
-    # A request below the part does not squeeze through it; opening lets go at once.
+    assert np.all(np.diff(openings) <= 0.0)
+    # The request (0 mm) is below the part: the fingers stay on it, holding.
+    for _ in range(5):
+        _, more = run_until(lambda s: True)
+        assert more[-1].object_held and more[-1].opening_mm == 40.0
+    # Opening lets go at once.
     request(140.0)
     took, trace = run_until(lambda s: release_done(s, 140.0))
     assert not trace[0].object_held and trace[0].speed_mm_s == v
@@ -135,7 +139,7 @@ def test_the_station_section_is_checked_at_load_time(override, field):
 def test_supports_need_the_constraint_model():
     weld = load_scenario(DEFAULT_SCENARIO)
     q = np.zeros(6)
-    with pytest.raises(ScenarioError, match="station.grasp"):
+    with pytest.raises(ScenarioError, match=r"station\.grasp"):
         MakeStation(weld, pick_place_q=(q, q))
 
 
