@@ -156,6 +156,9 @@ def add_part_attachment(plant, scene_graph, scenario: Scenario, tcp, grasp,
         clamp_id = _weld_to_scene(plant, control, CLAMP_MODEL, X_WG_place, lip, X_LG)
         X_pick, X_place = X_WG_pick @ X_LG.inverse(), X_WG_place @ X_LG.inverse()
         plant.SetDefaultFloatingBaseBodyPose(lip, X_pick)
+    else:   # in the gripper at the robot's default configuration (as the welded model has it)
+        q_default = control.GetPositions(control.CreateDefaultContext())
+        plant.SetDefaultFloatingBaseBodyPose(lip, _tcp_pose(control, q_default) @ X_LG.inverse())
     # The part between the fingers: no contact with what holds it.
     held = [plant.GetCollisionGeometriesForBody(plant.get_body(b))
             for name in HOLDING_MODELS if plant.HasModelInstanceNamed(name)

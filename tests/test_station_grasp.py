@@ -12,7 +12,11 @@ from pydrake.math import RigidTransform
 from pydrake.systems.analysis import Simulator
 
 from cowlift_drake.errors import ScenarioError
-from cowlift_drake.execution import SimulatedGripperSteps, run_transport
+from cowlift_drake.execution import (
+    SimulatedGripperSteps,
+    payload_in_sensor_frame,
+    run_transport,
+)
 from cowlift_drake.hardware.gripper_protocol import (
     GraspRefused,
     encode_command,
@@ -31,6 +35,7 @@ from cowlift_drake.station import (
     set_initial_configuration,
 )
 from cowlift_drake.station_gripper import SimulatedGripper2F140, speed_counts_to_mm_s
+from cowlift_drake.station_ports import FT_SENSOR_FRAME, station_frame
 
 CONSTRAINT = ["station.grasp=constraint"]
 
@@ -226,6 +231,11 @@ def test_the_ft_reading_while_carrying_is_the_welded_models(scenario, planned):
         else:
             worst_moving = np.maximum(worst_moving, err)
     assert np.linalg.norm(wrenches[0][3:]) > 60.0   # the part's weight is in the reading
+    # The payload the compensation (and calibrate-ft's truth) takes from each station's model.
+    (m_weld, c_weld), (m_free, c_free) = (
+        payload_in_sensor_frame(get_plant(st), station_frame(get_plant(st), FT_SENSOR_FRAME))
+        for st in stations)
+    assert m_free == pytest.approx(m_weld) and np.allclose(c_free, c_weld, atol=1e-9)
     assert worst_static[0] < 0.01 and worst_static[1] < 0.01
     assert worst_moving[0] < 0.5 and worst_moving[1] < 0.05
 
