@@ -11,6 +11,7 @@ from drake import lcmt_schunk_wsg_command
 from pydrake.math import RigidTransform
 from pydrake.systems.analysis import Simulator
 
+from cowlift_drake.cli import main
 from cowlift_drake.errors import ScenarioError
 from cowlift_drake.execution import (
     SimulatedGripperSteps,
@@ -260,7 +261,7 @@ def test_grasp_carry_release_in_order(scenario, planned):
     assert run.summary["max_tracking_error_rad"] < 5e-3
 
 
-def test_a_grasp_without_an_object_refuses_the_transport(planned):
+def test_a_grasp_without_an_object_refuses_the_transport(planned, capsys, tmp_path):
     empty = load_scenario(DEFAULT_SCENARIO,
                           overrides=[*CONSTRAINT, "station.part_grasp_width_mm=0"])
     lines: list[str] = []
@@ -268,6 +269,18 @@ def test_a_grasp_without_an_object_refuses_the_transport(planned):
         run_transport(empty, planned, "dmp_v", log=lines.append)
     assert "\n" not in str(err.value) and planned.query.name in str(err.value)
     assert [line.split(": ")[1] for line in lines] == ["grasp", "release"]   # no carry
+    # The command: the steps on the console, one error line, exit status 2, nothing written.
+    out = tmp_path / "run"
+    assert main(["run", str(DEFAULT_SCENARIO), "--transport", "1", "--quiet", "--out", str(out),
+                 "--set", "station.grasp=constraint",
+                 "--set", "station.part_grasp_width_mm=0"]) == 2
+    captured = capsys.readouterr()
+    assert captured.out.splitlines() == [
+        f"{planned.query.name}: grasp: no object (fingers closed to 0.0 mm)",
+        f"{planned.query.name}: release: opened to 140.0 mm after the failed grasp"]
+    error = captured.err.strip()
+    assert "\n" not in error and "refusing to move it" in error
+    assert not (out / f"{planned.query.name}_dmp_v").exists()
 
 
 def test_a_faulted_gripper_is_an_error_before_anything_moves(scenario, planned):

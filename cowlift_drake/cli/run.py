@@ -60,11 +60,12 @@ def cmd_run(args: argparse.Namespace) -> int:
         bar = TransportProgress(f"{planned.query.name} {args.mode}",
                                 enabled=False if args.quiet else None)
         try:
-            run = run_transport(scenario, planned, args.mode, meshcat=meshcat, progress=bar)
+            # station.grasp: constraint: one line per grasp, carry and release step, as it
+            # happens (a refused grasp's too).
+            run = run_transport(scenario, planned, args.mode, meshcat=meshcat, progress=bar,
+                                log=lambda text: print(text, flush=True))
         finally:
             bar.close()
-        for step in run.steps:   # station.grasp: constraint: grasp, carry, release
-            print(f"{planned.query.name}: {step['step']}: {step['detail']}")
         summaries.append(run.summary)
         if args.out:
             folder = args.out / f"{planned.query.name}_{args.mode}"
