@@ -35,8 +35,8 @@ from pydrake.systems.framework import DiagramBuilder, LeafSystem
 from pydrake.systems.primitives import ConstantVectorSource
 
 from cowlift_drake.errors import CowliftError, PlanningError
+from cowlift_drake.gripper_steps import grasp_carry_release
 from cowlift_drake.hardware.gripper_protocol import (
-    GraspRefused,
     encode_command,
     grasp_done,
     release_done,
@@ -665,35 +665,37 @@ def run_transport(
     traj = planned.timed.trajectory
     set_initial_configuration(loop.station, context, traj.value(0).ravel(),
                               scenario.robot_model_instance)
+    if scenario.station.grasp != "constraint":
+        return _simulate_carry(scenario, loop, context, meshcat, progress, settle_s)
+    # station.grasp: constraint: grasp at the pick (the robot holds the plan's start), carry,
+    # release at the place (the robot holds the plan's goal): the hardware's sequence.
     steps: list[dict] = []
-    gripper = None
     name = planned.query.name
+    gripper = SimulatedGripperSteps(scenario, loop.station, context, traj.value(0).ravel())
 
-    def step(kind: str, at_s: float, detail: str) -> None:
-        steps.append({"step": kind, "t_s": at_s, "detail": detail})
+    def step(kind: str, detail: str) -> None:
+        steps.append({"step": kind, "t_s": gripper.context.get_time(), "detail": detail})
         if log is not None:
             log(f"{name}: {kind}: {detail}")
 
-    if scenario.station.grasp == "constraint":
-        # Grasp at the pick (the robot holds the plan's start), as on hardware.
-        gripper = SimulatedGripperSteps(scenario, loop.station, context,
-                                        traj.value(0).ravel())
-        grasp = gripper.grasp()
-        if not grasp.object_detected:
-            step("grasp", grasp.at_s, f"no object (fingers closed to "
-                 f"{grasp.state.opening_mm:.1f} mm)")
-            opened = gripper.release()
-            step("release", opened.at_s, f"opened to {opened.state.opening_mm:.1f} mm after "
-                 "the failed grasp")
-            raise GraspRefused(
-                f"transport {name!r}: the grasp at the pick reported no object (the fingers "
-                f"closed to {grasp.state.opening_mm:.1f} mm; station.part_grasp_width_mm = "
-                f"{scenario.station.part_grasp_width_mm:g}); refusing to move it")
-        step("grasp", grasp.at_s, f"object held at {grasp.state.opening_mm:.1f} mm, "
-             f"{grasp.state.force_N:.0f} N ({grasp.duration_s:.2f} s)")
+    def carry() -> TransportRun:
         gripper.to_loop(context)
-        step("carry", grasp.at_s, f"{mode} along the checked plan ({planned.duration_s:.2f} s "
-             "nominal)")
+        run = _simulate_carry(scenario, loop, context, meshcat, progress, settle_s)
+        gripper.from_loop(context)
+        gripper.hold(traj.value(traj.end_time()).ravel())
+        return run
+
+    run = grasp_carry_release(
+        gripper, carry, step, name=name, mode=mode, nominal_s=planned.duration_s,
+        refusal_hint=f"; station.part_grasp_width_mm = {scenario.station.part_grasp_width_mm:g}")
+    run.steps = steps
+    run.summary["gripper_steps"] = steps
+    return run
+
+
+def _simulate_carry(scenario: Scenario, loop: TransportLoop, context, meshcat,
+                    progress: Progress | None, settle_s: float) -> TransportRun:
+    """The closed loop of :func:`run_transport` from ``context`` (initialized here)."""
     simulator = make_simulator(loop.diagram, context, scenario.simulator)
     limit = scenario.simulation.duration_limit_s
     if meshcat is not None:
@@ -702,31 +704,17 @@ def run_transport(
     simulator.Initialize()
     done_at = advance_until_done(simulator, loop, context, limit, settle_s, progress)
     wall = time.perf_counter() - wall0
-    if gripper is not None:
-        if done_at is None:
-            step("release", gripper.context.get_time(), "skipped: the carry did not complete; "
-                 "the part stays held")
-        else:
-            gripper.from_loop(context)
-            step("carry", gripper.context.get_time(), f"completed in {done_at:.2f} s")
-            gripper.hold(traj.value(traj.end_time()).ravel())
-            released = gripper.release()
-            step("release", released.at_s, f"opened to {released.state.opening_mm:.1f} mm "
-                 f"({released.duration_s:.2f} s); the part is in the fixture's clamps")
     if meshcat is not None:
         meshcat.StopRecording()
         meshcat.PublishRecording()
     log = loop.logger.table(context)
     completed = done_at is not None
     duration = float(done_at) if completed else float(context.get_time())
-    run = TransportRun(mode=mode, planned=planned, log=log, completed=completed,
+    run = TransportRun(mode=loop.mode, planned=loop.planned, log=log, completed=completed,
                        duration_s=duration, wall_time_s=wall,
                        protective_stop=loop.protective_stop.trip_report(context),
-                       monitored_peak_m_s=loop.protective_stop.peak_speeds(context),
-                       steps=steps)
+                       monitored_peak_m_s=loop.protective_stop.peak_speeds(context))
     run.summary = summarize(run, scenario)
-    if steps:
-        run.summary["gripper_steps"] = steps
     return run
 
 

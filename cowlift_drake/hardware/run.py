@@ -27,8 +27,9 @@ import numpy as np
 
 from cowlift_drake.errors import CowliftError, ScenarioError
 from cowlift_drake.execution import Progress, TransportRun, make_simulator
+from cowlift_drake.gripper_steps import grasp_carry_release
 from cowlift_drake.hardware.config import hardware_config
-from cowlift_drake.hardware.gripper_protocol import GraspRefused
+from cowlift_drake.hardware.gripper_protocol import GraspRefused  # noqa: F401  (re-exported)
 from cowlift_drake.hardware.protocol import decode_ft, decode_status
 from cowlift_drake.hardware.realtime import realtime_loop
 from cowlift_drake.hardware.station import (
@@ -294,7 +295,9 @@ def run_gripper_transport(
     log=None,
     **kwargs,
 ) -> HardwareRun:
-    """Grasp, carry, release (module docstring). ``gripper``: a
+    """Grasp, carry, release (module docstring; the sequence is
+    :func:`cowlift_drake.gripper_steps.grasp_carry_release`, which the simulated station runs
+    too). ``gripper``: a
     :class:`~cowlift_drake.hardware.gripper_link.GripperLink`; ``log(text)`` gets one line per
     step; ``kwargs`` go to :func:`run_hardware_transport`. Raises :class:`GraspRefused` if the
     grasp reports no object, :class:`BridgeError` if the robot is not at the start, and
@@ -308,26 +311,10 @@ def run_gripper_transport(
         say(f"{name}: {kind}: {detail}")
 
     check_robot_at_start(scenario, planned)
-    grasp = gripper.grasp()
-    if not grasp.object_detected:
-        step("grasp", f"no object (fingers closed to {grasp.state.opening_mm:.1f} mm)")
-        opened = gripper.release()   # ready for the next attempt
-        step("release", f"opened to {opened.state.opening_mm:.1f} mm after the failed grasp")
-        raise GraspRefused(
-            f"transport {name!r}: the grasp at the pick reported no object (the fingers closed "
-            f"to {grasp.state.opening_mm:.1f} mm); refusing to move it")
-    step("grasp", f"object held at {grasp.state.opening_mm:.1f} mm, {grasp.state.force_N:.0f} N "
-         f"({grasp.duration_s:.2f} s)")
-    step("carry", f"{mode} along the checked plan ({planned.duration_s:.2f} s nominal)")
-    run = run_hardware_transport(scenario, planned, mode, **kwargs)
+    run = grasp_carry_release(
+        gripper, lambda: run_hardware_transport(scenario, planned, mode, **kwargs), step,
+        name=name, mode=mode, nominal_s=planned.duration_s)
     run.steps = steps
-    if not run.completed:
-        step("release", f"skipped: the carry did not complete ({run.end_reason}); the part "
-             "stays held")
-        return run
-    step("carry", f"completed in {run.duration_s:.2f} s")
-    release = gripper.release()
-    step("release", f"opened to {release.state.opening_mm:.1f} mm ({release.duration_s:.2f} s)")
     return run
 
 

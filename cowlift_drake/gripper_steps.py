@@ -1,0 +1,56 @@
+"""The steps of a transport with the gripper, one sequence for both stations: **grasp** at the
+pick, **carry**, **release** at the place.
+
+:func:`grasp_carry_release` is what ``cowlift run --hardware --gripper``
+(:func:`cowlift_drake.hardware.run.run_gripper_transport`, with
+:class:`~cowlift_drake.hardware.gripper_link.GripperLink`) and the simulated station
+(:func:`cowlift_drake.execution.run_transport` with ``station.grasp: constraint``, with
+:class:`~cowlift_drake.execution.SimulatedGripperSteps`) both run:
+
+1. ``gripper.grasp()`` (close; the answer is the status that
+   :func:`~cowlift_drake.hardware.gripper_protocol.grasp_done` accepts). No object: the
+   fingers are opened again (``gripper.release()``) and
+   :class:`~cowlift_drake.hardware.gripper_protocol.GraspRefused` is raised: the carry never
+   starts, the robot does not move.
+2. ``carry()`` (the closed loop along the checked plan); a carry that did not complete is not
+   followed by a release (the part stays held).
+3. ``gripper.release()`` (open fully).
+
+``gripper`` is anything with ``grasp()`` and ``release()`` returning a step result with
+``state`` (a :class:`~cowlift_drake.hardware.gripper_protocol.GripperState`),
+``object_detected`` and ``duration_s``; ``step(kind, detail)`` records and prints one line per
+step (the caller stamps it with its clock: wall time on hardware, simulated time in simulation).
+"""
+
+from __future__ import annotations
+
+from collections.abc import Callable
+
+from cowlift_drake.hardware.gripper_protocol import GraspRefused
+
+
+def grasp_carry_release(gripper, carry: Callable[[], object], step: Callable[[str, str], None],
+                        *, name: str, mode: str, nominal_s: float, refusal_hint: str = ""):
+    """Run the three steps (module docstring); return ``carry()``'s run. ``refusal_hint`` is
+    appended to the refusal's message (e.g. the simulated part's width)."""
+    grasp = gripper.grasp()
+    if not grasp.object_detected:
+        step("grasp", f"no object (fingers closed to {grasp.state.opening_mm:.1f} mm)")
+        opened = gripper.release()   # ready for the next attempt
+        step("release", f"opened to {opened.state.opening_mm:.1f} mm after the failed grasp")
+        raise GraspRefused(
+            f"transport {name!r}: the grasp at the pick reported no object (the fingers closed "
+            f"to {grasp.state.opening_mm:.1f} mm{refusal_hint}); refusing to move it")
+    step("grasp", f"object held at {grasp.state.opening_mm:.1f} mm, {grasp.state.force_N:.0f} N "
+         f"({grasp.duration_s:.2f} s)")
+    step("carry", f"{mode} along the checked plan ({nominal_s:.2f} s nominal)")
+    run = carry()
+    if not run.completed:
+        reason = getattr(run, "end_reason", "")
+        step("release", "skipped: the carry did not complete" + (f" ({reason})" if reason else "")
+             + "; the part stays held")
+        return run
+    step("carry", f"completed in {run.duration_s:.2f} s")
+    release = gripper.release()
+    step("release", f"opened to {release.state.opening_mm:.1f} mm ({release.duration_s:.2f} s)")
+    return run
