@@ -125,11 +125,11 @@ def MakeStation(
 ) -> Diagram:
     """Build the station diagram for ``scenario`` (ports: :mod:`cowlift_drake.station_ports`).
 
-    ``station.grasp: constraint`` (simulated station; module docstring): the lip is a free body
-    held by SAP weld constraints; ``pick_place_q`` (the plan's start and goal, rad) places the
-    table's support at the pick and the fixture's clamps at the place (without it the lip
-    starts, and stays, in the gripper). ``gripper_faulted``: the simulated 2F-140 reports a
-    fault (tests of the steps' error path).
+    ``station.grasp: constraint`` (simulated station; :mod:`cowlift_drake.station_grasp`): the
+    lip is a free body held by SAP weld constraints; ``pick_place_q`` (the plan's start and
+    goal, rad) places the table's support at the pick and the fixture's clamps at the place
+    (without it the lip starts, and stays, in the gripper). ``gripper_faulted``: the simulated
+    2F-140 reports a fault (tests of the steps' error path).
 
     ``hardware=True`` returns the LCM interface with the same port names (``hardware.lcm``).
     ``ft_model`` (simulated station only): the sensor model, or a fault schedule (a sequence of
