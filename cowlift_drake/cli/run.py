@@ -37,8 +37,8 @@ def cmd_run(args: argparse.Namespace) -> int:
     if args.gripper and not args.hardware:
         from cowlift_drake.errors import CowliftError
 
-        raise CowliftError("--gripper needs --hardware (the simulated part is held by the "
-                           "model)")
+        raise CowliftError("--gripper needs --hardware (in simulation, --set "
+                           "station.grasp=constraint grasps and releases the part)")
     if args.hardware:
         from cowlift_drake.cli.hardware import cmd_run_hardware
 
@@ -60,7 +60,10 @@ def cmd_run(args: argparse.Namespace) -> int:
         bar = TransportProgress(f"{planned.query.name} {args.mode}",
                                 enabled=False if args.quiet else None)
         try:
-            run = run_transport(scenario, planned, args.mode, meshcat=meshcat, progress=bar)
+            # station.grasp: constraint: one line per grasp, carry and release step, as it
+            # happens (a refused grasp's too).
+            run = run_transport(scenario, planned, args.mode, meshcat=meshcat, progress=bar,
+                                log=lambda text: print(text, flush=True))
         finally:
             bar.close()
         summaries.append(run.summary)
