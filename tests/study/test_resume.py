@@ -1,4 +1,9 @@
-"""An interrupted study completes without redoing the runs it had finished."""
+"""An interrupted study completes without redoing the runs it had finished, and gives the same
+tables and per-run records as the study run in one go (1 worker here, interrupted and resumed,
+against the 2-worker run ``mini_a``: the engine, the worker count and an interruption change no
+number)."""
+
+import json
 
 import pytest
 
@@ -6,6 +11,8 @@ from cowlift_drake.errors import CowliftError
 from cowlift_drake.study.runner import run_study
 
 from .conftest import MINI, TABLES
+
+WALL_CLOCK = {"wall_time_s"}
 
 
 class Interrupt(Exception):
@@ -33,10 +40,18 @@ def test_interrupted_study_resumes_without_redoing_runs(mini_a, tmp_path):
     assert sorted(resumed.skipped) == sorted(finished)
     assert len(resumed.executed) == 2 and not set(resumed.executed) & set(finished)
     assert {p: (p.read_bytes(), p.stat().st_mtime_ns) for p in done} == snapshot
-    # Interrupted and resumed, the study gives the same tables as in one go.
+    # Interrupted and resumed on 1 worker, the study gives the same tables as in one go on 2.
     out_a, _ = mini_a
     for table in TABLES:
         assert (out / table).read_bytes() == (out_a / table).read_bytes(), table
+    # Every per-run number too, except the wall-clock times.
+    records = sorted((out_a / "runs").rglob("*.json"))
+    assert len(records) == 4
+    for rec_a in records:
+        rec_b = out / rec_a.relative_to(out_a)
+        a, b = json.loads(rec_a.read_text()), json.loads(rec_b.read_text())
+        assert {k: v for k, v in a.items() if k not in WALL_CLOCK} == \
+            {k: v for k, v in b.items() if k not in WALL_CLOCK}, rec_a.name
 
 
 def test_results_of_another_study_are_refused(mini_a, tmp_path):
