@@ -9,6 +9,8 @@ separated by single spaces, e.g.::
     teaching_start
     teaching_end
     mode_start mode=dmp_v
+    return_start mode=dmp_v trial=2
+    return_end mode=dmp_v trial=2 completed=1
     transport_start mode=dmp_v trial=2
     fault source=ft cause=stale
     protective_stop cause=tcp_speed_cap
@@ -27,7 +29,9 @@ Grammar (ABNF-like)::
 A marker's LSL time stamp (``pylsl.local_clock()``, s) is the instant the session or controller
 acted, not the instant it was pushed. ``*_start``/``*_end`` of the same kind and the same ``mode``
 and ``trial`` fields form one phase (:func:`pair_phases`): ``rest`` gives the rest baseline,
-``transport`` one transport phase.
+``transport`` one transport phase. ``return_start``/``return_end`` (``--hardware`` only: the robot
+brought back to the pick before a transport, nobody holding the part) carry the ``mode`` and
+``trial`` of the transport that follows; they are not a phase of the analysis.
 
 This module imports nothing of the package but :mod:`cowlift_drake.errors`.
 """
@@ -42,7 +46,7 @@ from cowlift_drake.errors import CowliftError
 #: Marker kinds, in the order they occur in a session.
 KINDS: tuple[str, ...] = (
     "session_start", "rest_start", "rest_end", "teaching_start", "teaching_end", "mode_start",
-    "transport_start", "fault", "protective_stop", "transport_end", "mode_end",
+    "return_start", "return_end", "transport_start", "fault", "protective_stop", "transport_end", "mode_end",
     "questionnaire_start", "questionnaire_end", "session_end",
 )
 _KEY = re.compile(r"[a-z_][a-z0-9_]*")

@@ -121,6 +121,7 @@ class Session:
         self.overrides = scenario_overrides
         self._scenario = None
         self._plans: dict[str, object] = {}
+        self._transport_planner = None
         self.markers = None
         self.robot = None
         self.physio = None
@@ -343,18 +344,24 @@ class Session:
                                f"but {scenario.source} has {len(scenario.transports)}")
         return self.protocol.transport - 1
 
-    def _plan(self, mode: str):
+    def _planner(self):
+        """The transport planner of the participant's demonstration (built once)."""
         from cowlift_drake.demo import load_demo
         from cowlift_drake.planning.transport import TransportPlanner
 
-        planner = planner_of(mode)
-        if planner not in self._plans:
+        if self._transport_planner is None:
             demo_file = self.step_dir("teaching") / "demo.csv"
             if not self.is_done("teaching"):
                 raise SessionError(f"{self.folder}: the teaching step is not complete")
-            planned = TransportPlanner(self.scenario(), demo=load_demo(demo_file)).plan(
+            self._transport_planner = TransportPlanner(self.scenario(),
+                                                       demo=load_demo(demo_file))
+        return self._transport_planner
+
+    def _plan(self, mode: str):
+        planner = planner_of(mode)
+        if planner not in self._plans:
+            self._plans[planner] = self._planner().plan(
                 self._transport_index(), planner, seed=self.protocol.seed)
-            self._plans[planner] = planned
         return self._plans[planner]
 
     def _transport(self, step: Step, steps: list[Step], folder: Path) -> list[str]:
@@ -364,10 +371,16 @@ class Session:
         scenario = self.scenario()
         planned = self._plan(step.mode)
         last = max(s.trial for s in steps if s.kind == "transport" and s.mode == step.mode)
-        where = (" (the robot at the plan's start: run --hardware refuses to start elsewhere)"
+        where = (" (a robot away from the plan's start is first brought back to it)"
                  if self.hardware else "")
         self._confirm(f"step {step.id}: transport {step.trial} of {last} in mode {step.mode}"
                       f"{where}")
+        files: list[str] = []
+        if self.hardware:
+            files = self._return_to_pick(step, planned, folder)
+            if files:
+                self._confirm(f"step {step.id}: the robot is at the pick; the partner takes "
+                              "the part")
         if step.trial == 1:
             self.markers.push("mode_start", mode=step.mode)
         stream = (RobotStreamPublisher(self.robot.sink, scenario.simulation.scaling_period_s)
@@ -401,7 +414,76 @@ class Session:
         self.term.say(f"  transport {step.mode} trial {step.trial}: "
                       f"{'completed' if run.completed else 'NOT completed'} in "
                       f"{run.duration_s:.2f} s")
-        return ["log.csv", "summary.json", "transport.json"]
+        return [*files, "log.csv", "summary.json", "transport.json"]
+
+    def _return_to_pick(self, step: Step, planned, folder: Path) -> list[str]:
+        """On hardware, before a transport: bring the robot from where it stands to the plan's
+        start (:mod:`cowlift_drake.lab.return_motion`) if it is farther than
+        ``hardware.start_tolerance_rad``, after the experimenter's Enter (always asked: the
+        motion is not one of the protocol's). Markers ``return_start``/``return_end`` (with the
+        transport's mode and trial), the faults and protective stops of the return; files
+        ``return.json``, ``return_log.csv``, ``return_summary.json`` (returned; none when the
+        robot is already there). Raises :class:`~cowlift_drake.lab.return_motion.ReturnRefused`
+        (no collision-free path: nothing moved) or :class:`SessionError` (the return did not
+        complete); the step stays undone, the session resumable."""
+        from cowlift_drake.hardware.config import hardware_config
+        from cowlift_drake.hardware.run import read_robot_position, summarize_hardware
+        from cowlift_drake.lab.return_motion import (
+            RETURN_MODE,
+            ReturnRefused,
+            joint_distance_rad,
+            plan_return,
+            run_return,
+        )
+        from cowlift_drake.run_log import LOG_COLUMNS
+        from cowlift_drake.systems.robot_stream import RobotStreamPublisher
+
+        scenario = self.scenario()
+        q0 = planned.timed.trajectory.value(0).ravel()
+        q = read_robot_position(scenario, len(q0))
+        err, joint = joint_distance_rad(q, q0)
+        tolerance = hardware_config(scenario).start_tolerance_rad
+        if err <= tolerance:
+            return []
+        self.term.say(f"step {step.id}: the robot is away from the pick (joint {joint + 1} off "
+                      f"by {err:.3f} rad > hardware.start_tolerance_rad = {tolerance:g}); "
+                      "planning the return")
+        try:
+            back = plan_return(self._planner(), q, self._transport_index(),
+                               seed=self.protocol.seed)
+        except ReturnRefused as exc:
+            self.markers.push("fault", source="return", cause="no_path", mode=step.mode,
+                              trial=step.trial)
+            raise ReturnRefused(f"step {step.id}: {exc}") from None
+        self.term.ask(f"step {step.id}: return to the pick: {back.duration_s:.2f} s along a "
+                      "collision-checked path at its planned speed (σ ≡ 1: nobody holds the "
+                      "part; protective stop armed); clear the robot's way — press Enter to "
+                      "move the robot")
+        stream = (RobotStreamPublisher(self.robot.sink, scenario.simulation.scaling_period_s)
+                  if self.robot is not None else None)
+        self.term.say(f"  return to the pick: moving ({RETURN_MODE} path, "
+                      f"{len(back.path)} samples)")
+        _, t0 = self.markers.push("return_start", mode=step.mode, trial=step.trial)
+        run = run_return(scenario, back, robot_stream=stream)
+        _, t1 = self.markers.push("return_end", mode=step.mode, trial=step.trial,
+                                  completed=int(run.completed))
+        self._event_markers(run, t0, t1)
+        write_csv_atomic(folder / "return_log.csv", LOG_COLUMNS,
+                         np.column_stack([run.log[c] for c in LOG_COLUMNS]))
+        write_json_atomic(folder / "return_summary.json", summarize_hardware(run, scenario))
+        write_json_atomic(folder / "return.json", {
+            "from_q_rad": [float(x) for x in q], "to_q_rad": [float(x) for x in q0],
+            "plan": back.summary(), "lsl_start_s": t0, "lsl_end_s": t1,
+            "completed": bool(run.completed), "duration_s": run.duration_s,
+            "end_reason": run.end_reason, "protective_stop": run.protective_stop})
+        if not run.completed:
+            raise SessionError(
+                f"step {step.id}: the return to the pick did not complete ({run.end_reason}"
+                f"{': ' + run.end_detail if run.end_detail else ''}); the transport was not "
+                f"started (the return's log: {folder / 'return_log.csv'}, replaced when the step runs again); resume the session when the cell "
+                "is ready: it plans the return again from where the robot stands")
+        self.term.say(f"  return to the pick: done in {run.duration_s:.2f} s")
+        return ["return.json", "return_log.csv", "return_summary.json"]
 
     def _event_markers(self, run, t0: float, t1: float) -> None:
         """``fault`` and ``protective_stop`` markers at their instants: controller time t (s)
