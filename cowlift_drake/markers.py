@@ -115,14 +115,17 @@ class MarkedPhase:
     participant: str = ""
 
 
-def pair_phases(markers: list[Marker], where: str = "markers") -> list[MarkedPhase]:
+def pair_phases(markers: list[Marker], where: str = "markers",
+                interrupted: list[MarkedPhase] | None = None) -> list[MarkedPhase]:
     """The rest and transport phases of a marker sequence (time order).
 
     A ``transport_start`` must be followed by the ``transport_end`` of the same ``mode`` and
     ``trial`` before the next start; a ``rest_start`` by a ``rest_end``. The participant is the
     ``participant`` field of the latest ``session_start``; a ``session_start`` (the session
-    resumed after an interruption) drops a phase left open. A later repetition of the same phase
-    (a step repeated on purpose) replaces the earlier one.
+    resumed after an interruption) drops a phase left open; with ``interrupted`` (a list), each
+    dropped phase is appended to it, its ``end_s`` the time of that ``session_start``. A later
+    repetition of the same phase (a step repeated on purpose, or run again after the
+    interruption) replaces the earlier one.
 
     Raises:
         MarkerError: a start without its end, an end without its start (``where`` names the
@@ -135,6 +138,14 @@ def pair_phases(markers: list[Marker], where: str = "markers") -> list[MarkedPha
         if m.kind == "session_start":
             # A session (re)started: a phase left open was interrupted (the session was killed
             # during it) and is dropped; the resumed session runs it again.
+            if interrupted is not None:
+                for start in sorted(open_.values(), key=lambda o: o.time_s):
+                    kind = start.kind.removesuffix("_start")
+                    trial = start.fields.get("trial", "1")
+                    interrupted.append(MarkedPhase(
+                        kind, start.fields.get("mode", "rest"),
+                        int(trial) if trial.isdigit() else 0, start.time_s, m.time_s,
+                        participant))
             participant = m.fields.get("participant", "")
             open_.clear()
             continue

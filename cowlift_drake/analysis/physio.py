@@ -3,7 +3,10 @@
 A study folder holds ``recordings.csv`` (``subject,path[,rate_hz]``: each subject's recording
 files, paths relative to the folder, with the sampling rate the device was set to, if known) and
 ``phases.csv`` (see :mod:`cowlift_drake.analysis.phases`). The channels are looked up by name in a
-subject's recordings: ``EDA`` [µS] and ``F3, F4, P3, P4`` [µV] by default.
+subject's recordings: ``EDA`` [µS] and ``F3, F4, P3, P4`` [µV] by default. A channel may be in
+several recordings of a subject if they do not overlap in time (the runs of a session that was
+interrupted and resumed, or the segments of an XDF stream between its gaps): each phase is
+analysed in the one that contains it.
 
 Per phase: SCL = mean cleaned EDA (:mod:`~cowlift_drake.analysis.eda`); θ/α index from the
 filtered EEG (:mod:`~cowlift_drake.analysis.eeg`). Signals are cleaned/filtered over the whole
@@ -14,6 +17,7 @@ tested between modes.
 
 from __future__ import annotations
 
+import itertools
 import math
 from collections.abc import Iterator, Sequence
 from contextlib import contextmanager
@@ -62,6 +66,9 @@ class PhysioStudy:
     recordings: dict[str, list[Recording]]
     phases: list[Phase]
     sources: list[Path] = field(default_factory=list)
+    #: What the loading left out or cut, one line each (e.g. a phase interrupted by the
+    #: session's restart, a gap in a stream); reported with the results.
+    notes: list[str] = field(default_factory=list)
 
     @property
     def subjects(self) -> list[str]:
@@ -133,15 +140,56 @@ def find_channel(study: PhysioStudy, subject: str, channel: str) -> Recording:
     Raises:
         AnalysisError: no or more than one recording of the subject has the channel.
     """
-    recs = study.recordings.get(subject, [])
-    hits = [r for r in recs if r.has(channel)]
-    if not hits:
-        files = ", ".join(sorted({str(r.path) for r in recs})) or "none"
-        raise AnalysisError(f"subject {subject}: missing channel '{channel}' (files: {files})")
+    hits = channel_recordings(study, subject, channel)
     if len(hits) > 1:
         files = ", ".join(str(r.path) for r in hits)
         raise AnalysisError(f"subject {subject}: channel '{channel}' is in several files: {files}")
     return hits[0]
+
+
+def channel_recordings(study: PhysioStudy, subject: str, channel: str) -> list[Recording]:
+    """The recordings of ``subject`` that have ``channel``, in time order; several only if
+    they do not overlap (module docstring).
+
+    Raises:
+        AnalysisError: no recording has the channel, or two of them overlap in time.
+    """
+    recs = study.recordings.get(subject, [])
+    hits = sorted((r for r in recs if r.has(channel)), key=lambda r: r.start_s)
+    if not hits:
+        files = ", ".join(sorted({str(r.path) for r in recs})) or "none"
+        raise AnalysisError(f"subject {subject}: missing channel '{channel}' (files: {files})")
+    for a, b in itertools.pairwise(hits):
+        if b.start_s < a.end_s - 0.5 / a.sampling_rate_hz:
+            raise AnalysisError(
+                f"subject {subject}: channel '{channel}' is in several files that overlap in "
+                f"time: {a.path} [{a.start_s:.3f}, {a.end_s:.3f}) s and {b.path} "
+                f"[{b.start_s:.3f}, {b.end_s:.3f}) s")
+    return hits
+
+
+def recording_for(recordings: list[Recording], phase: Phase) -> Recording:
+    """The recording (of a channel's time-ordered, non-overlapping ``recordings``) that
+    contains ``phase``.
+
+    Raises:
+        AnalysisError: the phase is outside every recording, or spans the gap between two
+            (the message names the files and the gap).
+    """
+    for rec in recordings:
+        tol = 0.5 / rec.sampling_rate_hz
+        if rec.start_s - tol <= phase.start_s and phase.end_s <= rec.end_s + tol:
+            return rec
+    for a, b in itertools.pairwise(recordings):
+        if phase.start_s < b.start_s and phase.end_s > a.end_s:
+            raise AnalysisError(
+                f"interval [{phase.start_s:.3f}, {phase.end_s:.3f}) s spans the gap between "
+                f"{a.path} (until {a.end_s:.3f} s) and {b.path} (from {b.start_s:.3f} s)")
+    if len(recordings) == 1:   # the recording's own message
+        recordings[0].sample_range(phase.start_s, phase.end_s)
+    spans = ", ".join(f"{r.path} [{r.start_s:.3f}, {r.end_s:.3f}) s" for r in recordings)
+    raise AnalysisError(f"interval [{phase.start_s:.3f}, {phase.end_s:.3f}) s is outside the "
+                        f"recordings {spans}")
 
 
 @dataclass(frozen=True)
@@ -167,6 +215,8 @@ class PhysioResults:
     phases: list[PhaseResult]
     config: PhysioConfig
     cleaned_eda: dict[str, tuple[np.ndarray, np.ndarray, np.ndarray]] = field(default_factory=dict)
+    #: The study's notes (:attr:`PhysioStudy.notes`): what was left out, and why.
+    notes: list[str] = field(default_factory=list)
 
     def per_subject_mode(self, metric: str) -> SubjectModeTable:
         """Mean over trials per subject and transport mode of ``'scl'`` or ``'index'``."""
@@ -207,40 +257,66 @@ def analyze_physio(study: PhysioStudy, config: PhysioConfig | None = None) -> Ph
         scl: dict[Phase, float] = {}
         bands: dict[Phase, dict[str, dict[str, float]]] = {}
         if "eda" in config.signals:
-            rec = find_channel(study, subject, config.eda_channel)
-            raw = rec.channel_in(config.eda_channel, "conductance")  # µS
-            with _context(f"subject {subject}, {rec.path}, channel {config.eda_channel}"):
-                x = eda.clean_eda(raw, rec.sampling_rate_hz, config.eda_lowpass_hz,
-                                  window_s=config.eda_smoothing_s)
-            cleaned[subject] = (rec.time_s, raw, x)
+            recs = channel_recordings(study, subject, config.eda_channel)
+            clean: list[tuple[Recording, np.ndarray, np.ndarray]] = []
+            for rec in recs:
+                raw = rec.channel_in(config.eda_channel, "conductance")  # µS
+                with _context(f"subject {subject}, {rec.path}, channel {config.eda_channel}"):
+                    clean.append((rec, raw, eda.clean_eda(
+                        raw, rec.sampling_rate_hz, config.eda_lowpass_hz,
+                        window_s=config.eda_smoothing_s)))
+            cleaned[subject] = _joined(clean)
+            by_rec = {id(rec): x for rec, _, x in clean}
             for p in phases:
                 with _context(f"{p.label} ({p.source})"):
-                    scl[p] = eda.skin_conductance_level(x, rec.sample_range(p.start_s, p.end_s))
+                    rec = recording_for(recs, p)
+                    scl[p] = eda.skin_conductance_level(by_rec[id(rec)],
+                                                        rec.sample_range(p.start_s, p.end_s))
         if "eeg" in config.signals:
-            filtered: dict[str, tuple[Recording, np.ndarray]] = {}
+            filtered: dict[str, list[tuple[Recording, np.ndarray]]] = {}
             for role, name in zip(eeg.INDEX_CHANNELS, config.eeg_channels, strict=True):
-                rec = find_channel(study, subject, name)
-                samples = rec.channel_in(name, "voltage")  # µV
-                with _context(f"subject {subject}, {rec.path}, channel {name}"):
-                    filtered[role] = (rec, eeg.filter_eeg(samples, rec.sampling_rate_hz))
-            rates = {rec.sampling_rate_hz for rec, _ in filtered.values()}
-            if len(rates) > 1:
+                filtered[role] = []
+                for rec in channel_recordings(study, subject, name):
+                    samples = rec.channel_in(name, "voltage")  # µV
+                    with _context(f"subject {subject}, {rec.path}, channel {name}"):
+                        filtered[role].append(
+                            (rec, eeg.filter_eeg(samples, rec.sampling_rate_hz)))
+            rates = {rec.sampling_rate_hz for recs in filtered.values() for rec, _ in recs}
+            if max(rates) > min(rates) * (1.0 + RATE_TOLERANCE):
                 raise AnalysisError(
                     f"subject {subject}: EEG channels {', '.join(config.eeg_channels)} have "
                     f"different sampling rates {sorted(rates)} Hz"
                 )
-            fs = rates.pop()
             for p in phases:
                 with _context(f"{p.label} ({p.source})"):
-                    segments = {role: y[rec.sample_range(p.start_s, p.end_s)]
-                                for role, (rec, y) in filtered.items()}
+                    segments, fs = {}, math.nan
+                    for role, pairs in filtered.items():
+                        rec = recording_for([r for r, _ in pairs], p)
+                        y = next(y for r, y in pairs if r is rec)
+                        segments[role] = y[rec.sample_range(p.start_s, p.end_s)]
+                        fs = rec.sampling_rate_hz
                     bands[p] = eeg.band_powers(segments, fs, config.welch_window_s,
                                                config.welch_overlap)
         for p in phases:
             b = bands.get(p)
             results.append(PhaseResult(p, scl.get(p, math.nan),
                                        eeg.theta_alpha_from_band_powers(b) if b else None, b))
-    return PhysioResults(results, config, cleaned)
+    return PhysioResults(results, config, cleaned, list(study.notes))
+
+
+def _joined(clean: list[tuple[Recording, np.ndarray, np.ndarray]]
+            ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """(t, raw, cleaned) of one channel's recordings end to end, a NaN sample between two (a
+    gap in the figure)."""
+    if len(clean) == 1:
+        rec, raw, x = clean[0]
+        return rec.time_s, raw, x
+    parts: list[tuple[np.ndarray, np.ndarray, np.ndarray]] = []
+    for k, (rec, raw, x) in enumerate(clean):
+        if k:
+            parts.append((np.array([rec.start_s]), np.array([np.nan]), np.array([np.nan])))
+        parts.append((rec.time_s, raw, x))
+    return tuple(np.concatenate([part[i] for part in parts]) for i in range(3))
 
 
 @contextmanager

@@ -163,6 +163,11 @@ def write_physio_report(results: PhysioResults, out: Path | str, test: str = "pa
                                           out / "eda_timeseries.png")
         md += ["## EDA time series", "", f"![EDA of subject {subject}]({png.name})", ""]
     md += _scalp_section(results, out, example_subject)
+    if results.notes:
+        md += ["## Left out and cut", "",
+               "What the recordings' loading left out (e.g. a phase interrupted when the "
+               "session was killed and resumed) or cut (a gap in a stream):", "",
+               *(f"- {note}" for note in results.notes), ""]
     report = out / "report.md"
     write_text_atomic(report, "\n".join(md), encoding="utf-8")
     return report

@@ -13,13 +13,24 @@ Streams are found by name (:class:`XdfStreams`; a ``None`` name: the only stream
 ``EEG``, ``EDA``, ``Markers``), channels by their ``desc/channels/channel/label`` (the analysis
 options' ``eda_channel`` and ``eeg_channels``), with their ``unit`` converted as EDF units are
 (:meth:`~cowlift_drake.analysis.recording.Recording.channel_in`). A stream must be uniformly
-sampled (the CSV rule, :func:`~cowlift_drake.analysis.recording.sampling_rate_from_time`).
+sampled (the CSV rule, :func:`~cowlift_drake.analysis.recording.sampling_rate_from_time`) between
+its gaps: a step longer than ``jitter_break_threshold_s`` (1 s) means the stream stopped and
+started again (its outlet was closed: a session interrupted and resumed under one recording),
+and every segment between gaps becomes a recording of its own. pyxdf dejitters each segment on
+its own when it breaks the stream at the same gaps, so :class:`XdfStreams` passes it
+``jitter_break_threshold_seconds`` = 1 s and ``jitter_break_threshold_samples`` = 10 (pyxdf's
+default of 500 samples would be 15.6 s at 32 Hz: the EDA of an interrupted session would be
+fitted by one line across its gap, shifting every stamp).
 
 Phases come from the markers (:func:`cowlift_drake.markers.pair_phases`): ``rest_start``/
 ``rest_end`` the rest baseline, ``transport_start``/``transport_end`` with ``mode`` and ``trial``
 a transport; the subject is the ``participant`` of ``session_start`` (or the file's stem).
-A marker without its pair, a phase outside a stream or a missing stream is a one-line
-:class:`~cowlift_drake.errors.AnalysisError` naming the file and the stream.
+A phase left open when the session restarted (``session_start`` again: it was interrupted during
+that phase and resumed) is left out, and said so in :attr:`PhysioStudy.notes
+<cowlift_drake.analysis.physio.PhysioStudy.notes>` (the resumed session ran it again: that run
+is analysed). A marker without its pair, a phase outside a stream (or across one of its gaps) or
+a missing stream is a one-line :class:`~cowlift_drake.errors.AnalysisError` naming the file and
+the stream.
 """
 
 from __future__ import annotations
@@ -49,6 +60,11 @@ class XdfStreams:
     marker_stream: str | None = "cowlift-markers"
     synchronize_clocks: bool = True
     dejitter_timestamps: bool = True
+    #: A step between two samples longer than this (s) is a gap: the stream is cut there into
+    #: segments (pyxdf's break threshold in seconds, and this module's).
+    jitter_break_threshold_s: float = 1.0
+    #: pyxdf's break threshold in sample periods (a gap must also be longer than this many).
+    jitter_break_threshold_samples: int = 10
 
 
 def _load(path: Path, options: XdfStreams):
@@ -60,8 +76,11 @@ def _load(path: Path, options: XdfStreams):
     if not path.is_file():
         raise AnalysisError(f"{path}: file not found")
     try:
-        streams, _ = pyxdf.load_xdf(str(path), synchronize_clocks=options.synchronize_clocks,
-                                    dejitter_timestamps=options.dejitter_timestamps)
+        streams, _ = pyxdf.load_xdf(
+            str(path), synchronize_clocks=options.synchronize_clocks,
+            dejitter_timestamps=options.dejitter_timestamps,
+            jitter_break_threshold_seconds=options.jitter_break_threshold_s,
+            jitter_break_threshold_samples=options.jitter_break_threshold_samples)
     except Exception as exc:   # pyxdf raises plain Exceptions for unreadable files
         raise AnalysisError(f"{path}: not a readable XDF file ({exc})") from None
     return streams
@@ -105,36 +124,68 @@ def _labels(stream: dict) -> tuple[list[str], dict[str, str]]:
     return labels, units
 
 
-def stream_recording(path: Path, stream: dict) -> Recording:
-    """A :class:`Recording` of one numeric XDF stream (channels by label, units kept).
+def stream_recordings(path: Path, stream: dict, gap_s: float = 1.0,
+                      notes: list[str] | None = None) -> list[Recording]:
+    """The :class:`Recording` of each segment of one numeric XDF stream between its gaps
+    (steps > ``gap_s``; module docstring), in time order (channels by label, units kept). One
+    recording when the stream has no gap; with gaps, each gap is described in ``notes``.
 
     Raises:
-        AnalysisError: fewer than two samples, non-uniform stamps (names file and stream).
+        AnalysisError: fewer than two samples, non-uniform stamps within a segment (names the
+            file, the stream and the segment).
     """
     name = _info(stream, "name")
-    where = Path(f"{path} (stream {name})")
+    where = f"{path} (stream {name})"
     stamps = np.asarray(stream["time_stamps"], dtype=float)
     data = np.asarray(stream["time_series"], dtype=float)
     if data.ndim != 2 or stamps.size < 2:
         raise AnalysisError(f"{where}: fewer than two samples")
-    rate = sampling_rate_from_time(where, stamps)
     labels, units = _labels(stream)
-    channels = {label: np.ascontiguousarray(data[:, j]) for j, label in enumerate(labels)}
-    return Recording(where, rate, float(stamps[0]), channels, units)
+    cuts = np.flatnonzero(np.diff(stamps) > gap_s) + 1
+    bounds = list(zip([0, *cuts.tolist()], [*cuts.tolist(), stamps.size], strict=True))
+    recordings = []
+    for k, (i0, i1) in enumerate(bounds):
+        label = (Path(where) if len(bounds) == 1 else
+                 Path(f"{path} (stream {name}, segment {k + 1} of {len(bounds)})"))
+        if i1 - i0 < 2:
+            if notes is not None:
+                notes.append(f"{label}: a single sample at {stamps[i0]:.3f} s between gaps: "
+                             "left out")
+            continue
+        rate = sampling_rate_from_time(label, stamps[i0:i1])
+        channels = {lab: np.ascontiguousarray(data[i0:i1, j]) for j, lab in enumerate(labels)}
+        recordings.append(Recording(label, rate, float(stamps[i0]), channels, units))
+    if notes is not None:
+        for i in cuts:
+            notes.append(f"{where}: no samples for {stamps[i] - stamps[i - 1]:.2f} s, from "
+                         f"{stamps[i - 1]:.3f} s to {stamps[i]:.3f} s (the stream stopped and "
+                         "started again); the segments on either side are analysed separately")
+    return recordings
 
 
-def marker_phases(path: Path, stream: dict) -> list[Phase]:
-    """The rest and transport phases of a marker stream (module docstring)."""
+def marker_phases(path: Path, stream: dict, notes: list[str] | None = None) -> list[Phase]:
+    """The rest and transport phases of a marker stream (module docstring); every phase left
+    out because the session restarted during it is described in ``notes``."""
     name = _info(stream, "name")
     where = f"{path}, stream {name!r}"
+    interrupted = []
     try:
         markers = [parse_marker(str(sample[0]), t)
                    for sample, t in zip(stream["time_series"], stream["time_stamps"],
                                         strict=True)]
-        marked = pair_phases(markers, where)
+        marked = pair_phases(markers, where, interrupted)
     except MarkerError as exc:
         raise AnalysisError(str(exc) if str(exc).startswith(where) else f"{where}: {exc}"
                             ) from None
+    for p in interrupted if notes is not None else ():
+        what = "rest" if p.kind == "rest" else f"transport {p.mode} trial {p.trial}"
+        again = [q for q in marked if (q.participant, q.kind, q.mode, q.trial)
+                 == (p.participant, p.kind, p.mode, p.trial)]
+        then = (f"its run at {again[0].start_s:.3f} s is analysed" if again else
+                "it was not run again in this recording")
+        notes.append(f"{where}: participant {p.participant or path.stem}, {what} started at "
+                     f"{p.start_s:.3f} s was interrupted (the session restarted at "
+                     f"{p.end_s:.3f} s): left out; {then}")
     phases = []
     for p in marked:
         if p.kind == "rest":
@@ -163,23 +214,25 @@ def load_xdf_study(files: Sequence[Path | str], options: XdfStreams | None = Non
     options = options or XdfStreams()
     recordings: dict[str, list[Recording]] = {}
     phases: list[Phase] = []
+    notes: list[str] = []
     seen: dict[str, Path] = {}
+    gap_s = options.jitter_break_threshold_s
     for path in (Path(f) for f in files):
         streams = _load(path, options)
         marks = _find(path, streams, options.marker_stream, "Markers", "the session markers")
-        these = marker_phases(path, marks)
+        these = marker_phases(path, marks, notes)
         for subject in sorted({p.subject for p in these}):
             if subject in seen:
                 raise AnalysisError(f"{path}: participant {subject} is also in {seen[subject]}")
             seen[subject] = path
         recs = []
         if "eeg" in signals:
-            recs.append(stream_recording(path, _find(path, streams, options.eeg_stream, "EEG",
-                                                     "the EEG")))
+            recs += stream_recordings(path, _find(path, streams, options.eeg_stream, "EEG",
+                                                  "the EEG"), gap_s, notes)
         if "eda" in signals:
-            recs.append(stream_recording(path, _find(path, streams, options.eda_stream, "EDA",
-                                                     "the EDA")))
+            recs += stream_recordings(path, _find(path, streams, options.eda_stream, "EDA",
+                                                  "the EDA"), gap_s, notes)
         for subject in {p.subject for p in these}:
             recordings[subject] = list(recs)
         phases.extend(these)
-    return PhysioStudy(recordings, phases, [Path(f) for f in files])
+    return PhysioStudy(recordings, phases, [Path(f) for f in files], notes)

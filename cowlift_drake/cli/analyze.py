@@ -97,6 +97,8 @@ def cmd_analyze(args) -> int:
         else:
             study = load_study(args.inputs)
         results = analyze_physio(study, config)
+        for note in results.notes:   # what was left out (an interrupted phase, a gap)
+            print(f"note: {note}")
         report = write_physio_report(results, args.out, args.test, args.example_subject)
     elif args.analyze_command == "questionnaire":
         report = write_questionnaire_report(read_questionnaire(args.inputs), args.out, args.test)

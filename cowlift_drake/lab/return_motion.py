@@ -85,7 +85,7 @@ def plan_return(planner: TransportPlanner, q_from: np.ndarray, index: int, *,
     except PlanningError as exc:
         raise ReturnRefused(
             f"no collision-free return from the robot's position {where}° to the start of "
-            f"transport {target.name!r} ({exc}); nothing moved: bring the robot to the pick "
+            f"transport {target.name!r} (BiTRRT: {exc}); nothing moved: bring the robot to the pick "
             "(hand-guiding or the teach pendant) and resume the session") from None
 
 
