@@ -6,7 +6,9 @@
   one EEG sample of the run logs' transport times;
 - an interrupted session (killed during a transport, then between two) resumes without losing or
   repeating a completed step; a questionnaire answer out of range is refused as typed; a step is
-  repeated on purpose with its reason logged.
+  repeated on purpose with its reason logged; the three runs, recorded to one XDF file, are
+  analysed: the complete phases (as the CSV pipeline on the same signals), the interrupted
+  transport reported and left out.
 """
 
 from __future__ import annotations
@@ -130,11 +132,45 @@ def _hash(folder: Path) -> dict[str, str]:
 
 @pytest.mark.slow
 def test_interrupted_session_resumes_without_losing_or_repeating_steps(tmp_path):
-    protocol, _ = write_protocol(tmp_path, modes=("dmp",), transports=2, confirm=True,
-                                 rest_s=0.5)
+    # the rest phase as long as a Welch window (the recording is analysed)
+    protocol, names = write_protocol(tmp_path, modes=("dmp",), transports=2, confirm=True,
+                                     rest_s=2.5, wait_s=60.0)
     args = ("session", str(protocol), "--participant", "P7", "--simulate")
     folder = tmp_path / "participants" / "P7"
     steps = folder / "steps"
+    # one recording of runs 1-3 (the outlets vanish with each killed run and come back)
+    xdf = tmp_path / "P7.xdf"
+    rec = cli("record-lsl", "--out", str(xdf),
+              *(a for n in names.values() for a in ("--stream", n)),
+              "--resolve-timeout-s", "90", stdin=None)
+    try:
+        kept = _interrupted_runs(args, steps, folder)
+    finally:
+        rec.send_signal(signal.SIGINT)
+        _, rerr = rec.communicate(timeout=60)
+    assert rec.returncode == 0, rerr
+    _analyse_resumed_recording(xdf, names, folder, tmp_path)
+
+    # run 4 (not recorded: no waiting for a recorder): one step repeated on purpose, the
+    # reason logged
+    text = json.loads(protocol.read_text())
+    text["lsl"]["wait_for_recorder_s"] = 0.0
+    protocol.write_text(json.dumps(text))
+    lines = drive(cli(*args, "--repeat", "dmp_t2", "--reason", "partner let go"),
+                  lambda line: "\n" if "press Enter" in line else None)
+    assert any("repeating dmp_t2 (reason: partner let go)" in line for line in lines), lines
+    state = json.loads((folder / "session.json").read_text())
+    assert state["repeats"][0]["step"] == "dmp_t2"
+    assert state["repeats"][0]["reason"] == "partner let go"
+    assert (folder / "repeats" / "dmp_t2.1" / "done.json").is_file()
+    assert json.loads((steps / "dmp_t2" / "done.json").read_text())["run"] == 4
+    assert len(state["runs"]) == 4
+    for step, hashes in kept.items():
+        assert _hash(steps / step) == hashes, step
+
+
+def _interrupted_runs(args, steps: Path, folder: Path) -> dict:
+    """Runs 1-3 of the interrupted session; the hashes of the steps completed before run 3."""
 
     # run 1: killed during the first transport
     def during(line: str):
@@ -193,15 +229,52 @@ def test_interrupted_session_resumes_without_losing_or_repeating_steps(tmp_path)
     assert rows[0] == {"subject": "P7", "mode": "DMP", "item": "fluency_together",
                        "response": "5"}
     assert len(rows) == 14
+    return kept
 
-    # run 4: one step repeated on purpose, the reason logged
-    lines = drive(cli(*args, "--repeat", "dmp_t2", "--reason", "partner let go"),
-                  lambda line: "\n" if "press Enter" in line else None)
-    state = json.loads((folder / "session.json").read_text())
-    assert state["repeats"][0]["step"] == "dmp_t2"
-    assert state["repeats"][0]["reason"] == "partner let go"
-    assert (folder / "repeats" / "dmp_t2.1" / "done.json").is_file()
-    assert json.loads((steps / "dmp_t2" / "done.json").read_text())["run"] == 4
-    assert len(state["runs"]) == 4
-    for step, hashes in kept.items():
-        assert _hash(steps / step) == hashes, step
+
+def _analyse_resumed_recording(xdf: Path, names: dict, folder: Path, tmp_path: Path) -> None:
+    """The XDF of runs 1-3: the CLI analyses it and says what it left out; the phases are the
+    run logs' (within one EEG sample), dmp_t2 gives the CSV pipeline's values on run 3's
+    signals (the only run not killed, so the only one with CSV files)."""
+    report = tmp_path / "report"
+    proc = cli("analyze", "physio", "--xdf", str(xdf), "--out", str(report),
+               "--marker-stream", names["markers"], stdin=None)
+    out, err = proc.communicate(timeout=300)
+    assert proc.returncode == 0, err
+    notes = [line for line in out.splitlines() if line.startswith("note: ")]
+    assert any("transport dmp trial 1 started at" in n and "was interrupted" in n
+               and "left out; its run at" in n for n in notes), out
+    # two gaps (after runs 1 and 2) in each of EEG and EDA
+    assert sum("no samples for" in n and "started again" in n for n in notes) == 4, out
+    assert "## Left out and cut" in (report / "report.md").read_text()
+    with open(report / "physio_phases.csv", newline="") as f:
+        table = {(r["mode"], r["trial"]): r for r in csv.DictReader(f)}
+    assert set(table) == {("rest", "1"), ("DMP", "1"), ("DMP", "2")}
+
+    study = load_xdf_study([xdf], XdfStreams(marker_stream=names["markers"],
+                                             synchronize_clocks=False))
+    results = {(r.phase.mode, r.phase.trial): r for r in analyze_physio(study).phases}
+    logged = {("rest", 1): json.loads((folder / "steps" / "rest" / "rest.json").read_text())}
+    for k in (1, 2):
+        logged[("DMP", k)] = json.loads(
+            (folder / "steps" / f"dmp_t{k}" / "transport.json").read_text())
+    assert set(results) == set(logged)
+    for key, r in results.items():
+        assert abs(r.phase.start_s - logged[key]["lsl_start_s"]) < 1 / EEG_RATE_HZ, key
+        assert abs(r.phase.end_s - logged[key]["lsl_end_s"]) < 1 / EEG_RATE_HZ, key
+        assert np.isfinite(r.scl_uS) and np.isfinite(r.index)
+    csv_dir = tmp_path / "csv_P7"
+    csv_dir.mkdir()
+    with open(csv_dir / "recordings.csv", "w", newline="") as f:
+        w = csv.writer(f)
+        w.writerow(["subject", "path", "rate_hz"])
+        w.writerow(["P7", str(folder / "physio" / "run3_eeg.csv"), f"{EEG_RATE_HZ:g}"])
+        w.writerow(["P7", str(folder / "physio" / "run3_eda.csv"), "32"])
+    t2 = logged[("DMP", 2)]
+    with open(csv_dir / "phases.csv", "w", newline="") as f:
+        w = csv.writer(f)
+        w.writerow(["subject", "mode", "trial", "start_s", "end_s"])
+        w.writerow(["P7", "DMP", 2, repr(t2["lsl_start_s"]), repr(t2["lsl_end_s"])])
+    (ref,) = analyze_physio(load_study([csv_dir])).phases
+    np.testing.assert_allclose(results[("DMP", 2)].scl_uS, ref.scl_uS, rtol=1e-6)
+    np.testing.assert_allclose(results[("DMP", 2)].index, ref.index, rtol=1e-6)
