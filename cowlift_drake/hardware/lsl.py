@@ -12,9 +12,10 @@ name                type       channels  format             rate       content
 
 Every sample is stamped with the LSL clock (``pylsl.local_clock()``, s, the host's monotonic
 clock): a marker with the instant the session acted (taken by the caller, or at the push), a robot
-sample by liblsl at the push, which happens inside the controller's publish event
-(:class:`~cowlift_drake.systems.robot_stream.RobotStreamPublisher`) — the moment the controller
-acts. A recorder (LabRecorder, ``cowlift record-lsl``) stores the stamps and the clock offsets
+sample when the controller's tick hands it over (:meth:`RobotOutlet.sink`, inside
+:class:`~cowlift_drake.systems.robot_stream.RobotStreamPublisher`'s event) — the moment the
+controller acts; robot samples leave in chunks of :data:`ROBOT_CHUNK_SAMPLES`, each with its
+own stamp. A recorder (LabRecorder, ``cowlift record-lsl``) stores the stamps and the clock offsets
 between hosts, so EEG, EDA and robot share one clock in the XDF file.
 """
 
@@ -94,21 +95,51 @@ class MarkerOutlet:
         return bool(self.outlet.have_consumers())
 
 
+#: Robot samples per LSL chunk: 10 (100 ms at 100 Hz, the latency a live consumer sees).
+ROBOT_CHUNK_SAMPLES = 10
+
+
 class RobotOutlet:
     """The 100 Hz float stream of the loop's σ, ρ, TCP speed and progress.
 
-    :meth:`sink` is the :class:`~cowlift_drake.systems.robot_stream.RobotStreamPublisher`'s sink:
-    one ``push_sample`` per call with time stamp 0, which liblsl replaces by ``local_clock()`` at
-    the push (one C call, no Python clock read).
+    :meth:`sink` is the :class:`~cowlift_drake.systems.robot_stream.RobotStreamPublisher`'s sink,
+    called inside the real-time loop, so it does as little as it can: it reads the LSL clock
+    (``local_clock()``: the moment the controller acts) and writes the sample and its stamp into
+    preallocated buffers (``chunk_samples`` × 4 float32, ``chunk_samples`` float64). Every
+    ``chunk_samples``-th call, and at :meth:`flush`, the buffered samples leave in one
+    ``push_chunk`` with one stamp per sample, which liblsl carries unchanged: a recorder gets the
+    same stamps as from one ``push_sample`` per tick, at a tenth of the pushes (each sample
+    reaches an inlet up to ``chunk_samples`` ticks later). Call :meth:`flush` after a run (the
+    session does), or the last samples wait for the next run.
     """
 
     def __init__(self, name: str = ROBOT_STREAM, source_id: str = "cowlift-robot",
-                 rate_hz: float = ROBOT_RATE_HZ):
+                 rate_hz: float = ROBOT_RATE_HZ, chunk_samples: int = ROBOT_CHUNK_SAMPLES):
+        import numpy as np
+
         pylsl = import_pylsl()
+        if chunk_samples < 1:
+            raise LslError(f"RobotOutlet: chunk_samples = {chunk_samples!r}: expected ≥ 1")
         self.outlet = pylsl.StreamOutlet(stream_info(
             name, ROBOT_TYPE, ROBOT_CHANNELS, rate_hz, "float32", source_id))
-        self._push = self.outlet.push_sample
+        self._clock = pylsl.local_clock
+        self._chunk = int(chunk_samples)
+        self._values = np.zeros((self._chunk, len(ROBOT_CHANNELS)), dtype=np.float32)
+        self._stamps = np.zeros(self._chunk)
+        self._n = 0
 
     def sink(self, sample: Sequence[float]) -> None:
-        """Push one sample ``[σ, ρ, ‖v‖, s/T]`` stamped now."""
-        self._push(sample)
+        """Buffer one sample ``[σ, ρ, ‖v‖, s/T]`` stamped now; push the chunk when full."""
+        k = self._n
+        self._stamps[k] = self._clock()
+        self._values[k] = sample
+        self._n = k + 1
+        if self._n == self._chunk:
+            self.flush()
+
+    def flush(self) -> None:
+        """Push the buffered samples (with their stamps) now."""
+        n = self._n
+        if n:
+            self.outlet.push_chunk(self._values[:n], self._stamps[:n].tolist())
+            self._n = 0

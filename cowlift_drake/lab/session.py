@@ -388,16 +388,19 @@ class Session:
         self.term.say(f"  transport {step.mode} trial {step.trial}: started")
         self._phase(step.mode)
         _, t0 = self.markers.push("transport_start", mode=step.mode, trial=step.trial)
-        if self.hardware:
-            from cowlift_drake.hardware.run import run_hardware_transport, summarize_hardware
+        try:
+            if self.hardware:
+                from cowlift_drake.hardware.run import run_hardware_transport, summarize_hardware
 
-            run = run_hardware_transport(scenario, planned, step.mode, robot_stream=stream)
-            summary = summarize_hardware(run, scenario)
-        else:
-            from cowlift_drake.execution import run_transport
+                run = run_hardware_transport(scenario, planned, step.mode, robot_stream=stream)
+                summary = summarize_hardware(run, scenario)
+            else:
+                from cowlift_drake.execution import run_transport
 
-            run = run_transport(scenario, planned, step.mode, robot_stream=stream)
-            summary = run.summary
+                run = run_transport(scenario, planned, step.mode, robot_stream=stream)
+                summary = run.summary
+        finally:
+            self._flush_robot()
         _, t1 = self.markers.push("transport_end", mode=step.mode, trial=step.trial,
                                   completed=int(run.completed))
         self._phase("idle")
@@ -464,7 +467,10 @@ class Session:
         self.term.say(f"  return to the pick: moving ({RETURN_MODE} path, "
                       f"{len(back.path)} samples)")
         _, t0 = self.markers.push("return_start", mode=step.mode, trial=step.trial)
-        run = run_return(scenario, back, robot_stream=stream)
+        try:
+            run = run_return(scenario, back, robot_stream=stream)
+        finally:
+            self._flush_robot()
         _, t1 = self.markers.push("return_end", mode=step.mode, trial=step.trial,
                                   completed=int(run.completed))
         self._event_markers(run, t0, t1)
@@ -484,6 +490,11 @@ class Session:
                 "is ready: it plans the return again from where the robot stands")
         self.term.say(f"  return to the pick: done in {run.duration_s:.2f} s")
         return ["return.json", "return_log.csv", "return_summary.json"]
+
+    def _flush_robot(self) -> None:
+        """Push the robot samples still buffered (:meth:`RobotOutlet.flush`) after a run."""
+        if self.robot is not None:
+            self.robot.flush()
 
     def _event_markers(self, run, t0: float, t1: float) -> None:
         """``fault`` and ``protective_stop`` markers at their instants: controller time t (s)

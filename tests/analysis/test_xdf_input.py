@@ -12,9 +12,11 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from cowlift_drake.analysis.physio import analyze_physio, load_study
+from cowlift_drake.analysis.physio import PhysioStudy, analyze_physio, load_study
+from cowlift_drake.analysis.recording import Recording
 from cowlift_drake.analysis.synthetic import PhysioExampleSpec, make_physio_example
 from cowlift_drake.analysis.xdf import XdfStreams, load_xdf_study
+from cowlift_drake.cli import main
 from cowlift_drake.errors import AnalysisError
 from cowlift_drake.hardware.xdf import XdfWriter, footer_xml
 from cowlift_drake.markers import format_marker
@@ -154,3 +156,73 @@ def test_cli_one_line_error(tmp_path):
     assert proc.returncode == 2
     assert proc.stderr.startswith("cowlift analyze: error: ") and proc.stderr.count("\n") == 1
     assert str(xdf) in proc.stderr and "'EEG'" in proc.stderr
+
+
+def _cut(streams, t0: float, t1: float):
+    """The streams without their samples in [t0, t1) (markers kept): the outlets gone while
+    the session was down."""
+    out = []
+    for name, kind, labels, units, rate, fmt, stamps, values in streams:
+        if kind != "Markers":
+            keep = [i for i, t in enumerate(stamps) if not t0 <= t < t1]
+            stamps, values = [stamps[i] for i in keep], np.asarray(values)[keep]
+        out.append((name, kind, labels, units, rate, fmt, stamps, values))
+    return out
+
+
+def test_session_interrupted_and_resumed_under_one_recording(tmp_path, capsys):
+    """Killed at the start of a transport, resumed 1.5 s later: the streams have a gap; the
+    complete phases are analysed in their segments (exactly as recordings split at the gap),
+    the interrupted transport is left out, and both are said in the notes."""
+    _, study = _example(tmp_path)
+    phases = sorted(study.phases, key=lambda p: p.start_s)
+    before, after = phases[1], phases[2]      # the gap of 2 s between two transports
+    t0, t1 = before.end_s + 0.2, after.start_s - 0.2
+    subject, mode = study.subjects[0], LABEL_TO_NAME[after.mode]
+    markers = sorted([*_markers(study),
+                      (t0 - 0.1, format_marker("transport_start", mode=mode, trial=after.trial)),
+                      (t1 + 0.05, format_marker("session_start", participant=subject))])
+    xdf = write_xdf(tmp_path / "s.xdf", _cut(_streams_from_csv(study, markers), t0, t1))
+    got = load_xdf_study([xdf])
+    interrupted = [n for n in got.notes if "was interrupted" in n]
+    assert len(interrupted) == 1 and f"transport {mode} trial {after.trial}" in interrupted[0]
+    assert "left out; its run at" in interrupted[0] and str(xdf) in interrupted[0]
+    gaps = [n for n in got.notes if "no samples for" in n]
+    assert len(gaps) == 2 and all("started again" in n for n in gaps)   # EEG and EDA
+    assert sorted(r.path.name.endswith("segment 2 of 2)") for r in got.recordings[subject]) \
+        == [False, False, True, True]
+    # the reference: the CSV recordings cut at the same gap (two files per signal)
+    split = []
+    for rec in study.recordings[subject]:
+        for lo, hi in ((-np.inf, t0), (t1, np.inf)):
+            k = np.flatnonzero((rec.time_s >= lo) & (rec.time_s < hi))
+            split.append(Recording(rec.path, rec.sampling_rate_hz, float(rec.time_s[k[0]]),
+                                   {c: v[k] for c, v in rec.channels.items()}, rec.units))
+    reference = {(r.phase.mode, r.phase.trial): r for r in analyze_physio(
+        PhysioStudy({subject: split}, study.phases)).phases}
+    results = analyze_physio(got)
+    assert len(results.phases) == len(reference) == 5
+    assert results.notes == got.notes
+    for r in results.phases:
+        ref = reference[(r.phase.mode, r.phase.trial)]
+        assert r.phase.start_s == pytest.approx(ref.phase.start_s, abs=1e-9)
+        np.testing.assert_allclose([r.scl_uS, r.index], [ref.scl_uS, ref.index], rtol=1e-9)
+    # the command: exit 0, the notes printed and in the report
+    assert main(["analyze", "physio", "--xdf", str(xdf), "--out", str(tmp_path / "r")]) == 0
+    printed = [line for line in capsys.readouterr().out.splitlines() if line.startswith("note: ")]
+    assert printed == [f"note: {n}" for n in got.notes]
+    report = (tmp_path / "r" / "report.md").read_text(encoding="utf-8")
+    assert "## Left out and cut" in report and interrupted[0] in report
+
+
+def test_phase_across_a_gap_and_overlapping_recordings_are_refused(tmp_path):
+    _, study = _example(tmp_path)
+    p = sorted(study.phases, key=lambda p: p.start_s)[2]
+    mid = 0.5 * (p.start_s + p.end_s)
+    _expect(tmp_path, _cut(_streams_from_csv(study, _markers(study)), mid - 0.6, mid + 0.6),
+            "spans the gap between", "segment 1 of 2", "segment 2 of 2")
+    subject = study.subjects[0]
+    twice = PhysioStudy({subject: [*study.recordings[subject], *study.recordings[subject]]},
+                        study.phases)
+    with pytest.raises(AnalysisError, match="in several files that overlap in time"):
+        analyze_physio(twice)

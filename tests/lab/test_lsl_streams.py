@@ -4,11 +4,13 @@ stream inside the simulated transport loop (its samples against the run log)."""
 from __future__ import annotations
 
 import dataclasses
+import time
 
 import numpy as np
 import pylsl
 import pytest
 
+from cowlift_drake.errors import CowliftError
 from cowlift_drake.execution import run_transport
 from cowlift_drake.hardware.lsl import MarkerOutlet, RobotOutlet
 from cowlift_drake.markers import MarkerError, format_marker, pair_phases, parse_marker
@@ -54,6 +56,16 @@ def test_pair_phases_and_unpaired_markers():
         (5.0, "session_start participant=P1"), (6.0, "transport_start mode=dmp trial=1"),
         (8.0, "transport_end mode=dmp trial=1")))
     assert [(p.start_s, p.end_s) for p in resumed] == [(6.0, 8.0)]
+    # ... and handed to the caller who asks, ended at the restart
+    dropped = []
+    pair_phases(_markers(
+        (0.0, "session_start participant=P1"), (1.0, "transport_start mode=dmp trial=1"),
+        (5.0, "session_start participant=P1"), (5.5, "return_start mode=dmp trial=1"),
+        (5.9, "return_end mode=dmp trial=1 completed=1"),
+        (6.0, "transport_start mode=dmp trial=1"), (8.0, "transport_end mode=dmp trial=1")),
+        interrupted=dropped)
+    assert [(p.kind, p.mode, p.trial, p.start_s, p.end_s, p.participant) for p in dropped] == [
+        ("transport", "dmp", 1, 1.0, 5.0, "P1")]
 
 
 def test_marker_outlet_to_inlet_keeps_the_stamps():
@@ -67,6 +79,27 @@ def test_marker_outlet_to_inlet_keeps_the_stamps():
     assert [s[0] for s in samples] == [text for text, _ in sent]
     np.testing.assert_allclose(stamps, [stamp for _, stamp in sent], rtol=0, atol=1e-9)
     assert abs(sent[2][1] - pylsl.local_clock()) < 5.0
+
+
+def test_robot_outlet_chunks_keep_each_samples_stamp():
+    """Samples leave in chunks, each with the LSL clock read when the sink took it (not the
+    push's): stamps within the readings taken around each call."""
+    name = unique("cowlift-robot")
+    outlet = RobotOutlet(name, source_id=name, chunk_samples=4)
+    inlet = open_inlet(name)
+    bounds = []
+    for k in range(10):
+        before = pylsl.local_clock()
+        outlet.sink([0.5, float(k), 0.1, k / 10])
+        bounds.append((before, pylsl.local_clock()))
+        time.sleep(0.01)
+    outlet.flush()   # the last two (10 = 4 + 4 + 2)
+    samples, stamps = pull_all(inlet, 10)
+    assert [s[1] for s in samples] == [float(k) for k in range(10)]
+    for stamp, (lo, hi) in zip(stamps, bounds, strict=True):
+        assert lo <= stamp <= hi
+    with pytest.raises(CowliftError, match="chunk_samples"):
+        RobotOutlet(unique("cowlift-robot"), chunk_samples=0)
 
 
 @pytest.fixture(scope="module")
@@ -86,6 +119,7 @@ def test_robot_stream_in_the_loop_matches_the_log(short_run):
     period = scenario.simulation.scaling_period_s
     stream = RobotStreamPublisher(outlet.sink, period)
     with_stream = run_transport(scenario, planned, "dmp_v", robot_stream=stream, settle_s=0.0)
+    outlet.flush()   # the last chunk
     n_expected = round(with_stream.log["t_s"][-1] / period) + 1
     samples, stamps = pull_all(inlet, n_expected)
     samples = np.asarray(samples)

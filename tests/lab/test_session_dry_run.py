@@ -233,26 +233,17 @@ def _interrupted_runs(args, steps: Path, folder: Path) -> dict:
 
 
 def _analyse_resumed_recording(xdf: Path, names: dict, folder: Path, tmp_path: Path) -> None:
-    """The XDF of runs 1-3: the CLI analyses it and says what it left out; the phases are the
-    run logs' (within one EEG sample), dmp_t2 gives the CSV pipeline's values on run 3's
-    signals (the only run not killed, so the only one with CSV files)."""
-    report = tmp_path / "report"
-    proc = cli("analyze", "physio", "--xdf", str(xdf), "--out", str(report),
-               "--marker-stream", names["markers"], stdin=None)
-    out, err = proc.communicate(timeout=300)
-    assert proc.returncode == 0, err
-    notes = [line for line in out.splitlines() if line.startswith("note: ")]
-    assert any("transport dmp trial 1 started at" in n and "was interrupted" in n
-               and "left out; its run at" in n for n in notes), out
-    # two gaps (after runs 1 and 2) in each of EEG and EDA
-    assert sum("no samples for" in n and "started again" in n for n in notes) == 4, out
-    assert "## Left out and cut" in (report / "report.md").read_text()
-    with open(report / "physio_phases.csv", newline="") as f:
-        table = {(r["mode"], r["trial"]): r for r in csv.DictReader(f)}
-    assert set(table) == {("rest", "1"), ("DMP", "1"), ("DMP", "2")}
-
+    """The XDF of runs 1-3 is analysed and says what it left out (the CLI prints these notes
+    and writes them into the report: tests/analysis/test_xdf_input.py); the phases are the run
+    logs' (within one EEG sample); dmp_t2 gives the CSV pipeline's values on run 3's signals
+    (the only run not killed, so the only one with CSV files)."""
     study = load_xdf_study([xdf], XdfStreams(marker_stream=names["markers"],
                                              synchronize_clocks=False))
+    assert any("transport dmp trial 1 started at" in n and "was interrupted" in n
+               and "left out; its run at" in n for n in study.notes), study.notes
+    # two gaps (after runs 1 and 2) in each of EEG and EDA
+    assert sum("no samples for" in n and "started again" in n for n in study.notes) == 4, \
+        study.notes
     results = {(r.phase.mode, r.phase.trial): r for r in analyze_physio(study).phases}
     logged = {("rest", 1): json.loads((folder / "steps" / "rest" / "rest.json").read_text())}
     for k in (1, 2):
