@@ -3,7 +3,7 @@
 Every ``period_s`` (the scaling period, 10 ms → the 100 Hz robot stream of the lab session) a
 periodic event reads its inputs and calls ``sink(sample)`` once with::
 
-    sample = [σ, ρ, ‖v_WT‖, s/T]
+    sample = (σ, ρ, ‖v_WT‖, s/T)
 
 σ the speed scale commanded to the trajectory source (1), ρ the partner's force projection
 (N, :class:`~cowlift_drake.systems.force_scaling.ForceProjectionSigmoid`), ‖v_WT‖ the TCP's
@@ -14,9 +14,14 @@ counter ``n(k+1) = n(k) + 1`` (samples pushed): at the start of the tick every i
 in the cache (the sigmoid and the protective stop read the same values in their updates at
 t_k), whereas a publish event, dispatched after the step, would recompute the kinematics of the
 new state — four times the cost. Nothing else reads the counter, so the loop's numbers are the
-same with and without the publisher. The sink stamps the sample (the LSL outlet of
+same with and without the publisher.
+
+It runs inside the real-time loop, so it costs as few Python calls as it can: the four named
+inputs go through a (C++) ``Multiplexer`` into one 9-vector
+``[σ, ρ, ω_x, ω_y, ω_z, v_x, v_y, v_z, s/T]``, read by one ``Eval`` per tick (instead of four),
+and the sink gets a tuple of those numbers. The sink stamps the sample (the LSL outlet of
 :mod:`cowlift_drake.hardware.lsl` with ``pylsl.local_clock()`` at the call: the moment the
-controller acts); it must be cheap (one ``push_sample``), it runs inside the real-time loop.
+controller acts, buffered and pushed in chunks); it must be cheap.
 """
 
 from __future__ import annotations
@@ -24,7 +29,8 @@ from __future__ import annotations
 import math
 from collections.abc import Callable, Sequence
 
-from pydrake.systems.framework import EventStatus, LeafSystem
+from pydrake.systems.framework import Diagram, DiagramBuilder, EventStatus, LeafSystem
+from pydrake.systems.primitives import Multiplexer
 
 from cowlift_drake.errors import CowliftError
 
@@ -32,9 +38,46 @@ from cowlift_drake.errors import CowliftError
 CHANNELS: tuple[tuple[str, str], ...] = (
     ("sigma", "1"), ("rho", "N"), ("tcp_speed", "m/s"), ("progress", "1"))
 
+#: The publisher's inputs and their sizes, in the order of the multiplexed vector.
+INPUTS: tuple[tuple[str, int], ...] = (("sigma", 1), ("rho", 1), ("tcp_velocity", 6),
+                                       ("progress", 1))
 
-class RobotStreamPublisher(LeafSystem):
-    """Calls ``sink([σ, ρ, ‖v‖, progress])`` every ``period_s`` (module docstring).
+
+class RobotSamplePusher(LeafSystem):
+    """Calls ``sink((σ, ρ, ‖v‖, progress))`` every ``period_s`` from one 9-vector input
+    (module docstring).
+
+    .. pydrake_system::
+
+        name: RobotSamplePusher
+        input_ports:
+        - loop_state
+        output_ports: []
+
+    Ports: input ``loop_state`` (9: σ, ρ [N], ω [rad/s], v [m/s], s/T); no outputs. State: the
+    count of samples pushed (1).
+    """
+
+    def __init__(self, sink: Callable[[Sequence[float]], object], period_s: float):
+        super().__init__()
+        if not (period_s > 0 and math.isfinite(period_s)):
+            raise CowliftError(f"RobotStreamPublisher: period_s = {period_s!r} must be > 0")
+        self._sink = sink
+        self._state = self.DeclareVectorInputPort("loop_state", sum(n for _, n in INPUTS))
+        self._count = self.DeclareDiscreteState(1)
+        self.DeclarePeriodicDiscreteUpdateEvent(period_s, 0.0, self._push)
+
+    def _push(self, context, discrete_state) -> EventStatus:
+        x = self._state.Eval(context)
+        self._sink((x[0], x[1], math.hypot(x[5], x[6], x[7]), x[8]))
+        # the discrete state handed to an update starts as the current one: n + 1
+        discrete_state.get_mutable_value(self._count)[0] += 1.0
+        return EventStatus.Succeeded()
+
+
+class RobotStreamPublisher(Diagram):
+    """Calls ``sink((σ, ρ, ‖v‖, progress))`` every ``period_s`` (module docstring): a
+    ``Multiplexer`` of the four named inputs into a :class:`RobotSamplePusher`.
 
     .. pydrake_system::
 
@@ -47,33 +90,22 @@ class RobotStreamPublisher(LeafSystem):
         output_ports: []
 
     Ports: inputs ``sigma`` (1), ``rho`` (1, N), ``tcp_velocity`` (6, [ω; v] in rad/s, m/s),
-    ``progress`` (1); no outputs. State: the count of samples pushed (1).
+    ``progress`` (1); no outputs. State: the count of samples pushed (1, in the pusher).
     """
 
     def __init__(self, sink: Callable[[Sequence[float]], object], period_s: float):
         super().__init__()
-        if not (period_s > 0 and math.isfinite(period_s)):
-            raise CowliftError(f"RobotStreamPublisher: period_s = {period_s!r} must be > 0")
-        self._sink = sink
-        self._sigma = self.DeclareVectorInputPort("sigma", 1)
-        self._rho = self.DeclareVectorInputPort("rho", 1)
-        self._velocity = self.DeclareVectorInputPort("tcp_velocity", 6)
-        self._progress = self.DeclareVectorInputPort("progress", 1)
-        self._count = self.DeclareDiscreteState(1)
-        self.DeclarePeriodicDiscreteUpdateEvent(period_s, 0.0, self._push)
-
-    def _push(self, context, discrete_state) -> EventStatus:
-        v = self._velocity.Eval(context)
-        self._sink([float(self._sigma.Eval(context)[0]), float(self._rho.Eval(context)[0]),
-                    math.sqrt(v[3] * v[3] + v[4] * v[4] + v[5] * v[5]),
-                    float(self._progress.Eval(context)[0])])
-        count = context.get_discrete_state(self._count).value()[0]
-        discrete_state.get_mutable_vector(self._count).SetAtIndex(0, count + 1.0)
-        return EventStatus.Succeeded()
+        builder = DiagramBuilder()
+        mux = builder.AddNamedSystem("inputs", Multiplexer([n for _, n in INPUTS]))
+        self._pusher = builder.AddNamedSystem("push", RobotSamplePusher(sink, period_s))
+        builder.Connect(mux.get_output_port(0), self._pusher.get_input_port(0))
+        for i, (name, _) in enumerate(INPUTS):
+            builder.ExportInput(mux.get_input_port(i), name)
+        builder.BuildInto(self)
+        self.set_name("robot_stream_publisher")
 
     def samples_pushed(self, context) -> int:
-        """How many samples this publisher pushed (its state in ``context``, the root's or its
-        own)."""
-        own = self.GetMyContextFromRoot(context) if context.get_system_id() != \
-            self.get_system_id() else context
-        return int(own.get_discrete_state(self._count).value()[0])
+        """How many samples this publisher pushed (its state in ``context``: the root's, or
+        this diagram's own)."""
+        own = self._pusher.GetMyContextFromRoot(context)
+        return int(own.get_discrete_state(0).value()[0])

@@ -141,3 +141,20 @@ def test_robot_stream_in_the_loop_matches_the_log(short_run):
     without = run_transport(scenario, planned, "dmp_v", settle_s=0.0)
     for key in ("sigma", "q1_rad", "progress", "rho_N"):
         np.testing.assert_array_equal(with_stream.log[key], without.log[key])
+
+
+def test_robot_stream_publisher_samples_and_counts_its_inputs():
+    """The publisher alone (its multiplexed inputs fixed): one sample per period from t = 0,
+    (σ, ρ, ‖v‖, progress) of the inputs, and its counter of samples pushed."""
+    from pydrake.systems.analysis import Simulator
+
+    got = []
+    pub = RobotStreamPublisher(got.append, 0.01)
+    context = pub.CreateDefaultContext()
+    for name, value in (("sigma", [0.75]), ("rho", [-3.5]), ("progress", [0.25]),
+                        ("tcp_velocity", [9.0, 9.0, 9.0, 0.03, -0.04, 0.12])):
+        pub.GetInputPort(name).FixValue(context, value)
+    Simulator(pub, context).AdvanceTo(0.055)
+    assert len(got) == 6 == pub.samples_pushed(context)
+    np.testing.assert_allclose(np.asarray(got, float), [[0.75, -3.5, 0.13, 0.25]] * 6,
+                               rtol=1e-12)
