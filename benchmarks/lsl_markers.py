@@ -19,6 +19,13 @@ mode ``dmp_v``, ``--duration-s`` of controller time):
    over the run ÷ ticks) in the same real-time run; (b) A/B: the same transport at full speed
    (real-time rate 0) without and with the robot stream, ``--repeats`` alternations, median CPU
    time of the runs. Target: ≤ 2 % of the loop's CPU.
+3. **Robot stream before/after (issue 17's last gaps), same run.** Real-time runs alternating
+   ``--repeats`` times between the session-5 stream (:class:`BeforePublisher`: four ``Eval`` per
+   tick, :class:`BeforeOutlet`: one ``push_sample`` per tick) and the current one
+   (:class:`~cowlift_drake.systems.robot_stream.RobotStreamPublisher`: the inputs multiplexed,
+   one ``Eval``; :class:`~cowlift_drake.hardware.lsl.RobotOutlet`: samples buffered with their
+   stamps, one ``push_chunk`` per 10 ticks): CPU (``time.thread_time``) inside the publisher's
+   event per tick against the loop's CPU per tick of the same run; medians over the repeats.
 
 Run: ``.venv/bin/python -m benchmarks.lsl_markers [--duration-s 4 --repeats 3]``; writes
 ``benchmarks/results/lsl_markers.json``.
@@ -43,7 +50,7 @@ from cowlift_drake.paths import DEFAULT_SCENARIO
 from cowlift_drake.planning.transport import TransportPlanner
 from cowlift_drake.scenario import load_scenario
 from cowlift_drake.station import set_initial_configuration
-from cowlift_drake.systems.robot_stream import RobotStreamPublisher
+from cowlift_drake.systems.robot_stream import RobotSamplePusher, RobotStreamPublisher
 
 
 class MarkingPublisher(LeafSystem):
@@ -81,6 +88,115 @@ class MarkingPublisher(LeafSystem):
             self.marks.append((context.get_time(), stamp, acted))
         self.ticks += 1
         return EventStatus.Succeeded()
+
+
+class BeforeOutlet:
+    """The session-5 robot outlet (the peer of part 3): one ``push_sample`` per tick, stamped
+    by liblsl at the push."""
+
+    def __init__(self, name: str):
+        from cowlift_drake.hardware.lsl import ROBOT_CHANNELS, ROBOT_TYPE, stream_info
+
+        pylsl = import_pylsl()
+        self.outlet = pylsl.StreamOutlet(stream_info(name, ROBOT_TYPE, ROBOT_CHANNELS, 100.0,
+                                                     "float32", name))
+        self._push = self.outlet.push_sample
+
+    def sink(self, sample) -> None:
+        self._push(sample)
+
+    def flush(self) -> None:
+        """Nothing buffered."""
+
+
+class BeforePublisher(LeafSystem):
+    """The session-5 RobotStreamPublisher: four named inputs, four ``Eval`` per tick, a list of
+    floats, the counter read from the context and set."""
+
+    def __init__(self, sink, period_s: float):
+        super().__init__()
+        self._sink = sink
+        self._sigma = self.DeclareVectorInputPort("sigma", 1)
+        self._rho = self.DeclareVectorInputPort("rho", 1)
+        self._velocity = self.DeclareVectorInputPort("tcp_velocity", 6)
+        self._progress = self.DeclareVectorInputPort("progress", 1)
+        self._count = self.DeclareDiscreteState(1)
+        self.DeclarePeriodicDiscreteUpdateEvent(period_s, 0.0, self._push)
+
+    def _push(self, context, discrete_state) -> EventStatus:
+        v = self._velocity.Eval(context)
+        self._sink([float(self._sigma.Eval(context)[0]), float(self._rho.Eval(context)[0]),
+                    math.sqrt(v[3] * v[3] + v[4] * v[4] + v[5] * v[5]),
+                    float(self._progress.Eval(context)[0])])
+        count = context.get_discrete_state(self._count).value()[0]
+        discrete_state.get_mutable_vector(self._count).SetAtIndex(0, count + 1.0)
+        return EventStatus.Succeeded()
+
+
+class _Clocked:
+    """CPU time (``time.thread_time``) spent in ``_push``, per class (one run at a time)."""
+
+    cpu_s = 0.0
+    calls = 0
+
+    def _push(self, context, discrete_state):
+        c0 = time.thread_time()
+        status = super()._push(context, discrete_state)
+        _Clocked.cpu_s += time.thread_time() - c0
+        _Clocked.calls += 1
+        return status
+
+
+class TimedBefore(_Clocked, BeforePublisher):
+    pass
+
+
+class _TimedPusher(_Clocked, RobotSamplePusher):
+    pass
+
+
+class TimedAfter(RobotStreamPublisher):
+    pusher_class = _TimedPusher
+
+
+def cost_run(scenario, planned, publisher, outlet) -> dict:
+    """One real-time run with ``publisher`` in the loop: its CPU per tick and the loop's."""
+    loop = build_transport_diagram(scenario, planned, "dmp_v", robot_stream=publisher)
+    context = loop.diagram.CreateDefaultContext()
+    set_initial_configuration(loop.station, context, planned.timed.trajectory.value(0).ravel(),
+                              scenario.robot_model_instance)
+    sim = Simulator(loop.diagram, context)
+    sim.set_target_realtime_rate(1.0)
+    sim.Initialize()
+    _Clocked.cpu_s, _Clocked.calls = 0.0, 0
+    sim.ResetStatistics()
+    cpu0 = time.thread_time()
+    sim.AdvanceTo(scenario.simulation.duration_limit_s)
+    loop_cpu = time.thread_time() - cpu0
+    outlet.flush()
+    ticks = _Clocked.calls
+    return {"ticks": ticks, "stream_cpu_us_per_tick": 1e6 * _Clocked.cpu_s / ticks,
+            "loop_cpu_us_per_tick": 1e6 * loop_cpu / ticks,
+            "share_of_loop_cpu": _Clocked.cpu_s / loop_cpu,
+            "real_time_rate_achieved": float(sim.get_actual_realtime_rate())}
+
+
+def before_after(scenario, planned, repeats: int) -> dict:
+    """Section 3 of the module docstring."""
+    tag = f"{os.getpid()}-ba"
+    before_out = BeforeOutlet(f"bench-robot-before-{tag}")
+    after_out = RobotOutlet(f"bench-robot-after-{tag}", source_id=f"bench-robot-after-{tag}")
+    period = scenario.simulation.scaling_period_s
+    runs = {"before": [], "after": []}
+    for _ in range(repeats):
+        runs["before"].append(cost_run(scenario, planned, TimedBefore(before_out.sink, period),
+                                       before_out))
+        runs["after"].append(cost_run(scenario, planned, TimedAfter(after_out.sink, period),
+                                      after_out))
+    med = {k: {f: float(np.median([r[f] for r in v])) for f in v[0]} for k, v in runs.items()}
+    return {"runs": runs, "median": med,
+            "cpu_ratio_after_before": (med["after"]["stream_cpu_us_per_tick"]
+                                       / med["before"]["stream_cpu_us_per_tick"])}
 
 
 def realtime_run(scenario, planned, every: int) -> dict:
@@ -172,7 +288,10 @@ def main() -> None:
     planned = TransportPlanner(scenario).plan(0, "dmp")
     rt = realtime_run(scenario, planned, args.marker_every)
     ab = ab_runs(scenario, planned, args.repeats)
-    result = {"machine": machine(), "args": vars(args), "realtime": rt, "ab": ab}
+    ba = before_after(scenario, planned, args.repeats)
+    load = os.getloadavg()
+    result = {"machine": machine(), "args": vars(args), "load_average": load, "realtime": rt,
+              "ab": ab, "before_after": ba}
     path = write_json("lsl_markers.json", result)
     e = rt["marker_error_ms"]
     e2 = rt["marker_error_vs_tick_start_ms"]
@@ -189,6 +308,14 @@ def main() -> None:
           f"A/B at "
           f"full speed: {ab['median_cpu_s']['without']:.3f} s → {ab['median_cpu_s']['with']:.3f} "
           f"s CPU ({100 * ab['overhead_share']:+.2f} %)")
+    for key in ("before", "after"):
+        m = ba["median"][key]
+        print(f"robot stream {key}: {m['stream_cpu_us_per_tick']:.1f} µs CPU per tick in the "
+              f"publisher vs loop {m['loop_cpu_us_per_tick']:.1f} µs = "
+              f"{100 * m['share_of_loop_cpu']:.2f} % (median of {args.repeats} real-time runs, "
+              f"rate {m['real_time_rate_achieved']:.2f})")
+    print(f"after/before CPU per tick: {ba['cpu_ratio_after_before']:.2f}; load average "
+          f"{load[0]:.2f}, {load[1]:.2f}, {load[2]:.2f}")
     print(f"wrote {path}")
 
 

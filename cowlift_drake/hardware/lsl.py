@@ -95,51 +95,64 @@ class MarkerOutlet:
         return bool(self.outlet.have_consumers())
 
 
-#: Robot samples per LSL chunk: 10 (100 ms at 100 Hz, the latency a live consumer sees).
-ROBOT_CHUNK_SAMPLES = 10
+#: Robot samples per LSL chunk: 20 (200 ms at 100 Hz, the latency a live consumer sees).
+ROBOT_CHUNK_SAMPLES = 20
+
+
+def lsl_clock_reader(pylsl=None):
+    """A function returning the LSL clock (s): ``time.monotonic`` when it reads the same clock
+    as ``pylsl.local_clock`` (liblsl's ``std::chrono::steady_clock``: ``CLOCK_MONOTONIC`` on
+    Linux, like ``time.monotonic``), which is a builtin call instead of a ctypes one; else
+    ``pylsl.local_clock``. Same clock: in each of 5 interleaved readings ``m₁, l, m₂`` of the two,
+    ``m₁ ≤ l ≤ m₂`` (within 1 µs)."""
+    import time
+
+    pylsl = pylsl or import_pylsl()
+    for _ in range(5):
+        m1 = time.monotonic()
+        lsl = pylsl.local_clock()
+        m2 = time.monotonic()
+        if not m1 - 1e-6 <= lsl <= m2 + 1e-6:
+            return pylsl.local_clock
+    return time.monotonic
 
 
 class RobotOutlet:
     """The 100 Hz float stream of the loop's σ, ρ, TCP speed and progress.
 
     :meth:`sink` is the :class:`~cowlift_drake.systems.robot_stream.RobotStreamPublisher`'s sink,
-    called inside the real-time loop, so it does as little as it can: it reads the LSL clock
-    (``local_clock()``: the moment the controller acts) and writes the sample and its stamp into
-    preallocated buffers (``chunk_samples`` × 4 float32, ``chunk_samples`` float64). Every
-    ``chunk_samples``-th call, and at :meth:`flush`, the buffered samples leave in one
-    ``push_chunk`` with one stamp per sample, which liblsl carries unchanged: a recorder gets the
-    same stamps as from one ``push_sample`` per tick, at a tenth of the pushes (each sample
+    called inside the real-time loop, so it makes no foreign call per sample (between two ticks
+    the loop's own work evicts the caches, and a cold ctypes call then costs some 20 µs, a
+    cold numpy element write some 8 µs — benchmarks/lsl_markers.py): it reads the LSL clock
+    (:func:`lsl_clock_reader`: the moment the controller acts) and appends the sample and its
+    stamp to two lists. Every ``chunk_samples``-th call, and at :meth:`flush`, the buffered
+    samples leave in one ``push_chunk`` with one stamp per sample, which liblsl carries
+    unchanged: a recorder gets the same stamps as from one ``push_sample`` per tick (each sample
     reaches an inlet up to ``chunk_samples`` ticks later). Call :meth:`flush` after a run (the
     session does), or the last samples wait for the next run.
     """
 
     def __init__(self, name: str = ROBOT_STREAM, source_id: str = "cowlift-robot",
                  rate_hz: float = ROBOT_RATE_HZ, chunk_samples: int = ROBOT_CHUNK_SAMPLES):
-        import numpy as np
-
         pylsl = import_pylsl()
         if chunk_samples < 1:
             raise LslError(f"RobotOutlet: chunk_samples = {chunk_samples!r}: expected ≥ 1")
         self.outlet = pylsl.StreamOutlet(stream_info(
             name, ROBOT_TYPE, ROBOT_CHANNELS, rate_hz, "float32", source_id))
-        self._clock = pylsl.local_clock
+        self._clock = lsl_clock_reader(pylsl)
         self._chunk = int(chunk_samples)
-        self._values = np.zeros((self._chunk, len(ROBOT_CHANNELS)), dtype=np.float32)
-        self._stamps = np.zeros(self._chunk)
-        self._n = 0
+        self._values: list = []
+        self._stamps: list[float] = []
 
     def sink(self, sample: Sequence[float]) -> None:
-        """Buffer one sample ``[σ, ρ, ‖v‖, s/T]`` stamped now; push the chunk when full."""
-        k = self._n
-        self._stamps[k] = self._clock()
-        self._values[k] = sample
-        self._n = k + 1
-        if self._n == self._chunk:
+        """Buffer one sample ``(σ, ρ, ‖v‖, s/T)`` stamped now; push the chunk when full."""
+        self._stamps.append(self._clock())
+        self._values.append(sample)
+        if len(self._stamps) == self._chunk:
             self.flush()
 
     def flush(self) -> None:
         """Push the buffered samples (with their stamps) now."""
-        n = self._n
-        if n:
-            self.outlet.push_chunk(self._values[:n], self._stamps[:n].tolist())
-            self._n = 0
+        if self._stamps:
+            self.outlet.push_chunk(self._values, self._stamps)
+            self._values, self._stamps = [], []

@@ -9,17 +9,19 @@ periodic event reads its inputs and calls ``sink(sample)`` once with::
 (N, :class:`~cowlift_drake.systems.force_scaling.ForceProjectionSigmoid`), ‖v_WT‖ the TCP's
 linear speed in world (m/s; the last three entries of ``tcp_velocity`` = [ω; v]) and the
 nominal progress s/T in [0, 1], all at the start of tick k, before the loop's updates at t_k: the
-values the controller acts on at t_k. The event is a discrete update of the publisher's own
-counter ``n(k+1) = n(k) + 1`` (samples pushed): at the start of the tick every input is already
-in the cache (the sigmoid and the protective stop read the same values in their updates at
-t_k), whereas a publish event, dispatched after the step, would recompute the kinematics of the
-new state — four times the cost. Nothing else reads the counter, so the loop's numbers are the
-same with and without the publisher.
+values the controller acts on at t_k. The event is a periodic discrete update (with no state to
+update: the publisher is stateless): at the start of the tick every input is already in the
+cache (the sigmoid and the protective stop read the same values in their updates at t_k),
+whereas a publish event, dispatched after the step, would recompute the kinematics of the new
+state — four times the cost. It changes nothing, so the loop's numbers are the same with and
+without the publisher.
 
-It runs inside the real-time loop, so it costs as few Python calls as it can: the four named
-inputs go through a (C++) ``Multiplexer`` into one 9-vector
+It runs inside the real-time loop, where between two ticks the loop's own work evicts the caches
+and every call into C++ (pybind, ctypes) costs some 10–20 µs of CPU: so it makes one. The four
+named inputs go through a (C++) ``Multiplexer`` into one 9-vector
 ``[σ, ρ, ω_x, ω_y, ω_z, v_x, v_y, v_z, s/T]``, read by one ``Eval`` per tick (instead of four),
-and the sink gets a tuple of those numbers. The sink stamps the sample (the LSL outlet of
+no state is written (the session-5 counter cost two more calls), the event's status object is
+made once, and the sink gets a tuple of those numbers. The sink stamps the sample (the LSL outlet of
 :mod:`cowlift_drake.hardware.lsl` with ``pylsl.local_clock()`` at the call: the moment the
 controller acts, buffered and pushed in chunks); it must be cheap.
 """
@@ -54,8 +56,7 @@ class RobotSamplePusher(LeafSystem):
         - loop_state
         output_ports: []
 
-    Ports: input ``loop_state`` (9: σ, ρ [N], ω [rad/s], v [m/s], s/T); no outputs. State: the
-    count of samples pushed (1).
+    Ports: input ``loop_state`` (9: σ, ρ [N], ω [rad/s], v [m/s], s/T); no outputs. No state.
     """
 
     def __init__(self, sink: Callable[[Sequence[float]], object], period_s: float):
@@ -64,15 +65,13 @@ class RobotSamplePusher(LeafSystem):
             raise CowliftError(f"RobotStreamPublisher: period_s = {period_s!r} must be > 0")
         self._sink = sink
         self._state = self.DeclareVectorInputPort("loop_state", sum(n for _, n in INPUTS))
-        self._count = self.DeclareDiscreteState(1)
+        self._succeeded = EventStatus.Succeeded()
         self.DeclarePeriodicDiscreteUpdateEvent(period_s, 0.0, self._push)
 
     def _push(self, context, discrete_state) -> EventStatus:
         x = self._state.Eval(context)
         self._sink((x[0], x[1], math.hypot(x[5], x[6], x[7]), x[8]))
-        # the discrete state handed to an update starts as the current one: n + 1
-        discrete_state.get_mutable_value(self._count)[0] += 1.0
-        return EventStatus.Succeeded()
+        return self._succeeded
 
 
 class RobotStreamPublisher(Diagram):
@@ -90,22 +89,19 @@ class RobotStreamPublisher(Diagram):
         output_ports: []
 
     Ports: inputs ``sigma`` (1), ``rho`` (1, N), ``tcp_velocity`` (6, [ω; v] in rad/s, m/s),
-    ``progress`` (1); no outputs. State: the count of samples pushed (1, in the pusher).
+    ``progress`` (1); no outputs. No state.
     """
+
+    #: The pusher's class (a subclass may instrument it, e.g. benchmarks/lsl_markers.py).
+    pusher_class = RobotSamplePusher
 
     def __init__(self, sink: Callable[[Sequence[float]], object], period_s: float):
         super().__init__()
         builder = DiagramBuilder()
         mux = builder.AddNamedSystem("inputs", Multiplexer([n for _, n in INPUTS]))
-        self._pusher = builder.AddNamedSystem("push", RobotSamplePusher(sink, period_s))
+        self._pusher = builder.AddNamedSystem("push", self.pusher_class(sink, period_s))
         builder.Connect(mux.get_output_port(0), self._pusher.get_input_port(0))
         for i, (name, _) in enumerate(INPUTS):
             builder.ExportInput(mux.get_input_port(i), name)
         builder.BuildInto(self)
         self.set_name("robot_stream_publisher")
-
-    def samples_pushed(self, context) -> int:
-        """How many samples this publisher pushed (its state in ``context``: the root's, or
-        this diagram's own)."""
-        own = self._pusher.GetMyContextFromRoot(context)
-        return int(own.get_discrete_state(0).value()[0])

@@ -12,7 +12,7 @@ import pytest
 
 from cowlift_drake.errors import CowliftError
 from cowlift_drake.execution import run_transport
-from cowlift_drake.hardware.lsl import MarkerOutlet, RobotOutlet
+from cowlift_drake.hardware.lsl import MarkerOutlet, RobotOutlet, lsl_clock_reader
 from cowlift_drake.markers import MarkerError, format_marker, pair_phases, parse_marker
 from cowlift_drake.paths import DEFAULT_SCENARIO
 from cowlift_drake.planning.transport import TransportPlanner
@@ -86,6 +86,7 @@ def test_robot_outlet_chunks_keep_each_samples_stamp():
     push's): stamps within the readings taken around each call."""
     name = unique("cowlift-robot")
     outlet = RobotOutlet(name, source_id=name, chunk_samples=4)
+    assert lsl_clock_reader() is time.monotonic   # Linux: liblsl's clock is CLOCK_MONOTONIC
     inlet = open_inlet(name)
     bounds = []
     for k in range(10):
@@ -145,7 +146,7 @@ def test_robot_stream_in_the_loop_matches_the_log(short_run):
 
 def test_robot_stream_publisher_samples_and_counts_its_inputs():
     """The publisher alone (its multiplexed inputs fixed): one sample per period from t = 0,
-    (σ, ρ, ‖v‖, progress) of the inputs, and its counter of samples pushed."""
+    (σ, ρ, ‖v‖, progress) of the inputs; it has no state."""
     from pydrake.systems.analysis import Simulator
 
     got = []
@@ -155,6 +156,6 @@ def test_robot_stream_publisher_samples_and_counts_its_inputs():
                         ("tcp_velocity", [9.0, 9.0, 9.0, 0.03, -0.04, 0.12])):
         pub.GetInputPort(name).FixValue(context, value)
     Simulator(pub, context).AdvanceTo(0.055)
-    assert len(got) == 6 == pub.samples_pushed(context)
+    assert len(got) == 6 and context.num_total_states() == 0
     np.testing.assert_allclose(np.asarray(got, float), [[0.75, -3.5, 0.13, 0.25]] * 6,
                                rtol=1e-12)
