@@ -11,8 +11,10 @@ The participant's folder ``<out>/<participant>/`` holds:
   first motion, never redrawn), the step list, every run of the command and every repetition
   with its reason; rewritten atomically after each step,
 - ``steps/<id>/``: the step's files (``rest.json``; ``demo.csv`` and ``teaching.json``; a
-  transport's ``log.csv``, ``summary.json`` and ``transport.json`` with its LSL start and end;
-  ``questionnaire.csv``), all written atomically (:mod:`cowlift_drake.fileio`), then
+  transport's ``log.csv``, ``summary.json`` and ``transport.json`` with its LSL start and end,
+  on hardware after a return to the pick also ``return.json``, ``return_log.csv`` and
+  ``return_summary.json`` (:mod:`cowlift_drake.lab.return_motion`); ``questionnaire.csv``),
+  all written atomically (:mod:`cowlift_drake.fileio`), then
   ``done.json`` — a step is complete exactly when its ``done.json`` exists,
 - ``repeats/<id>.<n>/``: a completed step moved aside by ``--repeat <id> --reason TEXT``,
 - ``physio/run<N>_eeg.csv``, ``run<N>_eda.csv`` (``--simulate``): the synthetic signals streamed.
