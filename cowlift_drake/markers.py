@@ -9,6 +9,8 @@ separated by single spaces, e.g.::
     teaching_start
     teaching_end
     mode_start mode=dmp_v
+    return_start mode=dmp_v trial=2
+    return_end mode=dmp_v trial=2 completed=1
     transport_start mode=dmp_v trial=2
     fault source=ft cause=stale
     protective_stop cause=tcp_speed_cap
@@ -27,7 +29,9 @@ Grammar (ABNF-like)::
 A marker's LSL time stamp (``pylsl.local_clock()``, s) is the instant the session or controller
 acted, not the instant it was pushed. ``*_start``/``*_end`` of the same kind and the same ``mode``
 and ``trial`` fields form one phase (:func:`pair_phases`): ``rest`` gives the rest baseline,
-``transport`` one transport phase.
+``transport`` one transport phase. ``return_start``/``return_end`` (``--hardware`` only: the robot
+brought back to the pick before a transport, nobody holding the part) carry the ``mode`` and
+``trial`` of the transport that follows; they are not a phase of the analysis.
 
 This module imports nothing of the package but :mod:`cowlift_drake.errors`.
 """
@@ -42,7 +46,7 @@ from cowlift_drake.errors import CowliftError
 #: Marker kinds, in the order they occur in a session.
 KINDS: tuple[str, ...] = (
     "session_start", "rest_start", "rest_end", "teaching_start", "teaching_end", "mode_start",
-    "transport_start", "fault", "protective_stop", "transport_end", "mode_end",
+    "return_start", "return_end", "transport_start", "fault", "protective_stop", "transport_end", "mode_end",
     "questionnaire_start", "questionnaire_end", "session_end",
 )
 _KEY = re.compile(r"[a-z_][a-z0-9_]*")
@@ -111,14 +115,17 @@ class MarkedPhase:
     participant: str = ""
 
 
-def pair_phases(markers: list[Marker], where: str = "markers") -> list[MarkedPhase]:
+def pair_phases(markers: list[Marker], where: str = "markers",
+                interrupted: list[MarkedPhase] | None = None) -> list[MarkedPhase]:
     """The rest and transport phases of a marker sequence (time order).
 
     A ``transport_start`` must be followed by the ``transport_end`` of the same ``mode`` and
     ``trial`` before the next start; a ``rest_start`` by a ``rest_end``. The participant is the
     ``participant`` field of the latest ``session_start``; a ``session_start`` (the session
-    resumed after an interruption) drops a phase left open. A later repetition of the same phase
-    (a step repeated on purpose) replaces the earlier one.
+    resumed after an interruption) drops a phase left open; with ``interrupted`` (a list), each
+    dropped phase is appended to it, its ``end_s`` the time of that ``session_start``. A later
+    repetition of the same phase (a step repeated on purpose, or run again after the
+    interruption) replaces the earlier one.
 
     Raises:
         MarkerError: a start without its end, an end without its start (``where`` names the
@@ -131,6 +138,14 @@ def pair_phases(markers: list[Marker], where: str = "markers") -> list[MarkedPha
         if m.kind == "session_start":
             # A session (re)started: a phase left open was interrupted (the session was killed
             # during it) and is dropped; the resumed session runs it again.
+            if interrupted is not None:
+                for start in sorted(open_.values(), key=lambda o: o.time_s):
+                    kind = start.kind.removesuffix("_start")
+                    trial = start.fields.get("trial", "1")
+                    interrupted.append(MarkedPhase(
+                        kind, start.fields.get("mode", "rest"),
+                        int(trial) if trial.isdigit() else 0, start.time_s, m.time_s,
+                        participant))
             participant = m.fields.get("participant", "")
             open_.clear()
             continue
