@@ -120,9 +120,11 @@ def test_record_xdf_stops_after_its_duration(tmp_path):
     markers = MarkerOutlet(name, source_id=name)
     out = tmp_path / "d.xdf"
     t0 = time.monotonic()
-    summary = record_xdf(out, [name], duration_s=1.0, offset_interval_s=0.3,
+    # 2 s at one offset every 0.3 s: ≥ 3 offsets even when a loaded machine makes LSL's time
+    # correction slow (1 s gave 2 once under load).
+    summary = record_xdf(out, [name], duration_s=2.0, offset_interval_s=0.3,
                          on_ready=lambda: markers.push("rest_start"))
-    assert 1.0 <= time.monotonic() - t0 < 30.0
+    assert 2.0 <= time.monotonic() - t0 < 30.0
     assert summary.samples == {name: 1} and summary.path == out
     streams, _ = pyxdf.load_xdf(str(out))
     assert [x[0] for x in streams[0]["time_series"]] == ["rest_start"]
