@@ -74,8 +74,10 @@ def test_same_port_names_as_the_simulated_station_but_its_simulation_only_ports(
     sim_station = MakeStation(scenario)
     hw = loop["station"]
     sim_only = {p.name for p in PORTS if p.simulation_only}
-    assert sim_only == {"ft.wrench_true"}
-    assert _ports(hw, "in") == _ports(sim_station, "in")
+    # The ideal FT reading and the simulated 2F-140's ports (on hardware the gripper is driven
+    # over its own LCM channels, outside the diagram).
+    assert sim_only == {"ft.wrench_true", "gripper.command", "gripper.status"}
+    assert _ports(hw, "in") == _ports(sim_station, "in") - sim_only
     assert _ports(hw, "out") == _ports(sim_station, "out") - sim_only
     assert {"ft.fault", "watchdog.fault"} <= _ports(hw, "out")
     plant = hw.GetSubsystemByName("plant")
