@@ -3,18 +3,21 @@
 Against ``cowlift fake-fanuc`` (a subprocess, no partner, on loopback) at 8 ms and 4 ms:
 
 - the bridge: :class:`~cowlift_drake.hardware.fanuc_bridge.FanucBridge` in this process, with
-  a controller side (a thread of this process) publishing a constant command at the start
-  position every 4 ms on LCM, so every status goes through the whole tick (LCM receive, the
-  gate's checks and playback, shaping, the command, three LCM publications);
-- the peer, under the same load (the same fake, right after): a bare loop doing the same
-  bring-up (RMI, Start) that answers every status with a command echoing its sequence number
-  and position, and nothing else.
+  a controller side (another process, as ``cowlift run --hardware`` is) publishing a constant
+  command at the start position every 4 ms on LCM, so every status goes through the whole tick
+  (LCM receive, the gate's checks and playback, shaping, the command, then the LCM
+  publications);
+- the peer, under the same load (a fresh fake, right after, the controller process publishing
+  as well): a bare loop doing the same bring-up (RMI, Start) that answers every status with a
+  command echoing its sequence number and position, and nothing else.
 
 Latency: from the return of the status's ``recv`` to the return of the command's ``send``
 (``time.perf_counter``), per answered status: p50, p99, max (ms); the bridge publishes on LCM
 after the send. Sequence errors and late
 commands are the fake's counts (``stale`` / ``late`` commands, MOTN-601 alarms) and the side's
-own (statuses skipped because a newer one was queued).
+own (statuses skipped because a newer one was queued); the fake's own timing (its ``timing``
+report: deadline → status sent, status → command as it saw it, its simulation step) and the
+load average before and after each side are recorded with them.
 
 Run: ``PYTHONPATH=. .venv/bin/python benchmarks/fanuc_bridge.py [--periods 10000]`` (about
 2 × 10⁴ × (8 + 4) ms ≈ 4 min); writes ``benchmarks/results/fanuc_bridge.json``.
@@ -24,10 +27,10 @@ from __future__ import annotations
 
 import argparse
 import json
+import os
 import subprocess
 import sys
 import tempfile
-import threading
 import time
 from pathlib import Path
 
@@ -62,11 +65,29 @@ def _stats(lat_s: list[float]) -> dict:
             "p99_ms": float(np.percentile(a, 99)), "max_ms": float(a.max())}
 
 
-def run_bridge(period_ms: int, periods: int, port: int, rmi_port: int, url: str) -> dict:
-    from pydrake.lcm import DrakeLcm
+#: The controller side: publishes a constant command every 4 ms on LCM until terminated.
+_CONTROLLER = """
+import json, sys, time
+import numpy as np
+from pydrake.lcm import DrakeLcm
+from cowlift_drake.hardware.protocol import encode_command
+url, q0 = sys.argv[1], np.array(json.loads(sys.argv[2]))
+lcm = DrakeLcm(url)
+k, t0 = 0, time.perf_counter()
+while True:
+    lcm.Publish("COWLIFT_COMMAND", encode_command(k * 4000, q0, True).encode())
+    k += 1
+    time.sleep(max(0.0, t0 + k * 0.004 - time.perf_counter()))
+"""
 
+
+def _controller(url: str, q0) -> subprocess.Popen:
+    return subprocess.Popen([sys.executable, "-c", _CONTROLLER, url,
+                             json.dumps([float(x) for x in q0])], cwd=ROOT)
+
+
+def run_bridge(period_ms: int, periods: int, port: int, rmi_port: int, url: str) -> dict:
     from cowlift_drake.hardware.fanuc_bridge import FanucBridge
-    from cowlift_drake.hardware.protocol import encode_command
     from cowlift_drake.planning.transport import TransportPlanner
     from cowlift_drake.scenario import load_scenario
 
@@ -77,21 +98,12 @@ def run_bridge(period_ms: int, periods: int, port: int, rmi_port: int, url: str)
     q0 = TransportPlanner(scenario).query(0).q_start
     bridge = FanucBridge(scenario, "127.0.0.1", port=port, rmi_port=rmi_port,
                          keep_latency=True)
-    stop = threading.Event()
-
-    def controller():
-        lcm = DrakeLcm(url)
-        k, t0 = 0, time.perf_counter()
-        while not stop.is_set():
-            lcm.Publish("COWLIFT_COMMAND", encode_command(k * 4000, q0, True).encode())
-            k += 1
-            time.sleep(max(0.0, t0 + k * 0.004 - time.perf_counter()))
-
-    th = threading.Thread(target=controller, daemon=True)
-    th.start()
-    report = bridge.run(duration_s=periods * T)
-    stop.set()
-    th.join()
+    controller = _controller(url, q0)
+    try:
+        report = bridge.run(duration_s=periods * T)
+    finally:
+        controller.terminate()
+        controller.wait(timeout=30)
     return {"latency": _stats([x * 1e-6 for x in report.latency_us]),
             "skipped_statuses": report.skipped_statuses,
             "sequence_errors": report.sequence_errors,
@@ -151,22 +163,31 @@ def main() -> int:
             for side in ("bridge", "peer"):
                 (tmp / side).mkdir(exist_ok=True)
                 proc, port, rmi_port, fake_report = _fake(period, tmp / side)
+                load = os.getloadavg()[0]
+                url = f"udpm://239.241.129.92:{24100 + 2 * i + (side == 'peer')}?ttl=0"
+                load_controller = None
                 try:
                     if side == "bridge":
-                        url = f"udpm://239.241.129.92:{24100 + i}?ttl=0"
                         row[side] = run_bridge(period, args.periods, port, rmi_port, url)
                     else:
+                        # The same load: the controller process publishes beside the peer.
+                        load_controller = _controller(url, np.zeros(6))
                         row[side] = run_peer(period, args.periods, port, rmi_port)
                 finally:
+                    if load_controller is not None:
+                        load_controller.terminate()
+                        load_controller.wait(timeout=30)
                     time.sleep(0.5)
                     proc.terminate()
                     proc.wait(timeout=30)
+                row[side]["load_average"] = [round(load, 2), round(os.getloadavg()[0], 2)]
                 fake = json.loads(fake_report.read_text())
                 c = fake["commands"]
                 row[side]["fake"] = {"late": c.get("late", 0), "stale": c.get("stale", 0),
                                      "coasted": c.get("coasted", 0),
                                      "stalls": c.get("stalls", 0),
-                                     "alarms": [a["code"] for a in fake["alarms"]]}
+                                     "alarms": [a["code"] for a in fake["alarms"]],
+                                     "timing": fake.get("timing", {})}
             row["p99_ratio"] = row["bridge"]["latency"]["p99_ms"] / row["peer"]["latency"][
                 "p99_ms"]
             results[f"{period}ms"] = row

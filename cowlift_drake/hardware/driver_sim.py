@@ -112,17 +112,33 @@ class WireFaults:
 
 class TcpPoint:
     """Forward kinematics of one frame's origin (the TCP), for the bridge's TCP speed checks:
-    ``p(q)`` (m, world) on a private plant context."""
+    ``p(q)`` (m, world) on a private plant context.
+
+    The last :data:`MEMO` results are remembered by the exact bytes of ``q``: each check
+    compares a new configuration with the previous one, whose TCP the check before computed,
+    so half the evaluations (about 25 µs each) are lookups in the FANUC bridge's tick."""
+
+    #: How many results are remembered.
+    MEMO = 4
 
     def __init__(self, plant, frame, model_instance):
         self._plant = plant
         self._frame = frame
         self._instance = model_instance
         self._context = plant.CreateDefaultContext()
+        self._memo: dict[bytes, np.ndarray] = {}
 
     def __call__(self, q: np.ndarray) -> np.ndarray:
-        self._plant.SetPositions(self._context, self._instance, q)
-        return self._frame.CalcPoseInWorld(self._context).translation()
+        q = np.asarray(q, dtype=float)
+        key = q.tobytes()
+        p = self._memo.get(key)
+        if p is None:
+            self._plant.SetPositions(self._context, self._instance, q)
+            p = self._frame.CalcPoseInWorld(self._context).translation()
+            if len(self._memo) >= self.MEMO:
+                del self._memo[next(iter(self._memo))]
+            self._memo[key] = p
+        return p.copy()
 
 
 class DriverCommandGate(LeafSystem):

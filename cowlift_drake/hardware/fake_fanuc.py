@@ -31,6 +31,15 @@ the robot **coasts** at the last commanded velocity for ``coast_s``, then stops 
 bit dropped (the session must be restarted). The simulation's clock starts with the first
 motion command (the partner and the controller side start together, as with ``driver-sim``).
 
+Timing: status k + 1 leaves at the period's deadline (``t₀ + k T``, wall clock), like a real
+controller's. The simulation step of period k (about 1 ms with the partner) runs as soon as
+period k has its on-time command, inside the wait for the deadline, not after it (a step taken
+at the deadline delayed every status by its duration, leaving the peer T minus that to answer);
+without an on-time command it runs at the deadline. The report's ``timing`` gives, per period,
+deadline → status sent, status → its command (as received here) and the simulation step (p50,
+p99, max in ms); ``commands.stalls`` counts periods whose deadline this process itself missed
+by more than a period (the clock then restarts: no burst of statuses).
+
 Status: sequence number, bits (ready, command received, SYSRDY, in motion; in error,
 E-stopped; contact stop), the faceplate pose from the model's flange pose in the robot's base
 frame (X, Y, Z mm; W, P, R deg with R = Rz(R)·Ry(P)·Rx(W)), the joint angles in degrees in the
@@ -174,6 +183,7 @@ class FakeReport:
     q_final_rad: list = field(default_factory=list)
     path: list = field(default_factory=list)
     stop_reason: str = ""
+    timing: dict = field(default_factory=dict)
 
 
 class RmiResponder:
@@ -373,6 +383,14 @@ class FakeFanuc:
         self._smoother: JerkShaper | None = None
         self._late_applied = False
         self._before_late = (self.q_cmd.copy(), self.v_cmd.copy(), self.a_cmd.copy())
+        # Timing diagnostics (s, wall clock): the period's deadline, when the last status went
+        # out, and per period: deadline → status sent, status → its command, simulation step.
+        self._deadline: float | None = None
+        self._t_status: float | None = None
+        self._t_status_prev: float | None = None
+        self._timing: dict[str, list[float]] = {"status_delay": [], "response": [], "step": []}
+        #: The measurements the next status carries (:meth:`_measure`; None: take them then).
+        self._measurement: tuple | None = None
 
     # ---- RMI hooks (called from the RMI thread) ---------------------------------------------
     def rmi_joints(self) -> np.ndarray:
@@ -518,6 +536,10 @@ class FakeFanuc:
         if not self.streaming:
             self._count("ignored")
             return
+        sent = {self.seq: self._t_status, self.seq - 1: self._t_status_prev}.get(cmd.sequence_no)
+        if sent is not None:
+            # Status sent → its command received (one period late: counted too).
+            self._timing["response"].append(time.perf_counter() - sent)
         if cmd.sequence_no == self.seq - 1:
             # Answers the previous status, after this period's status went out: its period
             # coasted. Executed in this period if nothing newer came (one period late), else
@@ -618,8 +640,21 @@ class FakeFanuc:
 
     # ---- the period -----------------------------------------------------------------------
     def _period_end(self) -> None:
-        """Close period k: coast or hold if needed, advance the simulation by T, send
-        status k + 1."""
+        """Close period k and open period k + 1 (:meth:`_close_period`, :meth:`_open_period`)."""
+        self._close_period()
+        self._open_period()
+
+    def _period_answered(self) -> bool:
+        """The last status has its on-time command: nothing that arrives later in this period
+        can change the period's motion (a late answer to the status before is dropped then; a
+        second command is an alarm, effective from the next period)."""
+        return self.streaming and self.got_command and not self._late_applied
+
+    def _close_period(self) -> None:
+        """Close period k: coast or hold if needed, advance the simulation by T and take the
+        measurements status k + 1 will carry. :meth:`run` calls it as soon as the period is
+        answered (:meth:`_period_answered`), so the simulation's cost falls into the wait
+        for the deadline and status k + 1 leaves on time; else at the deadline."""
         if self.streaming and self.moving_started and not self.got_command and self.ready \
                 and not self.ended:
             if self.coasting_since is None:
@@ -655,6 +690,7 @@ class FakeFanuc:
             self.ready = True
         if self.moving_started:
             self._cmd_port.FixValue(self.context, self.q_cmd)
+            t_step = time.perf_counter()
             self.periods += 1
             # To just short of the period's end, from a period count: every plant update of
             # this period runs with this period's command, and none of the next. (Advancing to
@@ -663,34 +699,51 @@ class FakeFanuc:
             # without motion, then one with two updates: a jolt the FT read as 180 N and the
             # controller side as 0.30 m/s.)
             self.simulator.AdvanceTo((self.periods - PERIOD_EDGE_FRACTION) * self.T)
+            self._timing["step"].append(time.perf_counter() - t_step)
             q = self._measured_unlocked()
             if len(self.path) == 0 or self.sim_time() - self.path[-1][0] >= 0.02 - 1e-9:
                 self.path.append([self.sim_time(), *[float(x) for x in q]])
         self.in_motion = self.moving_started and not self.ended and bool(
             np.any(np.abs(self.v_cmd) > 1e-9))
+        self._measurement = self._measure()
+
+    def _open_period(self) -> None:
+        """Open period k + 1: send its status (at the deadline)."""
         if self.streaming:
             self.seq += 1
             self.got_command = False
             self._late_applied = False
             self.sock.sendto(self._status_packet(), self.peer)
+            self._t_status_prev, self._t_status = self._t_status, time.perf_counter()
+            now = self._t_status
+            if self._deadline is not None:
+                self._timing["status_delay"].append(now - self._deadline)
             self.report.status_sent += 1
 
-    def _status_packet(self) -> bytes:
+    def _measure(self) -> tuple[list[float], list[float], list[float] | None]:
+        """What a status reports of the simulated robot: the faceplate pose (mm, deg), the
+        joints (deg, in the controller's J3 convention) and, with ``version4``, the wrench."""
         q = self._measured_unlocked()
         pose = faceplate_xyzwpr(self.flange(q))
-        joints = np.degrees(j3_to_wire(q, self.options.j3_convention))
+        joints = list(np.degrees(j3_to_wire(q, self.options.j3_convention)))
+        force = None
+        if self.options.version4:
+            w = self.diagram.GetOutputPort("wrench").Eval(self.context)
+            force = [float(x) for x in (*w[3:], *w[:3])]
+        return pose, joints, force
+
+    def _status_packet(self) -> bytes:
+        if self._measurement is None:
+            self._measurement = self._measure()
+        pose, joints, force = self._measurement
         status = (int(self.ready) | int(self.command_received) << 1 | 1 << 2
                   | int(self.in_motion) << 3)
         robot = int(self.in_error) | int(self._estop_active()) << 2
         contact = 2 if self._contact_active() else 0
         scale = self.options.contact_scale if contact else 1.0
-        force = None
-        if self.options.version4:
-            w = self.diagram.GetOutputPort("wrench").Eval(self.context)
-            force = [float(x) for x in (*w[3:], *w[:3])]
         return sm.encode_status(sm.Status(
             self.seq, status, robot, contact, round(self.sim_time() * 1000) & 0xFFFFFFFF,
-            pose, list(joints), [0.0] * self.n, scale, force, 1 if force else None,
+            pose, joints, [0.0] * self.n, scale, force, 1 if force else None,
             self.version))
 
     def run(self, duration_s: float = math.inf, idle_exit_s: float | None = None) -> FakeReport:
@@ -707,6 +760,7 @@ class FakeFanuc:
             while not self.stop_requested:
                 k += 1
                 deadline = t0 + k * self.T
+                closed = False
                 while True:
                     remaining = deadline - time.perf_counter()
                     if remaining <= 0:
@@ -717,13 +771,19 @@ class FakeFanuc:
                         last_packet = time.perf_counter()
                         with self._lock:
                             self._handle(data, addr)
+                            if not closed and self._period_answered():
+                                self._close_period()
+                                closed = True
                 if time.perf_counter() - deadline > self.T:
                     # Stalled for more than a period: no burst of statuses to catch up (a real
                     # controller cannot be late); the clock restarts from now.
                     t0, k = time.perf_counter(), 0
                     self.report.commands["stalls"] = self.report.commands.get("stalls", 0) + 1
                 with self._lock:
-                    self._period_end()
+                    self._deadline = deadline
+                    if not closed:
+                        self._close_period()
+                    self._open_period()
                 if self.sim_time() >= duration_s:
                     reason = "duration"
                     break
@@ -746,7 +806,15 @@ class FakeFanuc:
         r.max_joint_speed_deg_s = [float(x) for x in np.degrees(self.max_speed)]
         r.q_final_rad = [float(x) for x in self._measured_unlocked()]
         r.path = self.path
+        r.timing = {name: _percentiles_ms(values) for name, values in self._timing.items()
+                    if values}
         return r
+
+
+def _percentiles_ms(values: list[float]) -> dict:
+    a = np.asarray(values) * 1e3
+    return {"n": int(a.size), "p50_ms": float(np.percentile(a, 50)),
+            "p99_ms": float(np.percentile(a, 99)), "max_ms": float(a.max())}
 
 
 def report_json(report: FakeReport) -> str:

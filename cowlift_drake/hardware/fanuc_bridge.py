@@ -26,6 +26,17 @@ local scheduling jitter never shows up as jerk. Commands carry the shaped setpoi
 while the robot reports ready, no error, no E-stop, no contact stop, and a command stream is
 being executed.
 
+Command first (the status → command latency is what the controller sees): after the command
+for status s is sent, the tick publishes on LCM, takes up the controller side's new commands
+(the gate's checks) and computes the command for status s + 1 — the gate's playback advanced
+by T and the shaper stepped, on copies of both. When status s + 1 arrives next in sequence with
+motion still possible, that command goes out at once (decode, a few checks, send: about 0.1 ms)
+and the copies become the state; otherwise (a skipped status, a hold or its end, the first
+command, a splice) the copies are dropped and the command is computed from the status as
+before. A command that arrives from the controller side is therefore used from the second
+status after it at the latest (≤ one period more than if it were taken up before each
+command), well inside the gate's buffer (``hardware.driver_buffer_s``, five periods).
+
 Shaping (:class:`JerkShaper`): per joint, with T the period, the command follows the gate's
 setpoint x while
 
@@ -58,6 +69,7 @@ disconnect; the JSON report says what happened.
 
 from __future__ import annotations
 
+import copy
 import logging
 import math
 import select
@@ -85,8 +97,6 @@ from cowlift_drake.hardware.driver_sim import TcpPoint
 from cowlift_drake.hardware.fake_fanuc import (
     FlangePose,
     faceplate_xyzwpr,
-    j3_from_wire,
-    j3_to_wire,
 )
 from cowlift_drake.hardware.protocol import (  # the robot-state codec: re-exported
     ROBOT_STATE_FIELDS as ROBOT_STATE_FIELDS,
@@ -172,6 +182,7 @@ class FanucBridge:
         self.rmi: RmiClient | None = None
         self.stop_requested = False
         self.version = 3
+        self._coupled = fc.j3_convention == "coupled"
         self.keep_latency = keep_latency
         self.x: np.ndarray | None = None
         self.shaper: JerkShaper | None = None
@@ -189,6 +200,8 @@ class FanucBridge:
         self._ft_slot = -1
         self._t_rx: float | None = None
         self._held_cause = ""
+        #: The next period's command, computed after this one was sent (:meth:`tick`).
+        self._ahead: tuple | None = None
 
     # ---- small helpers --------------------------------------------------------------------
     def _event(self, t: float, cause: str, detail: str) -> None:
@@ -201,6 +214,15 @@ class FanucBridge:
             return None
         try:
             return self.sock.recv(2048)
+        except OSError as exc:      # ICMP port unreachable: nobody listens
+            raise FanucBridgeError(f"Stream Motion: {self.host}:{self.port}: {exc}") from None
+
+    def _recv_queued(self) -> bytes | None:
+        """A datagram already queued, else None (one non-blocking ``recv``, no ``select``)."""
+        try:
+            return self.sock.recv(2048, socket.MSG_DONTWAIT)
+        except BlockingIOError:
+            return None
         except OSError as exc:      # ICMP port unreachable: nobody listens
             raise FanucBridgeError(f"Stream Motion: {self.host}:{self.port}: {exc}") from None
 
@@ -224,9 +246,13 @@ class FanucBridge:
 
     def _send_command(self, seq: int, q_model: np.ndarray, motion: bool,
                       last: bool = False) -> None:
-        joints = np.degrees(j3_to_wire(q_model, self.fc.j3_convention))
+        # In degrees, in the controller's J3 convention (j3_to_wire, on plain floats).
+        wire = np.asarray(q_model, dtype=float).tolist()
+        if self._coupled:
+            wire[2] -= wire[1]
         self.sock.send(sm.encode_command(sm.Command(
-            seq, list(joints), is_last=last, do_motion=motion, version=self.version,
+            seq, [math.degrees(a) for a in wire], is_last=last, do_motion=motion,
+            version=self.version,
             data_style=sm.JOINT_DATA if self.version >= 3 else sm.JOINT_DATA_V1)))
         if self.keep_latency and self._t_rx is not None:
             # Status received → its command sent (the publications on LCM come after).
@@ -298,8 +324,11 @@ class FanucBridge:
                 return st
 
     def _measured(self, st: sm.Status, convention: str | None = None) -> np.ndarray:
-        q_wire = np.radians(np.asarray(st.joints_deg[: self.n], float))
-        return j3_from_wire(q_wire, convention or self.fc.j3_convention)
+        """The status's joints in the model's convention (rad; j3_from_wire on plain floats)."""
+        q = [math.radians(a) for a in st.joints_deg[: self.n]]
+        if (convention or self.fc.j3_convention) == "coupled":
+            q[2] += q[1]
+        return np.array(q)
 
     def pose_error(self, st: sm.Status, convention: str) -> tuple[float, float]:
         """(position mm, rotation deg) between the status's faceplate pose and the model's
@@ -341,8 +370,7 @@ class FanucBridge:
                 and (self.seq_last - self._ready_since_seq) * self.T >= self.fc.ready_hold_s)
 
     def tick(self, st: sm.Status) -> None:
-        """Answer one status (module docstring)."""
-        x, core, shaper = self.x, self.core, self.shaper
+        """Answer one status (module docstring): the command first, then everything else."""
         seq = st.sequence_no
         if seq <= self.seq_last:
             # Not newer (replayed or reordered): answering it would break the lockstep.
@@ -362,17 +390,35 @@ class FanucBridge:
             self._ready_since, self._ready_since_seq = t, seq
         elif not st.ready:
             self._ready_since = None
-        q = self._measured(st)
-        self.q_meas = q
         now = time.perf_counter()
-        self.lcm.HandleSubscriptions(0)
-        for msg in self._messages:
-            if self._splice_candidate(msg):
-                continue
-            core.receive(msg, x, t)
-            self._last_command_wall = now
-        self._messages.clear()
         possible = self.motion_possible(st)
+        ahead, self._ahead = self._ahead, None
+        if (ahead is not None and possible and steps == 1 and ahead[0] == seq
+                and self.core.active(self.x)):
+            # The usual period: the command was computed after the previous one was sent.
+            _, self.x, self.shaper, target = ahead
+            self._send_command(seq, target, True)
+            q = self.q_meas = self._measured(st)
+            gap = self._command_gap(t, now)
+        else:
+            q = self.q_meas = self._measured(st)
+            gap = self._command_gap(t, now)
+            self._answer(st, t, q, steps, possible)
+        self._motion_possible_prev = possible
+        # After the command: the publications, the controller side's new commands, and the
+        # next period's command (used if the next status is the next in sequence, motion
+        # still possible and nothing else changed).
+        self._publish(st, t, q, steps, possible and not self._splice, gap)
+        self._intake(t, now)
+        if (possible and self.report.motion_commands and not self._splice
+                and self.core.active(self.x)):
+            self._ahead = self._next_command(seq + 1, t + self.T)
+
+    def _answer(self, st: sm.Status, t: float, q: np.ndarray, steps: int,
+                possible: bool) -> None:
+        """The command for ``st`` computed now (holds, transitions, the first command, the
+        splice, a period after skipped statuses)."""
+        x, core, shaper = self.x, self.core, self.shaper
         if possible and not self._motion_possible_prev and self.report.motion_commands:
             self._event(t, "resume", "motion possible again: re-sync from the measured "
                         "position to the newest command")
@@ -381,8 +427,30 @@ class FanucBridge:
         if not possible and self._motion_possible_prev:
             self._held_cause = self._cause(st)
             self._event(t, "hold", f"robot: {self._held_cause}")
-        self._motion_possible_prev = possible
-        stream = core.active(x)
+        if possible and core.active(x):
+            if self.report.motion_commands == 0:
+                target = shaper.q                # the first motion command: where it is
+            elif self._splice:
+                target = self._splice_step(steps)
+            else:
+                core.play(x, t, self.T * steps)
+                target = shaper.step(x[core.sp], steps)
+            self._send_command(st.sequence_no, target, True)
+        else:
+            shaper.reset(q)
+            self._send_command(st.sequence_no, q, False)
+
+    def _next_command(self, seq: int, t: float) -> tuple:
+        """``(seq, gate state, shaper, command)`` for status ``seq`` at time ``t`` if it is the
+        next one: the gate's playback and the shaper stepped one period on copies (the
+        originals stay as they are in case it is not)."""
+        x = self.x.copy()
+        shaper = copy.copy(self.shaper)
+        self.core.play(x, t, self.T)
+        return seq, x, shaper, shaper.step(x[self.core.sp])
+
+    def _command_gap(self, t: float, now: float) -> bool:
+        """No command from the controller side for ``command_timeout_s`` (reported once)."""
         gap = (self._last_command_wall is not None
                and now - self._last_command_wall > self.fc.command_timeout_s)
         if gap and not self._gap_prev:
@@ -393,19 +461,18 @@ class FanucBridge:
         elif self._gap_prev and not gap:
             self._event(t, "commands_resumed", "commands arrive again")
         self._gap_prev = gap
-        if possible and stream:
-            if self.report.motion_commands == 0:
-                target = shaper.q.copy()         # the first motion command: where it is
-            elif self._splice:
-                target = self._splice_step(steps)
-            else:
-                core.play(x, t, self.T * steps)
-                target = shaper.step(x[core.sp], steps)
-            self._send_command(seq, target, True)
-        else:
-            shaper.reset(q)
-            self._send_command(seq, q, False)
-        self._publish(st, t, q, steps, possible and not self._splice, gap)
+        return gap
+
+    def _intake(self, t: float, now: float) -> None:
+        """The controller side's commands that arrived: checked into the gate's buffer (or
+        the start of a splice)."""
+        self.lcm.HandleSubscriptions(0)
+        for msg in self._messages:
+            if self._splice_candidate(msg):
+                continue
+            self.core.receive(msg, self.x, t)
+            self._last_command_wall = now
+        self._messages.clear()
 
     def _cause(self, st: sm.Status) -> str:
         if st.e_stopped:
@@ -558,7 +625,7 @@ class FanucBridge:
                 if newest is not None:
                     self.report.skipped_statuses += 1
                 newest = st
-            data = self._recv(0.0)
+            data = self._recv_queued()
         return newest
 
     def _publish_until(self, seconds: float) -> None:

@@ -11,16 +11,25 @@ target::
     v   = clamp(v + a T, ±v_lim),  a = (v − v_prev) / T,  q = q + v T
 
 A target that already moves within the limits passes unchanged (q = x).
+
+The step runs in the bridge's real-time tick, once per status: it works on plain Python floats
+per joint (a few microseconds for six joints, against about 0.1 ms for the same arithmetic as
+some thirty numpy operations on 6-vectors); every operation is the same IEEE double operation in
+the same order, so the result is bit for bit what the vector form gives.
 """
 
 from __future__ import annotations
+
+import math
 
 import numpy as np
 
 
 class JerkShaper:
     """Limited tracking of a setpoint (module docstring). State: the last output ``q`` (rad),
-    ``v`` (rad/s), ``a`` (rad/s²) and the last target ``x_prev``."""
+    ``v`` (rad/s), ``a`` (rad/s²) and the last target ``x_prev`` (numpy arrays when read or
+    set; kept as floats inside). The limits ``v_lim``, ``a_lim``, ``j_lim`` (rad/s, rad/s²,
+    rad/s³) may be replaced (e.g. a slower speed limit for a splice)."""
 
     #: Fraction of the acceleration limit the braking law plans with (the rest is room for the
     #: jerk limit's rounding of the deceleration).
@@ -32,45 +41,135 @@ class JerkShaper:
     def __init__(self, q0: np.ndarray, period_s: float, v_lim: np.ndarray, a_lim: np.ndarray,
                  j_lim: np.ndarray):
         self.T = float(period_s)
-        self.v_lim, self.a_lim, self.j_lim = (np.asarray(x, float) for x in (v_lim, a_lim, j_lim))
+        self._v_lim: list[float] = []
+        self._a_lim: list[float] = []
+        self._j_lim: list[float] = []
+        self.v_lim, self.a_lim, self.j_lim = v_lim, a_lim, j_lim
         self.reset(q0)
         #: Steps whose output differed from the target (the limits were active).
         self.limited = 0
 
+    # ---- state and limits as arrays -------------------------------------------------------
+    @property
+    def q(self) -> np.ndarray:
+        return np.array(self._q)
+
+    @q.setter
+    def q(self, value) -> None:
+        self._q = _floats(value)
+
+    @property
+    def v(self) -> np.ndarray:
+        return np.array(self._v)
+
+    @v.setter
+    def v(self, value) -> None:
+        self._v = _floats(value)
+
+    @property
+    def a(self) -> np.ndarray:
+        return np.array(self._a)
+
+    @a.setter
+    def a(self, value) -> None:
+        self._a = _floats(value)
+
+    @property
+    def x_prev(self) -> np.ndarray:
+        return np.array(self._x_prev)
+
+    @property
+    def v_lim(self) -> np.ndarray:
+        return np.array(self._v_lim)
+
+    @v_lim.setter
+    def v_lim(self, value) -> None:
+        self._v_lim = _floats(value)
+
+    @property
+    def a_lim(self) -> np.ndarray:
+        return np.array(self._a_lim)
+
+    @a_lim.setter
+    def a_lim(self, value) -> None:
+        self._a_lim = _floats(value)
+        self._braking()
+
+    @property
+    def j_lim(self) -> np.ndarray:
+        return np.array(self._j_lim)
+
+    @j_lim.setter
+    def j_lim(self, value) -> None:
+        self._j_lim = _floats(value)
+        self._braking()
+
+    def _braking(self) -> None:
+        """Per joint: a_b = f · a_lim, c = a_b² / j_lim, 8 a_b (the braking law's constants)."""
+        if len(self._a_lim) != len(self._j_lim):
+            return                  # during __init__, before both are set
+        self._a_b = [self.BRAKING_FRACTION * a for a in self._a_lim]
+        self._c = [ab * ab / j for ab, j in zip(self._a_b, self._j_lim, strict=True)]
+        self._a_b8 = [8.0 * ab for ab in self._a_b]
+
     def reset(self, q: np.ndarray) -> None:
         """At rest at ``q``."""
-        self.q = np.array(q, float, copy=True)
-        self.v = np.zeros_like(self.q)
-        self.a = np.zeros_like(self.q)
-        self.x_prev = self.q.copy()
-        self.vx_prev = np.zeros_like(self.q)
+        self._q = _floats(q)
+        n = len(self._q)
+        self._v = [0.0] * n
+        self._a = [0.0] * n
+        self._x_prev = list(self._q)
+        self._vx_prev = [0.0] * n
 
     def step(self, target: np.ndarray, steps: int = 1) -> np.ndarray:
         """One period toward ``target``; ``steps`` > 1: the ``steps − 1`` periods before were
-        not answered, and the controller coasted through them at the last velocity."""
+        not answered, and the controller coasted through them at the last velocity. Returns
+        the new ``q`` (a new array)."""
         T = self.T
+        q0, v0, a0 = self._q, self._v, self._a
         for _ in range(steps - 1):
-            self.q = self.q + self.v * T
-        x = np.asarray(target, float)
-        v_x = (x - self.x_prev) / (T * steps)
-        a_x = (v_x - self.vx_prev) / T
-        self.x_prev, self.vx_prev = x.copy(), v_x
-        e = x - (self.q + v_x * T)          # where the target will be vs where we would be
-        # The speed from which a jerk-limited stop (deceleration ramping to a_b at j) covers
-        # |e|: w² / (2 a_b) + w a_b / (2 j) = |e|.
-        a_b = self.BRAKING_FRACTION * self.a_lim
-        c = a_b * a_b / self.j_lim
-        brake = 0.5 * (np.sqrt(c * c + 8.0 * a_b * np.abs(e)) - c)
-        w_d = np.sign(e) * np.minimum(np.abs(e) / (self.POSITION_TAU * T), brake)
-        w = self.v - (v_x - a_x * T)        # our speed relative to the target's previous one
-        a = a_x + (w_d - w) / (self.VELOCITY_TAU * T)
-        if np.max(np.abs(e)) < 1e-12 and np.max(np.abs(w)) < 1e-12:
-            a = a_x                          # on the target: feed-forward only
-        a = np.clip(a, -self.a_lim, self.a_lim)
-        a = np.clip(a, self.a - self.j_lim * T, self.a + self.j_lim * T)
-        v = np.clip(self.v + a * T, -self.v_lim, self.v_lim)
-        q = self.q + v * T
-        if np.max(np.abs(q - x)) > 1e-6:
+            q0 = [qi + vi * T for qi, vi in zip(q0, v0, strict=True)]
+        x = _floats(target)
+        n = len(x)
+        Ts = T * steps
+        ptT = self.POSITION_TAU * T
+        vtT = self.VELOCITY_TAU * T
+        v_x = [(x[i] - self._x_prev[i]) / Ts for i in range(n)]
+        a_x = [(v_x[i] - self._vx_prev[i]) / T for i in range(n)]
+        # e: where the target will be vs where we would be; w: our speed relative to the
+        # target's previous one.
+        e = [x[i] - (q0[i] + v_x[i] * T) for i in range(n)]
+        w = [v0[i] - (v_x[i] - a_x[i] * T) for i in range(n)]
+        on_target = (max(abs(ei) for ei in e) < 1e-12 and max(abs(wi) for wi in w) < 1e-12)
+        q, v, a = [0.0] * n, [0.0] * n, [0.0] * n
+        limited = False
+        for i in range(n):
+            if on_target:
+                ai = a_x[i]                  # on the target: feed-forward only
+            else:
+                # The speed from which a jerk-limited stop (deceleration ramping to a_b at j)
+                # covers |e|: w² / (2 a_b) + w a_b / (2 j) = |e|.
+                ae = abs(e[i])
+                c = self._c[i]
+                brake = 0.5 * (math.sqrt(c * c + self._a_b8[i] * ae) - c)
+                sign = 1.0 if e[i] > 0.0 else (-1.0 if e[i] < 0.0 else 0.0)
+                w_d = sign * min(ae / ptT, brake)
+                ai = a_x[i] + (w_d - w[i]) / vtT
+            a_lim, j_step, v_lim = self._a_lim[i], self._j_lim[i] * T, self._v_lim[i]
+            ai = min(max(ai, -a_lim), a_lim)
+            ai = min(max(ai, a0[i] - j_step), a0[i] + j_step)
+            vi = min(max(v0[i] + ai * T, -v_lim), v_lim)
+            qi = q0[i] + vi * T
+            if abs(qi - x[i]) > 1e-6:
+                limited = True
+            q[i], v[i], a[i] = qi, vi, (vi - v0[i]) / T
+        if limited:
             self.limited += 1
-        self.a, self.v, self.q = (v - self.v) / T, v, q
-        return self.q
+        self._x_prev, self._vx_prev = x, v_x
+        self._q, self._v, self._a = q, v, a
+        return np.array(q)
+
+
+def _floats(value) -> list[float]:
+    """A 1-D array-like as a new list of Python floats."""
+    return np.asarray(value, dtype=float).reshape(-1).tolist()
