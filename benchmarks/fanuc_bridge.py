@@ -49,7 +49,10 @@ def _fake(period_ms: int, tmp: Path):
     report = tmp / f"fake_{period_ms}.json"
     cmd = [sys.executable, "-m", "cowlift_drake.cli", "fake-fanuc", str(DEFAULT_SCENARIO),
            "--human", "none", "--port", "0", "--rmi-port", "0", "--ready-file", str(ports),
-           "--report", str(report), "--sampling-ms", str(period_ms), "--quiet"]
+           "--report", str(report), "--sampling-ms", str(period_ms), "--quiet",
+           # A stall of this shared machine must not end the session (the robot stands still:
+           # coasting at zero velocity is harmless); what is late is counted all the same.
+           "--coast", "3600"]
     proc = subprocess.Popen(cmd, cwd=ROOT)
     while not ports.exists():
         if proc.poll() is not None:
@@ -94,7 +97,7 @@ def run_bridge(period_ms: int, periods: int, port: int, rmi_port: int, url: str)
     T = period_ms * 1e-3
     scenario = load_scenario(DEFAULT_SCENARIO, overrides=[
         f'hardware.lcm_url="{url}"', f"hardware.status_period_s={T}",
-        "hardware.fanuc.ready_hold_s=0.3"])
+        "hardware.fanuc.ready_hold_s=0.3", "hardware.fanuc.stream_timeout_s=5"])
     q0 = TransportPlanner(scenario).query(0).q_start
     bridge = FanucBridge(scenario, "127.0.0.1", port=port, rmi_port=rmi_port,
                          keep_latency=True)
@@ -107,7 +110,9 @@ def run_bridge(period_ms: int, periods: int, port: int, rmi_port: int, url: str)
     return {"latency": _stats([x * 1e-6 for x in report.latency_us]),
             "skipped_statuses": report.skipped_statuses,
             "sequence_errors": report.sequence_errors,
-            "motion_commands": report.motion_commands, "gate": report.gate}
+            "motion_commands": report.motion_commands,
+            "ahead_commands": getattr(report, "ahead_commands", 0), "gate": report.gate,
+            "events": [e["cause"] for e in report.events]}
 
 
 def run_peer(period_ms: int, periods: int, port: int, rmi_port: int) -> dict:
@@ -126,7 +131,7 @@ def run_peer(period_ms: int, periods: int, port: int, rmi_port: int) -> dict:
     sock.send(sm.encode_start())
     lat, skipped, answered = [], 0, 0
     while answered < periods:
-        ready, _, _ = select.select([sock], [], [], 1.0)
+        ready, _, _ = select.select([sock], [], [], 5.0)
         if not ready:
             break
         data = sock.recv(2048)

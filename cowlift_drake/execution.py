@@ -81,8 +81,10 @@ class SigmaGate(LeafSystem):
     :func:`hold_rates`; what ``cowlift run --hardware`` uses): on a fault (a non-finite σ_in
     still gives σ = 0 at once) σ is brought to 0 by a
     second-order tracker whose rate w = σ̇ and its change obey ``|w| ≤ R`` and
-    ``|Δw/Δt| ≤ Q``: it speeds the decrease up at Q to at most R and brakes at Q once the
-    remaining σ is within the braking distance ``w²/(2Q) + |w| Δt`` (σ ≥ 0, at rest at 0). The
+    ``|Δw/Δt| ≤ Q``: it speeds the decrease up at Q to at most R and brakes so that it comes
+    to rest on the target (the speed at most ``w_b`` with ``w_b²/(2 Q_b) + w_b Δt/2`` = the
+    remaining distance, the discrete braking distance at ``Q_b = 0.9 Q``; σ ≥ 0, at rest at
+    0). The
     restart after the hold uses the same tracker towards σ_in with the rate bound min(r, R),
     until it reaches σ_in; from then on, and whenever σ_in is below the tracker,
     ``σ_out = min(σ_in, σ_out(k−1) + r Δt)`` as above (σ_in's own dynamics are the
@@ -91,17 +93,26 @@ class SigmaGate(LeafSystem):
     bounding |σ̇| by R and |σ̈| by Q bounds the hold's joint acceleration and jerk
     (:func:`hold_rates` picks R and Q for given limits).
 
+    **Speed cap** (input ``sigma_cap``; on hardware the robot controller's safety speed scale;
+    not connected: 1): σ_out ≤ c with c = clamp(sigma_cap, 0, 1) (a non-finite cap counts as 0). The target is
+    ``min(max(σ_in, 0), c)``; while the cap is what binds (c < σ_in) and σ_out is at or above
+    it, σ is brought down to c by the same tracker as a hold (|σ̇| ≤ R, |σ̈| ≤ Q), and when the
+    cap rises again σ follows it up with the restart's tracker (rate ≤ min(r, R)): a change of
+    the cap is jerk-limited like a hold. Without the jerk-limited hold (R = Q = ∞) the cap
+    applies at once.
+
     .. pydrake_system::
 
         name: SigmaGate
         input_ports:
         - sigma
         - fault
+        - sigma_cap
         output_ports:
         - sigma
 
-    Ports: inputs ``sigma`` (1) and ``fault`` (1); output ``sigma`` (1, from the state: one
-    period of delay, no feed-through).
+    Ports: inputs ``sigma`` (1), ``fault`` (1) and ``sigma_cap`` (1, may stay unconnected);
+    output ``sigma`` (1, from the state: one period of delay, no feed-through).
     """
 
     def __init__(self, period_s: float, rate_per_s: float = 2.5, *,
@@ -118,6 +129,7 @@ class SigmaGate(LeafSystem):
         self._Q = float(hold_accel_per_s2)
         self._sigma = self.DeclareVectorInputPort("sigma", 1)
         self._fault = self.DeclareVectorInputPort("fault", 1)
+        self._cap = self.DeclareVectorInputPort("sigma_cap", 1)
         # [σ_out, w = σ̇ (1/s), recovering (1: the tracker runs)]
         self._out = self.DeclareDiscreteState(3)
         self.DeclarePeriodicDiscreteUpdateEvent(period_s, 0.0, self._update)
@@ -126,6 +138,9 @@ class SigmaGate(LeafSystem):
             lambda c, o: o.SetAtIndex(0, c.get_discrete_state(self._out).value()[0]),
             {self.xd_ticket()},
         )
+
+    #: Fraction of Q the tracker plans its braking with (:meth:`_track`).
+    BRAKING_FRACTION = 0.9
 
     @property
     def hold_rates(self) -> tuple[float, float]:
@@ -140,32 +155,49 @@ class SigmaGate(LeafSystem):
             return target, 0.0
         direction = 1.0 if e > 0 else -1.0
         speed = w * direction            # > 0: moving towards the target
-        brake = speed > 0 and abs(e) <= speed * speed / (2.0 * Q) + speed * dt
-        w = w - direction * Q * dt if brake else w + direction * Q * dt
-        w = min(max(w, -rate), rate)
-        new = sigma + w * dt
-        if (target - new) * direction <= 0.0:
+        d, dq = abs(e), Q * dt
+        # The fastest speed from which braking at Q_b = f Q, one step of Q_b Δt per period,
+        # ends on the target: w_b² / (2 Q_b) + w_b Δt / 2 = d (and at most d / Δt: no step
+        # past it); f < 1 leaves room for the rounding of the last steps. The speed changes by
+        # at most Q Δt per period and stays within the rate bound (or comes down to it at Q).
+        db = self.BRAKING_FRACTION * dq
+        w_b = db * (math.sqrt(0.25 + 2.0 * d / (db * dt)) - 0.5)
+        # (v ≤ (d/Δt + QΔt)/2: the step after this one can still end on the target.)
+        speed = max(min(speed + dq, rate, w_b, d / dt, 0.5 * (d / dt + dq)), speed - dq)
+        new = sigma + direction * speed * dt
+        if (target - new) * direction <= 1e-12:
             return target, 0.0           # arrived
-        return new, w
+        return new, direction * speed
 
     def _update(self, context, discrete_state) -> None:
         fault = self._fault.Eval(context)[0]
         sigma_in = self._sigma.Eval(context)[0]
+        cap = 1.0
+        if self._cap.HasValue(context):
+            c = float(self._cap.Eval(context)[0])
+            cap = min(max(c, 0.0), 1.0) if math.isfinite(c) else 0.0
         previous, w, recovering = context.get_discrete_state(self._out).value()
         held = not (fault <= 0.5) or not np.isfinite(sigma_in)
         if not self._smooth or not np.isfinite(sigma_in):
             # (a non-finite σ_in is a computation failure, not a fault hold: σ = 0 at once)
-            value = 0.0 if held else min(max(sigma_in, 0.0), previous + self._step)
+            value = 0.0 if held else min(max(sigma_in, 0.0), previous + self._step, cap)
             state = (value, 0.0 if held else (value - previous) / self._dt, 0.0)
         elif held:
             value, w = self._track(previous, w, 0.0, self._R)
             state = (value, w, 1.0)
         else:
-            target = max(sigma_in, 0.0)
-            if recovering and previous < target:
+            wanted = max(sigma_in, 0.0)
+            target = min(wanted, cap)
+            capping = cap < wanted
+            if capping and previous >= target - 1e-12:
+                # The cap binds: down to it (or staying on it) with the hold's tracker; its
+                # release is the restart's tracker (recovering).
+                value, w = self._track(previous, w, target, self._R)
+                recovering = 1.0
+            elif recovering and previous < target:
                 value, w = self._track(previous, w, target, self._R_up)
                 if value >= target:
-                    value, w, recovering = target, 0.0, 0.0
+                    value, w, recovering = target, 0.0, 1.0 if capping else 0.0
             else:
                 value = min(target, previous + self._step)
                 w, recovering = (value - previous) / self._dt, 0.0
@@ -379,12 +411,16 @@ def build_transport_diagram(
         rate, accel = hold_rates(traj, protective_stop.accel_limit_rad_s2,
                                  scenario.safety.stop_jerk_rad_s3,
                                  scenario.velocity_scaling.sigma_max)
+        # ... and never faster than the robot controller's safety speed scale (the robot-state
+        # channel; 1 without it), reached with the same limits.
         gate = builder.AddNamedSystem("watchdog_gate", SigmaGate(
             sim.controller_period_s, scenario.velocity_scaling.sigma_rate_limit_per_s
             if math.isfinite(scenario.velocity_scaling.sigma_rate_limit_per_s) else 2.5,
             hold_rate_per_s=rate, hold_accel_per_s2=accel))
         builder.Connect(sigma_port, gate.GetInputPort("sigma"))
         builder.Connect(station.GetOutputPort("watchdog.fault"), gate.GetInputPort("fault"))
+        builder.Connect(station.GetOutputPort("robot.safety_scale"),
+                        gate.GetInputPort("sigma_cap"))
         sigma_port = gate.GetOutputPort("sigma")
     builder.Connect(sigma_port, stop.GetInputPort("sigma_desired"))
     sigma_port = stop.GetOutputPort("sigma")

@@ -30,7 +30,8 @@ of the caller's (any system with its ports) or a fault schedule, a sequence of
 :class:`~cowlift_drake.systems.ft_sensor.SensorFault` (``"nan"``, ``"saturation"``,
 ``"dropout"`` at given times), applied by the scenario's sensor model: robustness tests and fault
 studies inject sensor faults through it. ``watchdog.fault`` is 0 unless a scheduled ``"nan"`` or
-``"dropout"`` is active (what the hardware watchdog holds on).
+``"dropout"`` is active (what the hardware watchdog holds on). ``robot.safety_scale`` is 1 (the
+simulated controller never reduces its speed; on hardware the controller's safety speed scale).
 """
 
 from __future__ import annotations
@@ -200,6 +201,9 @@ def MakeStation(
     export_output(builder, ft.GetOutputPort("wrench_measured"), "ft.wrench_sensor")
     export_output(builder, ft.GetOutputPort("saturated"), "ft.fault")
     export_output(builder, ft.GetOutputPort("watchdog_fault"), "watchdog.fault")
+    # The simulated robot controller never reduces its speed (hardware: the robot-state channel).
+    scale = builder.AddNamedSystem("safety_scale", ConstantVectorSource([1.0]))
+    export_output(builder, scale.get_output_port(), "robot.safety_scale")
 
     kin = builder.AddNamedSystem(
         "frame_kinematics", FrameKinematics(plant, {"tcp": tcp, "ft": sensor, "lip.handle": handle})

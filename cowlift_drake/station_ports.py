@@ -29,6 +29,10 @@ port                               dir  size      meaning (units)
 ``watchdog.fault``                 out  1         1.0: hold, measurements not current
                                                   (hardware: stale/malformed messages, latched;
                                                   simulated: 0 unless a fault schedule says so)
+``robot.safety_scale``             out  1         the robot controller's safety speed scale,
+                                                  0–1 (hardware: the robot-state channel's, 1
+                                                  without it; simulated: 1); the hardware loop
+                                                  caps σ at it
 ``ft.pose``                        out  abstract  X_WS, sensor frame in world (RigidTransform)
 ``tcp.pose``                       out  abstract  X_WT, TCP frame in world (RigidTransform)
 ``tcp.velocity``                   out  6         V_WT = [ω; v] in world (rad/s, m/s)
@@ -113,6 +117,9 @@ PORTS: tuple[PortSpec, ...] = (
              "1.0: the FT reading is unusable (saturated, non-finite or stale)"),
     PortSpec("watchdog.fault", "out", 1, "1",
              "1.0: hold, the measurements are not current"),
+    PortSpec("robot.safety_scale", "out", 1, "1",
+             "the robot controller's safety speed scale, 0-1 (hardware: from the robot-state "
+             "channel, 1 without it; simulated: 1); the hardware loop caps σ at it"),
     PortSpec("plant.state", "out", "2n", "rad, rad/s", "[q; q̇]"),
     PortSpec("tcp.pose", "out", None, "m", "X_WT, TCP frame in world", type="RigidTransform"),
     PortSpec("tcp.velocity", "out", 6, "rad/s, m/s", "V_WT = [ω; v] of the TCP in world"),

@@ -135,6 +135,8 @@ class FanucBridgeReport:
     skipped_statuses: int = 0
     commands_sent: int = 0
     motion_commands: int = 0
+    #: Motion commands computed after the previous command was sent (the usual period).
+    ahead_commands: int = 0
     shaped: int = 0
     splices: int = 0
     gate: dict = field(default_factory=dict)
@@ -398,6 +400,7 @@ class FanucBridge:
             # The usual period: the command was computed after the previous one was sent.
             _, self.x, self.shaper, target = ahead
             self._send_command(seq, target, True)
+            self.report.ahead_commands += 1
             q = self.q_meas = self._measured(st)
             gap = self._command_gap(t, now)
         else:

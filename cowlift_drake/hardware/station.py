@@ -28,6 +28,8 @@ port                                  kind    meaning (units)
 ``query_object``                      out     SceneGraph query object (poses from q)
 ``ft.fault``                          out 1   1.0: FT stale, non-finite or out of range
 ``watchdog.fault``                    out 1   1.0: hold (stale/malformed data), latched
+``robot.safety_scale``                out 1   the robot-state channel's safety speed scale
+                                              (0–1; 1 without the channel): σ ≤ it
 ====================================  ======  ==============================================
 
 The subsystem ``"plant"`` is the scenario's workcell ``MultibodyPlant``, used for kinematics
@@ -223,6 +225,7 @@ def MakeHardwareStation(
     export(watchdog.GetOutputPort("wrench"), "ft.wrench_sensor")
     export(watchdog.GetOutputPort("ft.fault"), "ft.fault")
     export(watchdog.GetOutputPort("watchdog.fault"), "watchdog.fault")
+    export(watchdog.GetOutputPort("safety_scale"), "robot.safety_scale")
     export(watchdog.GetOutputPort("state"), "plant.state")
 
     kin = builder.AddNamedSystem("frame_kinematics", FrameKinematics(plant, frames))

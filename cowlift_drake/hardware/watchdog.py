@@ -131,6 +131,7 @@ _FIELDS = (
     "robot_hold",       # the current hold involves a robot-state cause: resume needs a re-sync
     "robot_contact",    # the contact-stop code of the last message reporting one
     "robot_scale",      # the safety speed scale of the newest robot state (0-1)
+    "robot_scale_min",  # the lowest safety speed scale reported
     "robot_gaps",       # the bridge's count of sequence gaps (newest robot state)
     "sync_error",       # max |q_measured - q_commanded| at the last update, rad
 )
@@ -220,7 +221,14 @@ class HardwareWatchdog(LeafSystem):
       (``position_commanded`` input: the command the station sends), both continuously for
       ``resume_after_s``; while the positions differ the cause ``watchdog out_of_sync`` is
       present. The bridge's count of sequence gaps is logged when it grows (at most once a
-      second), the safety speed scale is kept for the summary.
+      second).
+    - the **safety speed scale** of the newest accepted robot state (the controller's own speed
+      override, e.g. while a person is in a reduced-speed zone) is the output ``safety_scale``,
+      clamped to [0, 1] (1 without the channel or before the first robot state); the
+      transport diagram caps σ at it (:class:`~cowlift_drake.execution.SigmaGate`'s
+      ``sigma_cap``). A change of at least 0.01 is logged (``robot safety_scale``, at most
+      once a second, and always when it returns to 1); the summary has the newest and the
+      lowest.
 
     Every change is logged with its controller time and cause (:attr:`events`, and the
     ``cowlift_drake.hardware`` logger; out-of-order messages get a row each, up to
@@ -247,6 +255,7 @@ class HardwareWatchdog(LeafSystem):
         - watchdog.fault
         - status_utime
         - causes
+        - safety_scale
 
     Ports:
 
@@ -257,7 +266,8 @@ class HardwareWatchdog(LeafSystem):
     - output ``position_measured`` (n, rad), ``velocity_estimated`` (n, rad/s), ``state`` (2n,
       ``[q; v]``), ``wrench`` (6, ``[τ; f]`` sensor frame, N·m and N), ``ft.fault`` (1),
       ``watchdog.fault`` (1), ``status_utime`` (1, µs of the newest accepted status), ``causes``
-      (1, the cause bits). All outputs come from the state (no direct feed-through).
+      (1, the cause bits), ``safety_scale`` (1, 0–1). All outputs come from the state (no
+      direct feed-through).
     """
 
     def __init__(self, config: HardwareConfig, period_s: float, n_joints: int = 6, *,
@@ -281,6 +291,7 @@ class HardwareWatchdog(LeafSystem):
         self.ft_stream = SequenceTracker(config.ft_period_s)
         self.robot_stream = SequenceTracker(config.status_period_s)
         self._gaps_logged = self._last_gaps = 0.0
+        self._scale_logged, self._scale_logged_t = 1.0, -math.inf
         self.events: list[FaultEvent] = []
         # Out-of-order messages seen by the update, logged by the next publish event.
         self._pending: list[FaultEvent] = []
@@ -320,6 +331,7 @@ class HardwareWatchdog(LeafSystem):
         self.DeclareVectorOutputPort(
             "causes", 1, lambda c, o: o.SetAtIndex(0, self._get(c, "causes")), dep
         )
+        self.DeclareVectorOutputPort("safety_scale", 1, self._calc_safety_scale, dep)
 
     # ---- state helpers --------------------------------------------------------------------
     def _initial_state(self) -> np.ndarray:
@@ -331,7 +343,7 @@ class HardwareWatchdog(LeafSystem):
             x[i[name]] = -math.inf
         x[i["causes"]] = self._initial_causes()
         x[i["robot_hold"]] = 1.0 if self.robot_state else 0.0
-        x[i["robot_scale"]] = 1.0
+        x[i["robot_scale"]] = x[i["robot_scale_min"]] = 1.0
         x[i["latched"]] = 1.0
         x[i["clean_since"]] = math.inf
         return x
@@ -499,6 +511,7 @@ class HardwareWatchdog(LeafSystem):
         if flags["motion_possible"] < 0.5:
             causes |= ROBOT_NO_MOTION
         x[i["robot_scale"]] = flags["safety_scale"]
+        x[i["robot_scale_min"]] = min(x[i["robot_scale_min"]], flags["safety_scale"])
         x[i["robot_gaps"]] = flags["sequence_gaps"]
         return causes
 
@@ -592,6 +605,10 @@ class HardwareWatchdog(LeafSystem):
 
     def _calc_fault(self, context: Context, output: BasicVector) -> None:
         output.SetAtIndex(0, self._get(context, "latched"))
+
+    def _calc_safety_scale(self, context: Context, output: BasicVector) -> None:
+        # Accepted robot states are finite (an invalid one is rejected and holds).
+        output.SetAtIndex(0, min(max(self._get(context, "robot_scale"), 0.0), 1.0))
 
     def _calc_ft_fault(self, context: Context, output: BasicVector) -> None:
         output.SetAtIndex(0, 1.0 if int(self._get(context, "causes")) & FT_CAUSES else 0.0)
@@ -695,6 +712,8 @@ class HardwareWatchdog(LeafSystem):
         if self._pending:
             self._flush_order_events()
         self._last_gaps = float(x[i["robot_gaps"]])
+        if self.robot_state:
+            self._log_safety_scale(t, min(max(float(x[i["robot_scale"]]), 0.0), 1.0))
         causes = int(x[i["causes"]])
         new = causes & ~self._logged_causes
         for bit, (source, cause) in CAUSE_NAMES.items():
@@ -726,6 +745,19 @@ class HardwareWatchdog(LeafSystem):
                        if lost & b)
             raise StreamLost(_lost_reason(lost), t, self._detail(bit, x, t))
         return EventStatus.Succeeded()
+
+    def _log_safety_scale(self, t: float, scale: float) -> None:
+        """Log a change of the robot's safety speed scale (≥ 0.01; at most once a second, and
+        always when it returns to 1)."""
+        if abs(scale - self._scale_logged) < 0.01 and not (
+                scale == 1.0 and self._scale_logged != 1.0):
+            return
+        if t - self._scale_logged_t < 1.0 and scale != 1.0:
+            return
+        self._scale_logged, self._scale_logged_t = scale, t
+        detail = (f"the robot's safety speed scale is {scale:.2f}: σ capped at {scale:.2f}"
+                  if scale < 1.0 else "the robot's safety speed scale is back to 1: σ uncapped")
+        self._event(t, "robot", "safety_scale", detail)
 
     def _log_stream_counts(self, t: float) -> None:
         self._last_missing_log = t
@@ -792,6 +824,7 @@ class HardwareWatchdog(LeafSystem):
             out["robot_state_missing"] = stats.missing
             out["robot_state_undecodable"] = stats.undecodable
             out["robot_safety_scale"] = float(x[i["robot_scale"]])
+            out["robot_safety_scale_min"] = float(x[i["robot_scale_min"]])
             out["robot_sequence_gaps"] = int(x[i["robot_gaps"]])
         out["holds"] = sum(1 for e in self.events if e.cause == "hold")
         out["lost"] = _lost_reason(int(x[i["lost"]]))
