@@ -52,7 +52,10 @@ def _fake(period_ms: int, tmp: Path):
            "--report", str(report), "--sampling-ms", str(period_ms), "--quiet",
            # A stall of this shared machine must not end the session (the robot stands still:
            # coasting at zero velocity is harmless); what is late is counted all the same.
-           "--coast", "3600"]
+           "--coast", "3600",
+           # Limits in "smooth" mode (newer firmware): an excess is counted ("smoothed"), and
+           # both sides stay on their motion path for the whole run.
+           "--limit-mode", "smooth"]
     proc = subprocess.Popen(cmd, cwd=ROOT)
     while not ports.exists():
         if proc.poll() is not None:
@@ -189,6 +192,7 @@ def main() -> int:
                 fake = json.loads(fake_report.read_text())
                 c = fake["commands"]
                 row[side]["fake"] = {"late": c.get("late", 0), "stale": c.get("stale", 0),
+                                     "smoothed": c.get("smoothed", 0),
                                      "coasted": c.get("coasted", 0),
                                      "stalls": c.get("stalls", 0),
                                      "alarms": [a["code"] for a in fake["alarms"]],

@@ -60,7 +60,7 @@ def cmd_fake_fanuc(args: argparse.Namespace) -> int:
     options = FakeOptions(sampling_ms=sampling, j3_convention=args.j3 or cfg.fanuc.j3_convention,
                           limit_mode=args.limit_mode, version1_only=args.version1_only,
                           version4=args.version4, coast_s=args.coast, estop=args.estop,
-                          contact_stop=args.contact_stop)
+                          contact_stop=args.contact_stop, table_scale=args.table_scale)
     if args.start_offset:
         q_start = q_start + np.r_[args.start_offset, np.zeros(len(q_start) - 1)]
     hand_guide = None
@@ -169,6 +169,9 @@ def add_fanuc_commands(subparsers, handlers: dict) -> None:
                    "motion)")
     p.add_argument("--contact-stop", type=_window, metavar="AT:FOR",
                    help="contact-stop window (s of motion)")
+    p.add_argument("--table-scale", type=float, default=1.0, metavar="F",
+                   help="report threshold tables F times the limits checked (1; > 1: a "
+                   "controller whose tables do not match its limits)")
     p.add_argument("--start-offset", type=float, default=0.0, metavar="RAD",
                    help="start J1 this far from the plan's start (rad)")
     p.add_argument("--hand-guide", type=Path, metavar="DEMO.csv",

@@ -49,7 +49,9 @@ configured J3 convention (``coupled``: J3 = q3 − q2), the safety scale (1, or
 Injected faults (times in simulation time, from the first motion): E-stop (robot stops at
 once, E-stopped + in error, the program ends; FRC_Reset clears the error after the window),
 contact stop (robot stops, contact stop = STOP, not ready, for the window; then ready again),
-version-1-only (a v3 Start is refused with MOTN-607, counted).
+version-1-only (a v3 Start is refused with MOTN-607, counted), threshold tables reported at
+``table_scale`` × the limits checked (so that a command within the tables is beyond the limits:
+the limit mode's alarm or smoothing end to end).
 """
 
 from __future__ import annotations
@@ -147,6 +149,10 @@ class FakeOptions:
     estop: Window | None = None
     contact_stop: Window | None = None
     contact_scale: float = 0.0
+    #: The threshold tables it reports are this multiple of the limits it checks (1: the same;
+    #: > 1 injects a controller whose tables do not match its limit checks, e.g. set for
+    #: another payload, so that a command within the tables trips the limit mode).
+    table_scale: float = 1.0
 
     def __post_init__(self) -> None:
         if self.limit_mode not in ("alarm", "smooth"):
@@ -156,6 +162,8 @@ class FakeOptions:
                                "coupled")
         if not (1 <= self.sampling_ms <= 100):
             raise CowliftError(f"sampling rate {self.sampling_ms} ms: expected 1 to 100 ms")
+        if not (math.isfinite(self.table_scale) and self.table_scale > 0):
+            raise CowliftError(f"table scale {self.table_scale!r}: expected a number > 0")
         for name in ("estop", "contact_stop"):
             w = getattr(self, name)
             if w is not None and not (len(w) == 2 and w[0] >= 0 and w[1] > 0):
@@ -490,7 +498,8 @@ class FakeFanuc:
             req = self.counter.decode(sm.decode_threshold_request, data)
             if req is not None:
                 name = ("velocity", "acceleration", "jerk")[req.kind]
-                value = float(self.tables[name][req.axis - 1]) if req.axis <= self.n else 0.0
+                value = (float(self.tables[name][req.axis - 1]) * self.options.table_scale
+                         if req.axis <= self.n else 0.0)
                 self.sock.sendto(sm.encode_threshold_reply(sm.ThresholdReply(
                     req.axis, req.kind, 250, 5, [value] * sm.BINS, [value] * sm.BINS)), addr)
             return

@@ -151,7 +151,8 @@ class FanucBridge:
 
     def __init__(self, scenario: Scenario, host: str, *, port: int | None = None,
                  rmi_port: int | None = None, lcm: DrakeLcmInterface | None = None,
-                 config: HardwareConfig | None = None, keep_latency: bool = False):
+                 config: HardwareConfig | None = None, keep_latency: bool = False,
+                 compute_ahead: bool = True):
         self.scenario = scenario
         self.config = cfg = config if config is not None else hardware_config(scenario)
         self.fc = fc = cfg.fanuc
@@ -186,6 +187,9 @@ class FanucBridge:
         self.version = 3
         self._coupled = fc.j3_convention == "coupled"
         self.keep_latency = keep_latency
+        #: Compute the next period's command after each send (module docstring, "Command
+        #: first"); False: every command is computed when its status arrives.
+        self.compute_ahead = compute_ahead
         self.x: np.ndarray | None = None
         self.shaper: JerkShaper | None = None
         self.seq0: int | None = None
@@ -413,8 +417,8 @@ class FanucBridge:
         # still possible and nothing else changed).
         self._publish(st, t, q, steps, possible and not self._splice, gap)
         self._intake(t, now)
-        if (possible and self.report.motion_commands and not self._splice
-                and self.core.active(self.x)):
+        if (self.compute_ahead and possible and self.report.motion_commands
+                and not self._splice and self.core.active(self.x)):
             self._ahead = self._next_command(seq + 1, t + self.T)
 
     def _answer(self, st: sm.Status, t: float, q: np.ndarray, steps: int,

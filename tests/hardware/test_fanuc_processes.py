@@ -359,3 +359,115 @@ def test_a_version_1_controller_is_driven_in_version_1_and_a_second_peer_is_refu
     assert fake["sessions"] == 1 and fake["alarms"] == []
     assert fake["refused_packets"].get("second_peer", 0) >= 1
     assert bridge["shutdown"]["stop_sent"] and bridge["shutdown"]["aborted"]
+
+
+def test_alarm_mode_a_command_beyond_the_limits_raises_the_alarm_and_both_sides_hold(
+        scenario, tmp_path):
+    """fake-fanuc in "alarm" mode whose threshold tables say 4 × the limits it checks: the
+    bridge shapes a step of J6's speed (0 → 0.5 rad/s) within the tables it read, beyond the
+    controller's real acceleration/jerk limits. The fake raises MOTN-721/722 (in error, not
+    ready) and stops; the bridge reports the hold (``robot: in_error``) and answers with
+    ``do_motn_ctrl`` 0 at the measured position; the controller side's watchdog, fed the
+    bridge's messages as they arrived, holds on ``robot in_error``."""
+    from drake import lcmt_robot_state
+    from pydrake.common.value import Value
+    from pydrake.lcm import DrakeLcm
+    from pydrake.systems.analysis import Simulator
+
+    from cowlift_drake.hardware.config import HardwareConfig
+    from cowlift_drake.hardware.fanuc_bridge import decode_robot_state
+    from cowlift_drake.hardware.protocol import encode_command
+    from cowlift_drake.hardware.streams import MessageBatch
+    from cowlift_drake.hardware.watchdog import HardwareWatchdog
+
+    q0 = TransportPlanner(scenario).query(0).q_start
+    url = unique_url()
+    fake_cmd, fake_report, ports_file = _start_fake(tmp_path, "--human", "none", "--version4",
+                                                    "--limit-mode", "alarm",
+                                                    "--table-scale", "4")
+    fake_log, bridge_log = tmp_path / "fake.log", tmp_path / "bridge.log"
+    lcm = DrakeLcm(url)
+    heard = []          # (channel, bytes) in arrival order: what the controller side receives
+    for channel in ("COWLIFT_STATUS", "COWLIFT_FT", "COWLIFT_ROBOT_STATE"):
+        lcm.Subscribe(channel, lambda d, c=channel: heard.append((c, d)))
+    with spawned(fake_cmd, fake_log) as fake:
+        ports = _ports(ports_file, fake_log)
+        bridge_cmd, bridge_report = _bridge(url, ports, tmp_path, "--exit-after-idle", "0.5")
+        with spawned(bridge_cmd, bridge_log) as bridge:
+            wait_for_status(url, bridge_log)
+            t0 = time.monotonic()
+            k = 0
+            while time.monotonic() - t0 < 1.5:    # rest 0.5 s, then J6 at 0.5 rad/s at once
+                t = k * 0.004
+                q = q0 + np.r_[0, 0, 0, 0, 0, 0.5 * max(t - 0.5, 0.0)]
+                lcm.Publish("COWLIFT_COMMAND", encode_command(k * 4000, q, True).encode())
+                k += 1
+                end = t0 + k * 0.004
+                while time.monotonic() < end:
+                    lcm.HandleSubscriptions(1)
+            while bridge.poll() is None and time.monotonic() - t0 < 30:
+                lcm.HandleSubscriptions(10)
+            assert wait(bridge, bridge_log, 30) == 0, bridge_log.read_text()[-3000:]
+        assert wait(fake, fake_log, 30) == 0, fake_log.read_text()[-3000:]
+    bridge = read_json(bridge_report)
+    fake = read_json(fake_report)
+    # The fake: one limit alarm (the bridge did not push on after it), then only holds.
+    codes = [a["code"] for a in fake["alarms"]]
+    assert codes in (["MOTN-721"], ["MOTN-722"]), fake["alarms"]
+    assert "above its limit" in fake["alarms"][0]["detail"]
+    assert fake["commands"]["no_motion"] > 50
+    # The bridge read the tables as reported, stayed within them, and reported the hold.
+    assert bridge["thresholds"]["jerk"][5] == pytest.approx(4 * fake_tables_jerk_j6(scenario),
+                                                            rel=1e-6)
+    assert ("hold", "robot: in_error") in [(e["cause"], e["detail"]) for e in bridge["events"]]
+    assert bridge["gate"]["rejected"] == 0 and bridge["sequence_errors"] == 0
+    states = [decode_robot_state(lcmt_robot_state.decode(d)) for c, d in heard
+              if c == "COWLIFT_ROBOT_STATE"]
+    assert states[-1]["in_error"] == 1.0 and states[-1]["motion_possible"] == 0.0
+    assert any(x["motion_possible"] == 1.0 for x in states)
+
+    # The controller side: its watchdog (robot-state channel), fed what the bridge published,
+    # one period at a time by the status's utime.
+    cfg = HardwareConfig(robot_state_channel="COWLIFT_ROBOT_STATE", status_timeout_s=0.2,
+                         ft_timeout_s=0.2)
+    dog = HardwareWatchdog(cfg, 0.004, 6, robot_state=True, stop_on_loss=False)
+    sim = Simulator(dog)
+    ctx = sim.get_mutable_context()
+    names = {"COWLIFT_STATUS": "status_messages", "COWLIFT_FT": "ft_messages",
+             "COWLIFT_ROBOT_STATE": "robot_state_messages"}
+    for name in names.values():
+        dog.GetInputPort(name).FixValue(ctx, Value(MessageBatch()))
+    batches, current = [], {name: [] for name in names.values()}
+    for channel, data in heard:
+        if channel == "COWLIFT_STATUS" and current["status_messages"]:    # the next status
+            batches.append(current)
+            current = {name: [] for name in names.values()}
+        current[names[channel]].append((0.0, data))
+    batches.append(current)
+    sim.Initialize()
+    fault_after = []
+    for seq, batch in enumerate(batches, start=1):
+        for name, msgs in batch.items():
+            dog.GetInputPort(name).FixValue(ctx, Value(MessageBatch(seq, tuple(msgs))))
+        # The station commands where the robot is (the re-sync never waits on the command).
+        q = dog.GetOutputPort("position_measured").Eval(ctx)
+        dog.GetInputPort("position_commanded").FixValue(ctx, np.array(q))
+        sim.AdvanceTo(seq * 0.004)
+        fault_after.append(dog.GetOutputPort("watchdog.fault").Eval(ctx)[0])
+    causes = [(e.source, e.cause) for e in dog.events]
+    assert ("watchdog", "resume") in causes                  # it ran before the alarm
+    assert ("robot", "in_error") in causes[causes.index(("watchdog", "resume")):], causes
+    assert fault_after[-1] == 1.0 and fault_after.count(0.0) > 50
+
+
+def fake_tables_jerk_j6(scenario) -> float:
+    """The jerk limit (deg/s³) fake-fanuc checks on J6 (its default tables)."""
+    from cowlift_drake.hardware.fake_fanuc import default_thresholds
+    from cowlift_drake.planning.timing import DEFAULT_JOINT_ACCELERATION_RAD_S2
+    from cowlift_drake.workcell import build_workcell_model
+
+    plant = build_workcell_model(scenario.directives).plant
+    accel = (np.asarray(scenario.limits.joint_acceleration_rad_s2, float)
+             if scenario.limits.joint_acceleration_rad_s2 is not None
+             else DEFAULT_JOINT_ACCELERATION_RAD_S2)
+    return float(default_thresholds(plant.GetVelocityUpperLimits()[:6], accel)["jerk"][5])

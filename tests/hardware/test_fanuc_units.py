@@ -116,3 +116,72 @@ def test_every_period_of_the_fake_controller_runs_exactly_its_own_plant_updates(
     finally:
         fake.rmi.close()
         fake.sock.close()
+
+
+def test_the_command_computed_ahead_is_the_command_computed_on_arrival():
+    """Two bridges, one computing each command after the previous send (the default), one
+    computing it when its status arrives, get the same statuses (real UDP from this test) and
+    the same controller commands (LCM, memq): they send the same bytes, through motion, a
+    skipped status, a contact stop, its re-sync splice and the motion after it."""
+    from pydrake.lcm import DrakeLcm
+
+    from cowlift_drake.hardware import stream_motion as sm
+    from cowlift_drake.hardware.fake_fanuc import default_thresholds, faceplate_xyzwpr
+    from cowlift_drake.hardware.fanuc_bridge import FanucBridge
+    from cowlift_drake.hardware.protocol import encode_command
+    from cowlift_drake.planning.timing import DEFAULT_JOINT_ACCELERATION_RAD_S2
+    from cowlift_drake.planning.transport import TransportPlanner
+    from cowlift_drake.scenario import load_scenario
+    from tests.hardware.procs import SCENARIO
+
+    scenario = load_scenario(SCENARIO, overrides=["hardware.fanuc.ready_hold_s=0.1"])
+    q0 = TransportPlanner(scenario).query(0).q_start
+    sides = []
+    for ahead in (True, False):
+        sink = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+        sink.bind(("127.0.0.1", 0))
+        sink.settimeout(5.0)
+        lcm = DrakeLcm("memq://")
+        bridge = FanucBridge(scenario, "127.0.0.1", port=sink.getsockname()[1], lcm=lcm,
+                             compute_ahead=ahead)
+        # The bring-up's result, without a controller: tables, shaper, gate at q0.
+        tables = default_thresholds(bridge.v_model, DEFAULT_JOINT_ACCELERATION_RAD_S2)
+        f = bridge.fc.shaping_fraction
+        bridge.shaper = JerkShaper(q0, bridge.T, f * np.radians(tables["velocity"]),
+                                   f * np.radians(tables["acceleration"]),
+                                   f * np.radians(tables["jerk"]))
+        bridge.x = bridge.core.initial(q0)
+        bridge.seq0, bridge.seq_last = 1, 0
+        bridge.q_meas = bridge._q_prev = q0
+        sides.append((bridge, sink, lcm))
+    pose = faceplate_xyzwpr(sides[0][0].flange(q0))
+    q_robot = q0.copy()
+    sent = ([], [])
+    seq = 0
+    try:
+        for k in range(800):
+            seq += 2 if k == 200 else 1                  # status 201 never arrives
+            contact = 330 <= k < 360
+            status = (0 if contact else 1) | 4
+            data = sm.encode_status(sm.Status(seq, status, 0, 2 if contact else 0, seq * 4,
+                                              pose, list(np.degrees(q_robot)), [0.0] * 6))
+            q_cmd = q0 + np.r_[0, 0, 0, 0, 0, 0.3 * (1 - np.cos(min(k, 500) * 0.004 * 2))]
+            for (bridge, sink, lcm), out in zip(sides, sent, strict=True):
+                lcm.Publish("COWLIFT_COMMAND", encode_command(k * 4000, q_cmd, True).encode())
+                bridge.tick(sm.decode_status(data))
+                out.append(sink.recv(2048))
+            cmd = sm.decode_command(sent[0][-1])
+            if cmd.do_motion and not contact:
+                q_robot = np.radians(np.asarray(cmd.joints_deg[:6]))
+    finally:
+        for bridge, sink, _ in sides:
+            bridge.sock.close()
+            sink.close()
+    assert sent[0] == sent[1]
+    fast, slow = sides[0][0].report, sides[1][0].report
+    assert fast.ahead_commands > 250 and slow.ahead_commands == 0
+    assert fast.motion_commands == slow.motion_commands > 400
+    causes = [e["cause"] for e in fast.events]
+    assert causes == [e["cause"] for e in slow.events]
+    assert "hold" in causes and "resume" in causes and "splice_done" in causes, causes
+    assert fast.sequence_gaps == 1
