@@ -35,7 +35,8 @@ Timing: status k + 1 leaves at the period's deadline (``t₀ + k T``, wall clock
 controller's. The simulation step of period k (about 1 ms with the partner) runs as soon as
 period k has its on-time command, inside the wait for the deadline, not after it (a step taken
 at the deadline delayed every status by its duration, leaving the peer T minus that to answer);
-without an on-time command it runs at the deadline. The report's ``timing`` gives, per period,
+without an on-time command it runs at the deadline. For a peer that keeps to the protocol nothing
+changes; a second command for the same status (MOTN-601) then takes effect from the next period. The report's ``timing`` gives, per period,
 deadline → status sent, status → its command (as received here) and the simulation step (p50,
 p99, max in ms); ``commands.stalls`` counts periods whose deadline this process itself missed
 by more than a period (the clock then restarts: no burst of statuses).

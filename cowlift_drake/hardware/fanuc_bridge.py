@@ -30,7 +30,7 @@ Command first (the status → command latency is what the controller sees): afte
 for status s is sent, the tick publishes on LCM, takes up the controller side's new commands
 (the gate's checks) and computes the command for status s + 1 — the gate's playback advanced
 by T and the shaper stepped, on copies of both. When status s + 1 arrives next in sequence with
-motion still possible, that command goes out at once (decode, a few checks, send: about 0.1 ms)
+motion still possible, that command goes out at once (decode, a few checks, send: 0.1–0.2 ms)
 and the copies become the state; otherwise (a skipped status, a hold or its end, the first
 command, a splice) the copies are dropped and the command is computed from the status as
 before. A command that arrives from the controller side is therefore used from the second
