@@ -12,9 +12,10 @@ name                type       channels  format             rate       content
 
 Every sample is stamped with the LSL clock (``pylsl.local_clock()``, s, the host's monotonic
 clock): a marker with the instant the session acted (taken by the caller, or at the push), a robot
-sample by liblsl at the push, which happens inside the controller's publish event
-(:class:`~cowlift_drake.systems.robot_stream.RobotStreamPublisher`) — the moment the controller
-acts. A recorder (LabRecorder, ``cowlift record-lsl``) stores the stamps and the clock offsets
+sample when the controller's tick hands it over (:meth:`RobotOutlet.sink`, inside
+:class:`~cowlift_drake.systems.robot_stream.RobotStreamPublisher`'s event) — the moment the
+controller acts; robot samples leave in chunks of :data:`ROBOT_CHUNK_SAMPLES`, each with its
+own stamp. A recorder (LabRecorder, ``cowlift record-lsl``) stores the stamps and the clock offsets
 between hosts, so EEG, EDA and robot share one clock in the XDF file.
 """
 
@@ -94,21 +95,64 @@ class MarkerOutlet:
         return bool(self.outlet.have_consumers())
 
 
+#: Robot samples per LSL chunk: 20 (200 ms at 100 Hz, the latency a live consumer sees).
+ROBOT_CHUNK_SAMPLES = 20
+
+
+def lsl_clock_reader(pylsl=None):
+    """A function returning the LSL clock (s): ``time.monotonic`` when it reads the same clock
+    as ``pylsl.local_clock`` (liblsl's ``std::chrono::steady_clock``: ``CLOCK_MONOTONIC`` on
+    Linux, like ``time.monotonic``), which is a builtin call instead of a ctypes one; else
+    ``pylsl.local_clock``. Same clock: in each of 5 interleaved readings ``m₁, l, m₂`` of the two,
+    ``m₁ ≤ l ≤ m₂`` (within 1 µs)."""
+    import time
+
+    pylsl = pylsl or import_pylsl()
+    for _ in range(5):
+        m1 = time.monotonic()
+        lsl = pylsl.local_clock()
+        m2 = time.monotonic()
+        if not m1 - 1e-6 <= lsl <= m2 + 1e-6:
+            return pylsl.local_clock
+    return time.monotonic
+
+
 class RobotOutlet:
     """The 100 Hz float stream of the loop's σ, ρ, TCP speed and progress.
 
-    :meth:`sink` is the :class:`~cowlift_drake.systems.robot_stream.RobotStreamPublisher`'s sink:
-    one ``push_sample`` per call with time stamp 0, which liblsl replaces by ``local_clock()`` at
-    the push (one C call, no Python clock read).
+    :meth:`sink` is the :class:`~cowlift_drake.systems.robot_stream.RobotStreamPublisher`'s sink,
+    called inside the real-time loop, so it makes no foreign call per sample (between two ticks
+    the loop's own work evicts the caches, and a cold ctypes call then costs some 20 µs, a
+    cold numpy element write some 8 µs — benchmarks/lsl_markers.py): it reads the LSL clock
+    (:func:`lsl_clock_reader`: the moment the controller acts) and appends the sample and its
+    stamp to two lists. Every ``chunk_samples``-th call, and at :meth:`flush`, the buffered
+    samples leave in one ``push_chunk`` with one stamp per sample, which liblsl carries
+    unchanged: a recorder gets the same stamps as from one ``push_sample`` per tick (each sample
+    reaches an inlet up to ``chunk_samples`` ticks later). Call :meth:`flush` after a run (the
+    session does), or the last samples wait for the next run.
     """
 
     def __init__(self, name: str = ROBOT_STREAM, source_id: str = "cowlift-robot",
-                 rate_hz: float = ROBOT_RATE_HZ):
+                 rate_hz: float = ROBOT_RATE_HZ, chunk_samples: int = ROBOT_CHUNK_SAMPLES):
         pylsl = import_pylsl()
+        if chunk_samples < 1:
+            raise LslError(f"RobotOutlet: chunk_samples = {chunk_samples!r}: expected ≥ 1")
         self.outlet = pylsl.StreamOutlet(stream_info(
             name, ROBOT_TYPE, ROBOT_CHANNELS, rate_hz, "float32", source_id))
-        self._push = self.outlet.push_sample
+        self._clock = lsl_clock_reader(pylsl)
+        self._chunk = int(chunk_samples)
+        self._values: list = []
+        self._stamps: list[float] = []
 
     def sink(self, sample: Sequence[float]) -> None:
-        """Push one sample ``[σ, ρ, ‖v‖, s/T]`` stamped now."""
-        self._push(sample)
+        """Buffer one sample ``(σ, ρ, ‖v‖, s/T)`` stamped now; push the chunk when full."""
+        self._stamps.append(self._clock())
+        self._values.append(sample)
+        if len(self._stamps) == self._chunk:
+            self.flush()
+
+    def flush(self) -> None:
+        """Push the buffered samples (with their stamps) now."""
+        if self._stamps:
+            self.outlet.push_chunk(self._values, self._stamps)
+            self._values, self._stamps = [], []
