@@ -21,6 +21,7 @@ readings with thresholds.
 
 from __future__ import annotations
 
+import dataclasses
 import math
 import time
 from collections.abc import Callable, Sequence
@@ -30,6 +31,7 @@ import numpy as np
 import yaml
 from pydrake.systems.framework import BasicVector, Context, DiagramBuilder, LeafSystem
 from pydrake.systems.primitives import ConstantVectorSource
+from pydrake.trajectories import PiecewisePolynomial
 
 from cowlift_drake.calibration_defaults import (
     CHECK_FORCE_RMS_N,
@@ -40,7 +42,7 @@ from cowlift_drake.errors import CowliftError, PlanningError
 from cowlift_drake.execution import make_simulator, payload_in_sensor_frame
 from cowlift_drake.fileio import write_text_atomic
 from cowlift_drake.ft_fit import AXES, FtCalibration, check_residuals, fit_calibration
-from cowlift_drake.planning.timing import TimedPath
+from cowlift_drake.planning.timing import TimedPath, TimingReport
 from cowlift_drake.planning.transport import TransportPlanner, TransportQuery
 from cowlift_drake.scenario import Scenario
 from cowlift_drake.station import MakeStation, set_initial_configuration
@@ -62,10 +64,14 @@ class PosePlan:
     base: np.ndarray
     poses: list[np.ndarray]
     moves: list[TimedPath | None]
+    #: On hardware: the timed, checked move from where the robot is to ``base`` (``None``: the
+    #: robot is at the base), run before the first pose.
+    approach: TimedPath | None = None
 
     @property
     def motion_s(self) -> float:
-        return float(sum(m.duration_s for m in self.moves if m is not None))
+        moves = [*self.moves, self.approach]
+        return float(sum(m.duration_s for m in moves if m is not None))
 
 
 @dataclass
@@ -135,6 +141,27 @@ def plan_poses(planner: TransportPlanner, *, base: np.ndarray | None = None,
     return PosePlan(base=q_base, poses=poses, moves=moves)
 
 
+#: Below this largest joint difference (rad) from the base the robot counts as at the base
+#: (no approach move: TOP-RA has nothing to time).
+APPROACH_MIN_RAD = 1e-4
+
+
+def add_approach(planner: TransportPlanner, plan: PosePlan, q_robot: np.ndarray) -> PosePlan:
+    """``plan`` starting where the robot is: a straight joint-space move from ``q_robot`` (rad,
+    measured) to the base, timed within the limits and collision-checked like the others, so
+    that the first command is the robot's own position (a bridge would otherwise take the
+    offset in one step at its speed clamp). No move if the largest difference is below
+    :data:`APPROACH_MIN_RAD`. The caller refuses a robot that is not near the base."""
+    q_robot = np.asarray(q_robot, float)
+    if np.max(np.abs(q_robot - plan.base)) < APPROACH_MIN_RAD:
+        return plan
+    query = TransportQuery(index=-1, name="calibration_approach", q_start=q_robot,
+                           q_goal=plan.base)
+    approach = planner.finish(query, "dmp", np.linspace(q_robot, plan.base, LINE_POINTS),
+                              time.perf_counter(), {}).timed
+    return PosePlan(base=plan.base, poses=plan.poses, moves=plan.moves, approach=approach)
+
+
 class PoseSequenceSource(LeafSystem):
     """Joint position command of a calibration run: the timed moves one after the other, with a
     rest of ``dwell_s`` at each pose.
@@ -182,6 +209,108 @@ class PoseSequenceSource(LeafSystem):
 
     def _calc(self, context: Context, output: BasicVector) -> None:
         output.SetFromVector(self.command(context.get_time()))
+
+
+#: Sample period (s) of the calibration run's single trajectory (:func:`calibration_trajectory`).
+TRAJECTORY_SAMPLE_S = 0.004
+
+
+@dataclass
+class CalibrationTrajectory:
+    """The whole calibration motion as one trajectory q(t) of the robot's joints: the timed
+    moves of a :class:`PosePlan` one after the other, with a rest of ``dwell_s`` at each pose.
+
+    ``rest_starts[k]`` (s) is when the robot reaches ``poses[k]`` and rests there until
+    ``rest_starts[k] + dwell_s``; ``peak_joint_speed_ratio`` is the plan's largest
+    ``|q̇_i| / v_max,i`` (the moves' timing reports), against which the executed motion is
+    compared."""
+
+    trajectory: PiecewisePolynomial
+    rest_starts: list[float]
+    dwell_s: float
+    peak_joint_speed_ratio: float
+    #: The timing report of the fastest move (its joint speeds are the plan's peak).
+    peak_report: TimingReport
+
+    @property
+    def duration_s(self) -> float:
+        return float(self.trajectory.end_time() - self.trajectory.start_time())
+
+
+def calibration_trajectory(plan: PosePlan, dwell_s: float,
+                           sample_s: float = TRAJECTORY_SAMPLE_S) -> CalibrationTrajectory:
+    """One q(t) through the plan, for the closed loop of ``cowlift run --hardware`` (a
+    :class:`~cowlift_drake.systems.scaled_trajectory.ScaledTrajectorySource` advancing
+    ``s += σ Δt``, so that a watchdog hold slows it down and never makes it jump).
+
+    Each timed move ``q_k(t)`` is sampled every ``sample_s`` (and at both ends) with its
+    velocity ``q̇_k(t)`` and joined as a cubic Hermite spline (position and velocity equal to
+    the move's at every sample, so its speeds are the move's); a rest is a constant segment
+    (zero velocity at both ends, where the TOPP-RA moves start and end at rest). The moves'
+    own timing is kept: nothing is re-timed or re-fitted through the poses."""
+    if not (dwell_s > 0 and sample_s > 0):
+        raise CowliftError(f"calibration_trajectory: dwell_s and sample_s must be > 0, got "
+                           f"{dwell_s}, {sample_s}")
+    start = plan.base if plan.approach is None else plan.approach.trajectory.value(0).ravel()
+    times, q, v = [0.0], [start], [np.zeros_like(plan.base)]
+    rest_starts, t, peak, peak_report = [], 0.0, -1.0, None
+    current = start
+    for k, move in enumerate([plan.approach, *plan.moves]):
+        if k == 0:   # the approach: no rest of its own (the first pose's rest follows it)
+            if move is None:
+                continue
+        if move is not None:
+            traj = move.trajectory
+            d = move.duration_s
+            n = max(math.ceil(d / sample_s), 2)
+            for tau in np.linspace(0.0, d, n + 1)[1:]:
+                times.append(t + tau)
+                q.append(traj.value(tau).ravel())
+                v.append(traj.EvalDerivative(tau, 1).ravel() if tau < d else
+                         np.zeros_like(plan.base))
+            t += d
+            current = q[-1]
+            if move.report.max_joint_speed_ratio > peak:
+                peak, peak_report = float(move.report.max_joint_speed_ratio), move.report
+        if k == 0:
+            continue
+        rest_starts.append(t)
+        t += dwell_s
+        times.append(t)
+        q.append(current)
+        v.append(np.zeros_like(plan.base))
+    if peak_report is None:
+        raise PlanningError("calibration poses: every pose is the base; nothing to move "
+                            "(give wrist offsets that tilt the sensor)")
+    trajectory = PiecewisePolynomial.CubicHermite(np.asarray(times), np.asarray(q).T,
+                                                  np.asarray(v).T)
+    return CalibrationTrajectory(trajectory=trajectory, rest_starts=rest_starts,
+                                 dwell_s=float(dwell_s), peak_joint_speed_ratio=peak,
+                                 peak_report=peak_report)
+
+
+def as_planned_transport(planner: TransportPlanner, motion: CalibrationTrajectory):
+    """The calibration motion as a :class:`~cowlift_drake.planning.transport.PlannedTransport`
+    of the ``dmp`` planner (what ``cowlift run --hardware``'s loop executes), collision-checked
+    along the joined trajectory; raises :class:`PlanningError` if it collides."""
+    from cowlift_drake.planning.collision import check_trajectory
+    from cowlift_drake.planning.transport import (
+        PlannedTransport,
+        require_collision_free_report,
+    )
+
+    traj = motion.trajectory
+    q0, q1 = traj.value(traj.start_time()).ravel(), traj.value(traj.end_time()).ravel()
+    query = TransportQuery(index=-1, name="calibrate_ft", q_start=q0, q_goal=q1)
+    report = check_trajectory(planner.checker, traj, compute_clearance=False)
+    require_collision_free_report(report, query.name)
+    timing = dataclasses.replace(motion.peak_report, duration_s=motion.duration_s)
+    timed = TimedPath(trajectory=traj, path=traj, time_scaling=traj,
+                      duration_s=motion.duration_s, report=timing)
+    samples = np.column_stack([traj.value(t).ravel() for t in np.linspace(
+        traj.start_time(), traj.end_time(), 200)]).T
+    return PlannedTransport(query=query, planner="dmp", path=samples, timed=timed,
+                            collision=report, planning_time_s=0.0, info={})
 
 
 def record_simulated(scenario: Scenario, plan: PosePlan, *, settle_s: float = 0.6,

@@ -43,7 +43,9 @@ def add_calibrate_parser(subparsers, handlers: dict) -> None:
         "the FT readings at each and fit by least squares the sensor bias, its mounting "
         "rotation and the payload's mass and centre of mass; write a scenario fragment. With "
         "--check, test the scenario's calibration instead (exit status 1 if it fails). Runs on "
-        "the simulated station (the scenario's ft_sensor section).")
+        "the simulated station (the scenario's ft_sensor section), or with --hardware on the "
+        "robot behind the LCM bridges (the loop of 'cowlift run --hardware': watchdog, hold, "
+        "protective stop); the robot must be at the base first.")
     add_scenario_arguments(p)
     p.add_argument("--out", type=Path, default=Path("ft_calibration.yaml"),
                    help="scenario fragment to write (YAML, ft_calibration.yaml)")
@@ -65,6 +67,9 @@ def add_calibrate_parser(subparsers, handlers: dict) -> None:
     p.add_argument("--torque-threshold", type=float, default=CHECK_TORQUE_RMS_NM, metavar="NM",
                    help="--check: largest torque residual RMS per axis (N·m, "
                         f"{CHECK_TORQUE_RMS_NM})")
+    p.add_argument("--hardware", action="store_true",
+                   help="run the poses on the robot behind the bridges (hardware section: LCM "
+                   "URL, channels); refused unless the robot is at the base")
     p.add_argument("--quiet", action="store_true", help="print only the verdict")
     handlers["calibrate-ft"] = cmd_calibrate_ft
 
@@ -100,10 +105,24 @@ def cmd_calibrate_ft(args: argparse.Namespace) -> int:
     plan = plan_poses(planner, base=base,
                       offsets_deg=args.wrist_offsets or DEFAULT_WRIST_OFFSETS_DEG)
     say = (lambda *a: None) if args.quiet else (lambda *a: print(*a, file=sys.stderr))
-    say(f"calibrate-ft: {len(plan.poses)} poses, {plan.motion_s:.1f} s of checked motion "
-        f"(simulated station)")
-    record = record_simulated(scenario, plan, settle_s=args.settle, sample_s=args.sample,
-                              progress=lambda k, n: say(f"  pose {k}/{n} recorded"))
+    if args.hardware:
+        from cowlift_drake.hardware.calibrate_run import record_hardware
+        from cowlift_drake.hardware.run import refuse_simulation_only
+
+        refuse_simulation_only(scenario)
+        hw = record_hardware(scenario, planner, plan, settle_s=args.settle,
+                             sample_s=args.sample,
+                             log=lambda text: say(f"calibrate-ft (hardware): {text}"))
+        record = hw.record
+        say(f"calibrate-ft (hardware): joint speeds: executed up to "
+            f"{100 * hw.executed_peak_ratio:.1f} % of the limits, planned up to "
+            f"{100 * hw.plan_peak_ratio:.1f} %; {hw.holds} watchdog holds (outside the "
+            "sampling windows)")
+    else:
+        say(f"calibrate-ft: {len(plan.poses)} poses, {plan.motion_s:.1f} s of checked motion "
+            f"(simulated station)")
+        record = record_simulated(scenario, plan, settle_s=args.settle, sample_s=args.sample,
+                                  progress=lambda k, n: say(f"  pose {k}/{n} recorded"))
     if args.check:
         result = check_calibration(scenario, record, force_threshold_N=args.force_threshold,
                                    torque_threshold_Nm=args.torque_threshold)

@@ -1,0 +1,246 @@
+"""``cowlift calibrate-ft SCENARIO --hardware``: the static-pose calibration run through the
+robot bridge, on the controller side of ``cowlift run --hardware``.
+
+The poses (:func:`~cowlift_drake.ft_calibration.plan_poses`: planned, collision-checked, each
+move timed by TOPP-RA within the joint and TCP limits) become **one** trajectory
+(:func:`~cowlift_drake.ft_calibration.calibration_trajectory`: the moves' own timing, a rest
+of ``settle_s + sample_s`` at each pose), preceded, if the robot is not exactly at the base,
+by a timed approach move from its measured position
+(:func:`~cowlift_drake.ft_calibration.add_approach`). That trajectory is executed as a
+``dmp`` transport by :func:`~cowlift_drake.hardware.run.run_hardware_transport`: the same
+hardware station, watchdog, σ gate (a hold brings σ to 0 jerk-limited, the motion pauses and
+resumes along the plan; it never jumps), protective stop and command release as ``cowlift
+run --hardware``. Before anything moves the robot must be within
+``hardware.start_tolerance_rad`` of the base (:class:`~cowlift_drake.hardware.run.BridgeError`
+otherwise).
+
+While it runs, every FT message on ``hardware.ft_channel`` (the ``ft300-bridge``, or the
+simulated robot bridge's sensor) is also taken by a listener of its own (:class:`BridgeListener`,
+arrival time on ``time.perf_counter``), and so is every status (its measured joint speeds). Pose k's readings are those that arrived while the
+trajectory's nominal time ``s`` was in ``[r_k + settle_s, r_k + settle_s + sample_s]`` (``r_k``
+the start of its rest; the run's wall/controller clock maps arrivals to controller time), so a
+hold during a rest only lengthens it. ``R_WS`` comes from the mean measured joints of the
+window through the model.
+
+Refused, with nothing written (:class:`CalibrationRunError`): a run that did not complete, a
+protective stop, a watchdog fault (stale, malformed or out-of-range data, a lost stream) inside
+a sampling window, or a window with fewer than half the expected readings. Holds during a move
+are counted (``holds``) and reported, not refused: the motion paused and resumed at the plan's
+speed.
+
+``executed_peak_ratio``: the largest measured ``|q̇_i| / v_max,i`` over the bridge's status
+messages, printed beside the plan's ``peak_joint_speed_ratio``.
+"""
+
+from __future__ import annotations
+
+import threading
+import time
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from cowlift_drake.errors import CowliftError
+from cowlift_drake.ft_calibration import (
+    PosePlan,
+    StaticRecord,
+    add_approach,
+    as_planned_transport,
+    calibration_trajectory,
+)
+from cowlift_drake.hardware.config import hardware_config
+from cowlift_drake.hardware.protocol import decode_ft, decode_status
+from cowlift_drake.hardware.run import (
+    BridgeError,
+    HardwareRun,
+    read_robot_position,
+    run_hardware_transport,
+)
+from cowlift_drake.hardware.watchdog import CAUSE_NAMES
+from cowlift_drake.planning.transport import TransportPlanner
+from cowlift_drake.scenario import Scenario
+from cowlift_drake.station_ports import FT_SENSOR_FRAME, station_frame
+
+#: Fault causes (the watchdog's, and its hold) that make a sampling window untrustworthy.
+DATA_FAULTS = frozenset({"hold", *(cause for _, cause in CAUSE_NAMES.values())})
+
+
+class CalibrationRunError(CowliftError):
+    """The hardware calibration run cannot be trusted (it is refused, nothing is written)."""
+
+
+class BridgeListener:
+    """Every ``lcmt_force_torque`` on ``ft_channel`` and ``lcmt_iiwa_status`` on
+    ``status_channel`` of ``cfg``'s URL, from a thread of its own: ``ft`` = list of
+    ``(arrival_s, wrench [τ; f])`` (``time.perf_counter``), ``speeds`` = the measured joint
+    velocities (rad/s, model convention) of every valid status."""
+
+    def __init__(self, cfg, n_joints: int):
+        from drake import lcmt_force_torque, lcmt_iiwa_status
+        from pydrake.lcm import DrakeLcm
+
+        self._lcm = DrakeLcm(cfg.resolved_url())
+        self.ft: list[tuple[float, np.ndarray]] = []
+        self.speeds: list[np.ndarray] = []
+        self._stop = threading.Event()
+
+        def take_ft(data: bytes) -> None:
+            try:
+                msg = lcmt_force_torque.decode(data)
+            except Exception:   # undecodable: the watchdog reports it
+                return
+            self.ft.append((time.perf_counter(), decode_ft(msg)))
+
+        def take_status(data: bytes) -> None:
+            try:
+                decoded, _ = decode_status(lcmt_iiwa_status.decode(data), n_joints,
+                                           cfg.fanuc_j3_convention)
+            except Exception:
+                return
+            if decoded is not None:
+                self.speeds.append(decoded.v)
+
+        self._lcm.Subscribe(cfg.ft_channel, take_ft)
+        self._lcm.Subscribe(cfg.status_channel, take_status)
+        self._thread = threading.Thread(target=self._run, name="cowlift-calibration-listener",
+                                        daemon=True)
+
+    def _run(self) -> None:
+        while not self._stop.is_set():
+            self._lcm.HandleSubscriptions(10)
+
+    def __enter__(self) -> BridgeListener:
+        self._thread.start()
+        return self
+
+    def __exit__(self, *exc) -> None:
+        self._stop.set()
+        self._thread.join()
+
+
+@dataclass
+class HardwareRecord:
+    """A hardware calibration run: the static readings and what the run did."""
+
+    record: StaticRecord
+    run: HardwareRun
+    plan_peak_ratio: float
+    executed_peak_ratio: float
+    motion_s: float
+    holds: int = 0
+    windows_s: list[tuple[float, float]] = field(default_factory=list)
+
+
+def _window_times(t: np.ndarray, s: np.ndarray, a: float, b: float) -> tuple[float, float]:
+    """Controller times (s) at which the nominal time s first reaches ``a`` and last is ≤ ``b``."""
+    inside = np.flatnonzero((s >= a - 1e-9) & (s <= b + 1e-9))
+    if inside.size == 0:
+        raise CalibrationRunError(f"the run never rested in [{a:.3f}, {b:.3f}] s of the plan")
+    return float(t[inside[0]]), float(t[inside[-1]])
+
+
+def _data_faults(run: HardwareRun, t0: float, t1: float) -> list[str]:
+    """Watchdog/controller fault events that touch [t0, t1] (a hold that began before and had not
+    ended by t0 included)."""
+    out, holding = [], None
+    for e in sorted(run.faults, key=lambda e: e.t_s):
+        if e.cause == "hold":
+            holding = e
+        elif e.cause == "resume":
+            if holding is not None and e.t_s >= t0 and holding.t_s <= t1:
+                out.append(f"hold at t = {holding.t_s:.3f} s ({holding.detail})")
+            holding = None
+        if t0 <= e.t_s <= t1 and e.cause in DATA_FAULTS and e.cause != "hold":
+            out.append(f"{e.source} {e.cause} at t = {e.t_s:.3f} s: {e.detail}")
+    if holding is not None and holding.t_s <= t1:
+        out.append(f"hold at t = {holding.t_s:.3f} s not resumed ({holding.detail})")
+    return out
+
+
+def record_hardware(scenario: Scenario, planner: TransportPlanner, plan: PosePlan, *,
+                    settle_s: float = 0.6, sample_s: float = 1.0, log=None) -> HardwareRecord:
+    """Run the calibration poses on the robot behind the bridge and average the readings at
+    rest (module docstring). ``log(text)`` gets progress lines. Raises :class:`BridgeError`
+    (no bridge, robot away from the base) before anything moves, :class:`CalibrationRunError`
+    after a run that cannot be trusted."""
+    if not (settle_s >= 0 and sample_s > 0):
+        raise CowliftError(f"settle_s must be ≥ 0 and sample_s > 0, got {settle_s}, {sample_s}")
+    say = log or (lambda text: None)
+    cfg = hardware_config(scenario)
+    n = len(plan.base)
+    q_robot = read_robot_position(scenario, n)
+    err = np.abs(q_robot - plan.base)
+    worst = int(np.argmax(err))
+    if err[worst] > cfg.start_tolerance_rad:
+        raise BridgeError(
+            f"calibrate-ft: the robot is not at the first pose (the base): joint {worst + 1} is "
+            f"at {q_robot[worst]:.4f} rad, the base is {plan.base[worst]:.4f} rad (|Δ| = "
+            f"{err[worst]:.4f} > hardware.start_tolerance_rad = {cfg.start_tolerance_rad:g}); "
+            "move the robot there first (or give --base-deg)")
+    plan = add_approach(planner, plan, q_robot)
+    motion = calibration_trajectory(plan, settle_s + sample_s)
+    planned = as_planned_transport(planner, motion)
+    say(f"{len(plan.poses)} poses, {motion.duration_s:.1f} s (moves timed at up to "
+        f"{100 * motion.peak_joint_speed_ratio:.0f} % of the joint speed limits)")
+    with BridgeListener(cfg, n) as listener:
+        run = run_hardware_transport(scenario, planned, "dmp", settle_s=0.2)
+    if run.protective_stop is not None:
+        trip = run.protective_stop
+        raise CalibrationRunError(
+            f"calibrate-ft: protective stop ({trip['cause']} at t = {trip['t_s']:.3f} s); "
+            "nothing written")
+    if not run.completed:
+        raise CalibrationRunError(
+            f"calibrate-ft: the run did not complete ({run.end_reason}"
+            f"{': ' + run.end_detail if run.end_detail else ''}); nothing written")
+    log_t, log_s = run.log["t_s"], run.log["s_s"]
+    q_log = np.column_stack([run.log[f"q{i}_rad"] for i in range(1, n + 1)])
+    v_max = planner.plant.GetVelocityUpperLimits()[:n]
+    speeds = np.asarray(listener.speeds).reshape(-1, n)
+    executed = float(np.max(np.abs(speeds) / v_max)) if speeds.size else float("nan")
+    arrivals = np.array([a for a, _ in listener.ft])
+    readings = np.array([w for _, w in listener.ft]).reshape(-1, 6)
+    t_arrival = (np.interp(arrivals, run.clock[0], run.clock[1]) if arrivals.size
+                 else arrivals)
+    expected = sample_s / cfg.ft_period_s
+    plant, ctx = planner.plant, planner.plant.CreateDefaultContext()
+    sensor = station_frame(plant, FT_SENSOR_FRAME, scenario.source)
+    q_all, R_all, mean, std, windows = [], [], [], [], []
+    counts = []
+    for k, rest in enumerate(motion.rest_starts):
+        t0, t1 = _window_times(log_t, log_s, rest + settle_s, rest + settle_s + sample_s)
+        faults = _data_faults(run, t0, t1)
+        if faults:
+            raise CalibrationRunError(
+                f"calibrate-ft: pose {k + 1}: a watchdog fault while sampling ({faults[0]}); "
+                "nothing written")
+        take = (t_arrival >= t0) & (t_arrival <= t1)
+        got = readings[take]
+        if got.shape[0] < 0.5 * expected or not np.all(np.isfinite(got)):
+            raise CalibrationRunError(
+                f"calibrate-ft: pose {k + 1}: {got.shape[0]} valid FT readings in "
+                f"[{t0:.3f}, {t1:.3f}] s, expected about {expected:.0f}; nothing written")
+        in_log = (log_t >= t0) & (log_t <= t1)
+        q = q_log[in_log].mean(axis=0) if np.any(in_log) else q_log[np.argmin(
+            np.abs(log_t - t0))]
+        plant.SetPositions(ctx, q)
+        q_all.append(q)
+        R_all.append(sensor.CalcPoseInWorld(ctx).rotation().matrix())
+        mean.append(got.mean(axis=0))
+        std.append(got.std(axis=0))
+        counts.append(got.shape[0])
+        windows.append((t0, t1))
+        say(f"pose {k + 1}/{len(motion.rest_starts)} recorded ({got.shape[0]} readings)")
+    record = StaticRecord(q=np.asarray(q_all), R_WS=np.asarray(R_all), mean=np.asarray(mean),
+                          std=np.asarray(std), samples=int(min(counts)),
+                          applied_rpy_deg=np.asarray(scenario.hardware.ft300.mounting_rpy_deg,
+                                                     float))
+    holds = sum(1 for e in run.faults if e.cause == "hold")
+    return HardwareRecord(record=record, run=run,
+                          plan_peak_ratio=motion.peak_joint_speed_ratio,
+                          executed_peak_ratio=executed, motion_s=motion.duration_s,
+                          holds=holds, windows_s=windows)
+
+
+__all__ = ["BridgeListener", "CalibrationRunError", "HardwareRecord", "record_hardware"]
+
