@@ -3,6 +3,8 @@ imports nothing, so the command line's ``--help`` does not load the planner to s
 
 - :data:`DEFAULT_WRIST_OFFSETS_DEG`: the static poses, as offsets (J4, J5, J6, degrees) of the
   wrist joints from the base configuration: the base, ±45° about J5 and J4, and two J6 turns.
+- :data:`HARDWARE_JOINT_SPEED_FRACTION`: on hardware, the calibration moves are timed within
+  this fraction of the joint speed limits.
 - :data:`CHECK_FORCE_RMS_N` (N), :data:`CHECK_TORQUE_RMS_NM` (N·m): ``--check``'s thresholds on
   the RMS over the poses of what the compensation leaves at rest, per axis.
 """
@@ -20,3 +22,11 @@ DEFAULT_WRIST_OFFSETS_DEG: tuple[tuple[float, float, float], ...] = (
 #: Default thresholds of ``--check`` (RMS over the poses of what the compensation leaves).
 CHECK_FORCE_RMS_N = 0.5
 CHECK_TORQUE_RMS_NM = 0.05
+#: On hardware (``calibrate-ft --hardware``) the moves between the poses are timed within this
+#: fraction of the joint speed limits (the TCP limits as for any motion). A turn about the tool
+#: axis barely moves the TCP, so the TCP limit does not bind and TOP-RA would time it at the
+#: joint limit (94 % of J6's with the timing margin), above what the robot bridges execute (the
+#: command gate clamps the executed setpoint at 85 % of the limit): the robot would fall behind
+#: the plan. At half the limit the executed motion is the plan's, with room for the jitter
+#: buffer's catch-up (up to 10 % faster after late commands) and the servo's overshoot.
+HARDWARE_JOINT_SPEED_FRACTION = 0.5

@@ -21,6 +21,7 @@ readings with thresholds.
 
 from __future__ import annotations
 
+import copy
 import dataclasses
 import math
 import time
@@ -96,11 +97,30 @@ class StaticRecord:
         return torque, force
 
 
+def _timing_planner(planner: TransportPlanner, joint_speed_fraction: float) -> TransportPlanner:
+    """``planner`` (same plant, checker and kinematics) with its joint speed limits scaled by
+    ``joint_speed_fraction`` for the timing."""
+    if not (0.0 < joint_speed_fraction <= 1.0):
+        raise PlanningError(f"calibration poses: joint_speed_fraction must be in (0, 1], got "
+                            f"{joint_speed_fraction!r}")
+    if joint_speed_fraction == 1.0:
+        return planner
+    slower = copy.copy(planner)
+    slower.limits = dataclasses.replace(
+        planner.limits,
+        joint_velocity_rad_s=planner.limits.joint_velocity_rad_s * joint_speed_fraction)
+    return slower
+
+
 def plan_poses(planner: TransportPlanner, *, base: np.ndarray | None = None,
-               offsets_deg: Sequence[Sequence[float]] = DEFAULT_WRIST_OFFSETS_DEG) -> PosePlan:
+               offsets_deg: Sequence[Sequence[float]] = DEFAULT_WRIST_OFFSETS_DEG,
+               joint_speed_fraction: float = 1.0) -> PosePlan:
     """The calibration poses and the timed, collision-checked moves through them (module
-    docstring). Raises :class:`PlanningError` naming the pose for a configuration outside the
-    joint limits or in collision, or a move that collides."""
+    docstring), the moves timed within ``joint_speed_fraction`` of the joint speed limits
+    (:data:`~cowlift_drake.calibration_defaults.HARDWARE_JOINT_SPEED_FRACTION` on hardware).
+    Raises :class:`PlanningError` naming the pose for a configuration outside the joint limits
+    or in collision, or a move that collides."""
+    timing = _timing_planner(planner, joint_speed_fraction)
     plant = planner.plant
     lo, hi = plant.GetPositionLowerLimits(), plant.GetPositionUpperLimits()
     q_base = (planner.demo.q[len(planner.demo.q) // 2].copy() if base is None
@@ -136,7 +156,7 @@ def plan_poses(planner: TransportPlanner, *, base: np.ndarray | None = None,
             continue
         path = np.linspace(q_prev, q, LINE_POINTS)
         query = TransportQuery(index=-1, name=name, q_start=q_prev, q_goal=q)
-        moves.append(planner.finish(query, "dmp", path, time.perf_counter(), {}).timed)
+        moves.append(timing.finish(query, "dmp", path, time.perf_counter(), {}).timed)
         q_prev = q
     return PosePlan(base=q_base, poses=poses, moves=moves)
 
@@ -146,19 +166,22 @@ def plan_poses(planner: TransportPlanner, *, base: np.ndarray | None = None,
 APPROACH_MIN_RAD = 1e-4
 
 
-def add_approach(planner: TransportPlanner, plan: PosePlan, q_robot: np.ndarray) -> PosePlan:
+def add_approach(planner: TransportPlanner, plan: PosePlan, q_robot: np.ndarray,
+                 joint_speed_fraction: float = 1.0) -> PosePlan:
     """``plan`` starting where the robot is: a straight joint-space move from ``q_robot`` (rad,
     measured) to the base, timed within the limits and collision-checked like the others, so
     that the first command is the robot's own position (a bridge would otherwise take the
     offset in one step at its speed clamp). No move if the largest difference is below
-    :data:`APPROACH_MIN_RAD`. The caller refuses a robot that is not near the base."""
+    :data:`APPROACH_MIN_RAD`. The caller refuses a robot that is not near the base.
+    ``joint_speed_fraction``: as :func:`plan_poses`."""
     q_robot = np.asarray(q_robot, float)
     if np.max(np.abs(q_robot - plan.base)) < APPROACH_MIN_RAD:
         return plan
     query = TransportQuery(index=-1, name="calibration_approach", q_start=q_robot,
                            q_goal=plan.base)
-    approach = planner.finish(query, "dmp", np.linspace(q_robot, plan.base, LINE_POINTS),
-                              time.perf_counter(), {}).timed
+    approach = _timing_planner(planner, joint_speed_fraction).finish(
+        query, "dmp", np.linspace(q_robot, plan.base, LINE_POINTS), time.perf_counter(),
+        {}).timed
     return PosePlan(base=plan.base, poses=plan.poses, moves=plan.moves, approach=approach)
 
 
@@ -222,8 +245,8 @@ class CalibrationTrajectory:
 
     ``rest_starts[k]`` (s) is when the robot reaches ``poses[k]`` and rests there until
     ``rest_starts[k] + dwell_s``; ``peak_joint_speed_ratio`` is the plan's largest
-    ``|q̇_i| / v_max,i`` (the moves' timing reports), against which the executed motion is
-    compared."""
+    ``|q̇_i| / v_max,i`` (the moves' timing reports, against the robot's own limits), against
+    which the executed motion is compared."""
 
     trajectory: PiecewisePolynomial
     rest_starts: list[float]
@@ -237,7 +260,7 @@ class CalibrationTrajectory:
         return float(self.trajectory.end_time() - self.trajectory.start_time())
 
 
-def calibration_trajectory(plan: PosePlan, dwell_s: float,
+def calibration_trajectory(plan: PosePlan, dwell_s: float, joint_speed_limits_rad_s: np.ndarray,
                            sample_s: float = TRAJECTORY_SAMPLE_S) -> CalibrationTrajectory:
     """One q(t) through the plan, for the closed loop of ``cowlift run --hardware`` (a
     :class:`~cowlift_drake.systems.scaled_trajectory.ScaledTrajectorySource` advancing
@@ -247,7 +270,8 @@ def calibration_trajectory(plan: PosePlan, dwell_s: float,
     velocity ``q̇_k(t)`` and joined as a cubic Hermite spline (position and velocity equal to
     the move's at every sample, so its speeds are the move's); a rest is a constant segment
     (zero velocity at both ends, where the TOPP-RA moves start and end at rest). The moves'
-    own timing is kept: nothing is re-timed or re-fitted through the poses."""
+    own timing is kept: nothing is re-timed or re-fitted through the poses.
+    ``joint_speed_limits_rad_s``: the robot's joint speed limits, for the plan's peak ratio."""
     if not (dwell_s > 0 and sample_s > 0):
         raise CowliftError(f"calibration_trajectory: dwell_s and sample_s must be > 0, got "
                            f"{dwell_s}, {sample_s}")
@@ -270,8 +294,10 @@ def calibration_trajectory(plan: PosePlan, dwell_s: float,
                          np.zeros_like(plan.base))
             t += d
             current = q[-1]
-            if move.report.max_joint_speed_ratio > peak:
-                peak, peak_report = float(move.report.max_joint_speed_ratio), move.report
+            ratio = float(np.max(np.asarray(move.report.max_joint_speed_rad_s)
+                                 / np.asarray(joint_speed_limits_rad_s, float)))
+            if ratio > peak:
+                peak, peak_report = ratio, move.report
         if k == 0:
             continue
         rest_starts.append(t)

@@ -40,6 +40,7 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
+from cowlift_drake.calibration_defaults import HARDWARE_JOINT_SPEED_FRACTION
 from cowlift_drake.errors import CowliftError
 from cowlift_drake.ft_calibration import (
     PosePlan,
@@ -61,8 +62,10 @@ from cowlift_drake.planning.transport import TransportPlanner
 from cowlift_drake.scenario import Scenario
 from cowlift_drake.station_ports import FT_SENSOR_FRAME, station_frame
 
-#: Fault causes (the watchdog's, and its hold) that make a sampling window untrustworthy.
-DATA_FAULTS = frozenset({"hold", *(cause for _, cause in CAUSE_NAMES.values())})
+#: Fault causes of the watchdog that make a sampling window's readings untrustworthy: every
+#: cause but a stream's staleness (a gap: fewer readings, counted) — non-finite or saturated
+#: readings, malformed or implausible status, a lost stream, the robot's own flags.
+DATA_FAULTS = frozenset(cause for _, cause in CAUSE_NAMES.values() if cause != "stale")
 
 
 class CalibrationRunError(CowliftError):
@@ -140,27 +143,20 @@ def _window_times(t: np.ndarray, s: np.ndarray, a: float, b: float) -> tuple[flo
 
 
 def _data_faults(run: HardwareRun, t0: float, t1: float) -> list[str]:
-    """Watchdog/controller fault events that touch [t0, t1] (a hold that began before and had not
-    ended by t0 included)."""
-    out, holding = [], None
-    for e in sorted(run.faults, key=lambda e: e.t_s):
-        if e.cause == "hold":
-            holding = e
-        elif e.cause == "resume":
-            if holding is not None and e.t_s >= t0 and holding.t_s <= t1:
-                out.append(f"hold at t = {holding.t_s:.3f} s ({holding.detail})")
-            holding = None
-        if t0 <= e.t_s <= t1 and e.cause in DATA_FAULTS and e.cause != "hold":
-            out.append(f"{e.source} {e.cause} at t = {e.t_s:.3f} s: {e.detail}")
-    if holding is not None and holding.t_s <= t1:
-        out.append(f"hold at t = {holding.t_s:.3f} s not resumed ({holding.detail})")
-    return out
+    """The watchdog's fault events of :data:`DATA_FAULTS` in [t0, t1] (controller time, s)."""
+    return [f"{e.source} {e.cause} at t = {e.t_s:.3f} s: {e.detail}"
+            for e in sorted(run.faults, key=lambda e: e.t_s)
+            if t0 <= e.t_s <= t1 and e.cause in DATA_FAULTS]
 
 
 def record_hardware(scenario: Scenario, planner: TransportPlanner, plan: PosePlan, *,
-                    settle_s: float = 0.6, sample_s: float = 1.0, log=None) -> HardwareRecord:
+                    settle_s: float = 0.6, sample_s: float = 1.0,
+                    joint_speed_fraction: float = HARDWARE_JOINT_SPEED_FRACTION,
+                    log=None) -> HardwareRecord:
     """Run the calibration poses on the robot behind the bridge and average the readings at
-    rest (module docstring). ``log(text)`` gets progress lines. Raises :class:`BridgeError`
+    rest (module docstring). ``plan`` should be timed with ``joint_speed_fraction``
+    (:func:`~cowlift_drake.ft_calibration.plan_poses`), as the approach move is; ``log(text)``
+    gets progress lines. Raises :class:`BridgeError`
     (no bridge, robot away from the base) before anything moves, :class:`CalibrationRunError`
     after a run that cannot be trusted."""
     if not (settle_s >= 0 and sample_s > 0):
@@ -177,8 +173,9 @@ def record_hardware(scenario: Scenario, planner: TransportPlanner, plan: PosePla
             f"at {q_robot[worst]:.4f} rad, the base is {plan.base[worst]:.4f} rad (|Δ| = "
             f"{err[worst]:.4f} > hardware.start_tolerance_rad = {cfg.start_tolerance_rad:g}); "
             "move the robot there first (or give --base-deg)")
-    plan = add_approach(planner, plan, q_robot)
-    motion = calibration_trajectory(plan, settle_s + sample_s)
+    plan = add_approach(planner, plan, q_robot, joint_speed_fraction)
+    v_max = planner.plant.GetVelocityUpperLimits()[:n]
+    motion = calibration_trajectory(plan, settle_s + sample_s, v_max)
     planned = as_planned_transport(planner, motion)
     say(f"{len(plan.poses)} poses, {motion.duration_s:.1f} s (moves timed at up to "
         f"{100 * motion.peak_joint_speed_ratio:.0f} % of the joint speed limits)")
@@ -195,7 +192,6 @@ def record_hardware(scenario: Scenario, planner: TransportPlanner, plan: PosePla
             f"{': ' + run.end_detail if run.end_detail else ''}); nothing written")
     log_t, log_s = run.log["t_s"], run.log["s_s"]
     q_log = np.column_stack([run.log[f"q{i}_rad"] for i in range(1, n + 1)])
-    v_max = planner.plant.GetVelocityUpperLimits()[:n]
     speeds = np.asarray(listener.speeds).reshape(-1, n)
     executed = float(np.max(np.abs(speeds) / v_max)) if speeds.size else float("nan")
     arrivals = np.array([a for a, _ in listener.ft])

@@ -1,0 +1,119 @@
+"""The hardware calibration's pose-to-pose motion, executed by the simulated robot bridge's real
+command gate and plant (``cowlift driver-sim``'s diagram, commands over in-memory LCM), against
+the plan's joint speeds.
+
+A turn of the tool about its own axis barely moves the TCP, so only the joint limits bound its
+timing: TOP-RA times it at 94 % of J6's limit, while the bridges clamp the executed setpoint at
+85 % (``CommandGateCore.EXECUTION_SPEED_MARGIN``): the robot then moves at the clamp, not as
+planned, and falls behind the plan (the "86 % of the joint limits" a hardware calibration run
+showed is that clamp plus the servo's overshoot). Timed within
+``HARDWARE_JOINT_SPEED_FRACTION`` of the limits, as ``calibrate-ft --hardware`` times its moves,
+the executed joint speeds are the plan's, also when the controller is late (a stall of the
+command stream on a loaded machine: the jitter buffer plays the late part back at most 10 %
+faster).
+"""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+from pydrake.lcm import DrakeLcm
+from pydrake.systems.analysis import Simulator
+
+from cowlift_drake.calibration_defaults import HARDWARE_JOINT_SPEED_FRACTION
+from cowlift_drake.ft_calibration import (
+    add_approach,
+    as_planned_transport,
+    calibration_trajectory,
+    plan_poses,
+)
+from cowlift_drake.hardware.config import hardware_config
+from cowlift_drake.hardware.driver_sim import DriverSim
+from cowlift_drake.hardware.protocol import encode_command
+from cowlift_drake.paths import DEFAULT_SCENARIO
+from cowlift_drake.planning.transport import TransportPlanner
+from cowlift_drake.scenario import load_scenario
+from cowlift_drake.station import set_initial_configuration
+
+#: A turn about the tool axis (J6 only) from the first transport's start.
+J6_TURN = ((0.0, 0.0, 0.0), (0.0, 0.0, 90.0))
+
+
+@pytest.fixture(scope="module")
+def setup():
+    scenario = load_scenario(DEFAULT_SCENARIO)
+    planner = TransportPlanner(scenario)
+    return scenario, planner, planner.query(0).q_start
+
+
+def _execute(scenario, planner, base, fraction, stall=None, robot_offset=None):
+    """Plan the J6 turn within ``fraction`` of the joint speed limits, send its commands as the
+    controller does (one per controller period, ``utime`` = t + phase; during ``stall`` = (at,
+    for) nothing, then everything owed at once) to the driver's diagram and return (plan peak
+    |q̇|/v_max, executed peak from the status velocities, the largest distance of the executed
+    joints from the plan (rad, best common delay), the status rows)."""
+    v_max = planner.plant.GetVelocityUpperLimits()
+    plan = plan_poses(planner, base=base, offsets_deg=J6_TURN, joint_speed_fraction=fraction)
+    q_robot = base if robot_offset is None else base + robot_offset
+    plan = add_approach(planner, plan, q_robot, fraction)
+    motion = calibration_trajectory(plan, 0.3, v_max)
+    lcm = DrakeLcm("memq://")
+    driver = DriverSim(scenario, planned=as_planned_transport(planner, motion), partner=False,
+                       lcm=lcm)
+    driver.status_pub.rows = []
+    driver.status_pub.enabled = True
+    context = driver.diagram.CreateDefaultContext()
+    set_initial_configuration(driver.station, context, driver.q0,
+                              scenario.robot_model_instance)
+    driver.gate.set_initial_position(context, driver.q0)
+    simulator = Simulator(driver.diagram, context)
+    simulator.Initialize()
+    cfg = hardware_config(scenario)
+    T = scenario.simulation.controller_period_s
+    owed = []
+    traj = motion.trajectory
+    for k in range(int(np.ceil(motion.duration_s / T))):
+        t = k * T
+        owed.append(encode_command(round((t + cfg.command_phase * T) * 1e6),
+                                   traj.value(min(t, motion.duration_s)).ravel(),
+                                   cfg.fanuc_j3_convention))
+        if stall is None or not (stall[0] <= t < stall[0] + stall[1]):
+            for msg in owed:
+                lcm.Publish(cfg.command_channel, msg.encode())
+            owed = []
+        simulator.AdvanceTo(t + T)
+    rows = np.asarray(driver.status_pub.rows)
+    t, q, v = rows[:, 0], rows[:, 1:7], rows[:, 7:13]
+    executed = float(np.max(np.abs(v) / v_max))
+    lag = min(max(np.max(np.abs(q[i] - traj.value(max(t[i] - d, 0.0)).ravel()))
+                  for i in range(len(t)))
+              for d in np.arange(0.0, 0.061, 0.004))
+    return motion.peak_joint_speed_ratio, executed, lag, driver.gate.counts(context)
+
+
+def test_a_tool_axis_turn_timed_at_the_joint_limit_is_not_executed_as_planned(setup):
+    scenario, planner, base = setup
+    planned, executed, lag, counts = _execute(scenario, planner, base, 1.0)
+    assert counts["rejected"] == 0
+    assert planned > 0.9                  # TOP-RA: the joint limit (with its margin)
+    assert 0.8 < executed < 0.9           # the gate's clamp (85 %) and the servo
+    assert executed < 0.95 * planned      # not the plan's speed (measured: 0.86 vs 0.94)
+    assert lag > 0.02                     # the robot falls behind the plan (measured 0.035 rad)
+
+
+def test_calibration_moves_are_executed_at_the_plans_joint_speeds(setup):
+    scenario, planner, base = setup
+    planned, executed, lag, counts = _execute(scenario, planner, base,
+                                              HARDWARE_JOINT_SPEED_FRACTION)
+    assert counts["rejected"] == 0
+    assert planned <= HARDWARE_JOINT_SPEED_FRACTION + 1e-6
+    assert 0.95 * planned <= executed <= 1.05 * planned    # measured: 0.475 vs 0.47
+    assert lag < 0.012                                     # measured: 0.005 rad
+    # A late controller (100 ms without commands, then all of them at once) and a robot 5 mrad
+    # from the base (the approach move starts where it is): at most the jitter buffer's
+    # catch-up (10 %) and the servo's overshoot above the plan.
+    planned, executed, _, counts = _execute(scenario, planner, base,
+                                            HARDWARE_JOINT_SPEED_FRACTION, stall=(0.6, 0.1),
+                                            robot_offset=np.full(6, 0.005))
+    assert counts["rejected"] == 0
+    assert executed <= 1.15 * planned                      # measured: 0.52 vs 0.47
