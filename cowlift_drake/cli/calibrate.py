@@ -104,6 +104,11 @@ def cmd_calibrate_ft(args: argparse.Namespace) -> int:
         base = np.radians(args.base_deg)
     from cowlift_drake.calibration_defaults import HARDWARE_JOINT_SPEED_FRACTION
 
+    if args.hardware:   # refuse before planning the poses if the robot is not at the base
+        from cowlift_drake.hardware.calibrate_run import require_robot_at
+
+        require_robot_at(scenario, base if base is not None else planner.demo.q[
+            len(planner.demo.q) // 2])
     plan = plan_poses(planner, base=base,
                       offsets_deg=args.wrist_offsets or DEFAULT_WRIST_OFFSETS_DEG,
                       joint_speed_fraction=HARDWARE_JOINT_SPEED_FRACTION if args.hardware

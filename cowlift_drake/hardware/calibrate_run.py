@@ -149,6 +149,25 @@ def _data_faults(run: HardwareRun, t0: float, t1: float) -> list[str]:
             if t0 <= e.t_s <= t1 and e.cause in DATA_FAULTS]
 
 
+def require_robot_at(scenario: Scenario, base: np.ndarray) -> np.ndarray:
+    """The robot's measured joints (rad, one status from the bridge), or
+    :class:`~cowlift_drake.hardware.run.BridgeError` unless every joint is within
+    ``hardware.start_tolerance_rad`` of ``base`` (the first pose), as ``cowlift run
+    --hardware`` refuses a robot away from the plan's start."""
+    cfg = hardware_config(scenario)
+    base = np.asarray(base, float)
+    q_robot = read_robot_position(scenario, len(base))
+    err = np.abs(q_robot - base)
+    worst = int(np.argmax(err))
+    if err[worst] > cfg.start_tolerance_rad:
+        raise BridgeError(
+            f"calibrate-ft: the robot is not at the first pose (the base): joint {worst + 1} is "
+            f"at {q_robot[worst]:.4f} rad, the base is {base[worst]:.4f} rad (|Δ| = "
+            f"{err[worst]:.4f} > hardware.start_tolerance_rad = {cfg.start_tolerance_rad:g}); "
+            "move the robot there first (or give --base-deg)")
+    return q_robot
+
+
 def record_hardware(scenario: Scenario, planner: TransportPlanner, plan: PosePlan, *,
                     settle_s: float = 0.6, sample_s: float = 1.0,
                     joint_speed_fraction: float = HARDWARE_JOINT_SPEED_FRACTION,
@@ -164,15 +183,7 @@ def record_hardware(scenario: Scenario, planner: TransportPlanner, plan: PosePla
     say = log or (lambda text: None)
     cfg = hardware_config(scenario)
     n = len(plan.base)
-    q_robot = read_robot_position(scenario, n)
-    err = np.abs(q_robot - plan.base)
-    worst = int(np.argmax(err))
-    if err[worst] > cfg.start_tolerance_rad:
-        raise BridgeError(
-            f"calibrate-ft: the robot is not at the first pose (the base): joint {worst + 1} is "
-            f"at {q_robot[worst]:.4f} rad, the base is {plan.base[worst]:.4f} rad (|Δ| = "
-            f"{err[worst]:.4f} > hardware.start_tolerance_rad = {cfg.start_tolerance_rad:g}); "
-            "move the robot there first (or give --base-deg)")
+    q_robot = require_robot_at(scenario, plan.base)
     plan = add_approach(planner, plan, q_robot, joint_speed_fraction)
     v_max = planner.plant.GetVelocityUpperLimits()[:n]
     motion = calibration_trajectory(plan, settle_s + sample_s, v_max)
@@ -203,7 +214,8 @@ def record_hardware(scenario: Scenario, planner: TransportPlanner, plan: PosePla
     sensor = station_frame(plant, FT_SENSOR_FRAME, scenario.source)
     q_all, R_all, mean, std, windows = [], [], [], [], []
     counts = []
-    for k, rest in enumerate(motion.rest_starts):
+    # One rest per pose; the last rest (back at the base) is not sampled.
+    for k, rest in enumerate(motion.rest_starts[:len(plan.poses)]):
         t0, t1 = _window_times(log_t, log_s, rest + settle_s, rest + settle_s + sample_s)
         faults = _data_faults(run, t0, t1)
         if faults:
@@ -226,7 +238,7 @@ def record_hardware(scenario: Scenario, planner: TransportPlanner, plan: PosePla
         std.append(got.std(axis=0))
         counts.append(got.shape[0])
         windows.append((t0, t1))
-        say(f"pose {k + 1}/{len(motion.rest_starts)} recorded ({got.shape[0]} readings)")
+        say(f"pose {k + 1}/{len(plan.poses)} recorded ({got.shape[0]} readings)")
     record = StaticRecord(q=np.asarray(q_all), R_WS=np.asarray(R_all), mean=np.asarray(mean),
                           std=np.asarray(std), samples=int(min(counts)),
                           applied_rpy_deg=np.asarray(scenario.hardware.ft300.mounting_rpy_deg,
@@ -238,5 +250,6 @@ def record_hardware(scenario: Scenario, planner: TransportPlanner, plan: PosePla
                           holds=holds, windows_s=windows)
 
 
-__all__ = ["BridgeListener", "CalibrationRunError", "HardwareRecord", "record_hardware"]
+__all__ = ["BridgeListener", "CalibrationRunError", "HardwareRecord", "record_hardware",
+           "require_robot_at"]
 
