@@ -3,8 +3,8 @@ imports nothing, so the command line's ``--help`` does not load the planner to s
 
 - :data:`DEFAULT_WRIST_OFFSETS_DEG`: the static poses, as offsets (J4, J5, J6, degrees) of the
   wrist joints from the base configuration: the base, ±45° about J5 and J4, and two J6 turns.
-- :data:`HARDWARE_JOINT_SPEED_FRACTION`: on hardware, the calibration moves are timed within
-  this fraction of the joint speed limits.
+- :data:`HARDWARE_JOINT_SPEED_FRACTION`, :data:`HARDWARE_TCP_SPEED_FRACTION`: on hardware, the
+  calibration moves are timed within these fractions of the joint and TCP speed limits.
 - :data:`CHECK_FORCE_RMS_N` (N), :data:`CHECK_TORQUE_RMS_NM` (N·m): ``--check``'s thresholds on
   the RMS over the poses of what the compensation leaves at rest, per axis.
 """
@@ -30,3 +30,9 @@ CHECK_TORQUE_RMS_NM = 0.05
 #: the plan. At half the limit the executed motion is the plan's, with room for the jitter
 #: buffer's catch-up (up to 10 % faster after late commands) and the servo's overshoot.
 HARDWARE_JOINT_SPEED_FRACTION = 0.5
+#: On hardware the moves are also timed within this fraction of the nominal TCP speed
+#: (``limits.tcp_speed_m_s``): after late commands (a controller stalled on a loaded machine)
+#: the bridge's jitter buffer plays the motion back up to 10 % faster, and with the servo's
+#: overshoot a move timed at the nominal speed trips the protective stop's overspeed rule
+#: (5 % above the nominal speed for 20 ms) — seen in the end-to-end test.
+HARDWARE_TCP_SPEED_FRACTION = 0.8

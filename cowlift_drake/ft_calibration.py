@@ -97,30 +97,37 @@ class StaticRecord:
         return torque, force
 
 
-def _timing_planner(planner: TransportPlanner, joint_speed_fraction: float) -> TransportPlanner:
+def _timing_planner(planner: TransportPlanner, joint_speed_fraction: float,
+                    tcp_speed_fraction: float = 1.0) -> TransportPlanner:
     """``planner`` (same plant, checker and kinematics) with its joint speed limits scaled by
-    ``joint_speed_fraction`` for the timing."""
-    if not (0.0 < joint_speed_fraction <= 1.0):
-        raise PlanningError(f"calibration poses: joint_speed_fraction must be in (0, 1], got "
-                            f"{joint_speed_fraction!r}")
-    if joint_speed_fraction == 1.0:
+    ``joint_speed_fraction`` and its nominal TCP speed by ``tcp_speed_fraction``, for the
+    timing."""
+    for name, value in (("joint_speed_fraction", joint_speed_fraction),
+                        ("tcp_speed_fraction", tcp_speed_fraction)):
+        if not (0.0 < value <= 1.0):
+            raise PlanningError(f"calibration poses: {name} must be in (0, 1], got {value!r}")
+    if joint_speed_fraction == 1.0 and tcp_speed_fraction == 1.0:
         return planner
     slower = copy.copy(planner)
     slower.limits = dataclasses.replace(
         planner.limits,
-        joint_velocity_rad_s=planner.limits.joint_velocity_rad_s * joint_speed_fraction)
+        joint_velocity_rad_s=planner.limits.joint_velocity_rad_s * joint_speed_fraction,
+        tcp_speed_m_s=planner.limits.tcp_speed_m_s * tcp_speed_fraction)
     return slower
 
 
 def plan_poses(planner: TransportPlanner, *, base: np.ndarray | None = None,
                offsets_deg: Sequence[Sequence[float]] = DEFAULT_WRIST_OFFSETS_DEG,
-               joint_speed_fraction: float = 1.0) -> PosePlan:
+               joint_speed_fraction: float = 1.0,
+               tcp_speed_fraction: float = 1.0) -> PosePlan:
     """The calibration poses and the timed, collision-checked moves through them (module
-    docstring), the moves timed within ``joint_speed_fraction`` of the joint speed limits
-    (:data:`~cowlift_drake.calibration_defaults.HARDWARE_JOINT_SPEED_FRACTION` on hardware).
+    docstring), the moves timed within ``joint_speed_fraction`` of the joint speed limits and
+    ``tcp_speed_fraction`` of the nominal TCP speed
+    (:data:`~cowlift_drake.calibration_defaults.HARDWARE_JOINT_SPEED_FRACTION` and
+    :data:`~cowlift_drake.calibration_defaults.HARDWARE_TCP_SPEED_FRACTION` on hardware).
     Raises :class:`PlanningError` naming the pose for a configuration outside the joint limits
     or in collision, or a move that collides."""
-    timing = _timing_planner(planner, joint_speed_fraction)
+    timing = _timing_planner(planner, joint_speed_fraction, tcp_speed_fraction)
     plant = planner.plant
     lo, hi = plant.GetPositionLowerLimits(), plant.GetPositionUpperLimits()
     q_base = (planner.demo.q[len(planner.demo.q) // 2].copy() if base is None
@@ -167,19 +174,19 @@ APPROACH_MIN_RAD = 1e-4
 
 
 def add_approach(planner: TransportPlanner, plan: PosePlan, q_robot: np.ndarray,
-                 joint_speed_fraction: float = 1.0) -> PosePlan:
+                 joint_speed_fraction: float = 1.0, tcp_speed_fraction: float = 1.0) -> PosePlan:
     """``plan`` starting where the robot is: a straight joint-space move from ``q_robot`` (rad,
     measured) to the base, timed within the limits and collision-checked like the others, so
     that the first command is the robot's own position (a bridge would otherwise take the
     offset in one step at its speed clamp). No move if the largest difference is below
     :data:`APPROACH_MIN_RAD`. The caller refuses a robot that is not near the base.
-    ``joint_speed_fraction``: as :func:`plan_poses`."""
+    ``joint_speed_fraction``, ``tcp_speed_fraction``: as :func:`plan_poses`."""
     q_robot = np.asarray(q_robot, float)
     if np.max(np.abs(q_robot - plan.base)) < APPROACH_MIN_RAD:
         return plan
     query = TransportQuery(index=-1, name="calibration_approach", q_start=q_robot,
                            q_goal=plan.base)
-    approach = _timing_planner(planner, joint_speed_fraction).finish(
+    approach = _timing_planner(planner, joint_speed_fraction, tcp_speed_fraction).finish(
         query, "dmp", np.linspace(q_robot, plan.base, LINE_POINTS), time.perf_counter(),
         {}).timed
     return PosePlan(base=plan.base, poses=plan.poses, moves=plan.moves, approach=approach)

@@ -102,7 +102,10 @@ def cmd_calibrate_ft(args: argparse.Namespace) -> int:
         if len(args.base_deg) != n:
             raise CowliftError(f"--base-deg: expected {n} joint values, got {len(args.base_deg)}")
         base = np.radians(args.base_deg)
-    from cowlift_drake.calibration_defaults import HARDWARE_JOINT_SPEED_FRACTION
+    from cowlift_drake.calibration_defaults import (
+        HARDWARE_JOINT_SPEED_FRACTION,
+        HARDWARE_TCP_SPEED_FRACTION,
+    )
 
     if args.hardware:   # refuse before planning the poses if the robot is not at the base
         from cowlift_drake.hardware.calibrate_run import require_robot_at
@@ -112,7 +115,8 @@ def cmd_calibrate_ft(args: argparse.Namespace) -> int:
     plan = plan_poses(planner, base=base,
                       offsets_deg=args.wrist_offsets or DEFAULT_WRIST_OFFSETS_DEG,
                       joint_speed_fraction=HARDWARE_JOINT_SPEED_FRACTION if args.hardware
-                      else 1.0)
+                      else 1.0,
+                      tcp_speed_fraction=HARDWARE_TCP_SPEED_FRACTION if args.hardware else 1.0)
     say = (lambda *a: None) if args.quiet else (lambda *a: print(*a, file=sys.stderr))
     if args.hardware:
         from cowlift_drake.hardware.calibrate_run import record_hardware

@@ -2,31 +2,38 @@
 robot bridge, on the controller side of ``cowlift run --hardware``.
 
 The poses (:func:`~cowlift_drake.ft_calibration.plan_poses`: planned, collision-checked, each
-move timed by TOPP-RA within the joint and TCP limits) become **one** trajectory
-(:func:`~cowlift_drake.ft_calibration.calibration_trajectory`: the moves' own timing, a rest
-of ``settle_s + sample_s`` at each pose), preceded, if the robot is not exactly at the base,
-by a timed approach move from its measured position
-(:func:`~cowlift_drake.ft_calibration.add_approach`). That trajectory is executed as a
-``dmp`` transport by :func:`~cowlift_drake.hardware.run.run_hardware_transport`: the same
-hardware station, watchdog, σ gate (a hold brings σ to 0 jerk-limited, the motion pauses and
-resumes along the plan; it never jumps), protective stop and command release as ``cowlift
-run --hardware``. Before anything moves the robot must be within
-``hardware.start_tolerance_rad`` of the base (:class:`~cowlift_drake.hardware.run.BridgeError`
-otherwise).
+move timed by TOPP-RA within
+:data:`~cowlift_drake.calibration_defaults.HARDWARE_JOINT_SPEED_FRACTION` of the joint speed
+limits, so that the bridges, which execute at most 85 % of them, execute the plan, and
+:data:`~cowlift_drake.calibration_defaults.HARDWARE_TCP_SPEED_FRACTION` of the nominal TCP
+speed, so that a late stream played back 10 % faster stays below the protective stop's
+overspeed threshold) become
+**one** trajectory (:func:`~cowlift_drake.ft_calibration.calibration_trajectory`: the moves'
+own timing, a rest of ``settle_s + sample_s`` at each pose), preceded, if the robot is not
+exactly at the base, by a timed approach move from its measured position
+(:func:`~cowlift_drake.ft_calibration.add_approach`: the first command is where the robot
+is). That trajectory is executed as a ``dmp`` transport by
+:func:`~cowlift_drake.hardware.run.run_hardware_transport`: the same hardware station,
+watchdog, σ gate (a hold brings σ to 0 jerk-limited: the motion pauses and resumes along the
+plan, it never jumps), protective stop and command release as ``cowlift run --hardware``.
+Before anything moves the robot must be within ``hardware.start_tolerance_rad`` of the base
+(:func:`require_robot_at`, :class:`~cowlift_drake.hardware.run.BridgeError` otherwise).
 
-While it runs, every FT message on ``hardware.ft_channel`` (the ``ft300-bridge``, or the
-simulated robot bridge's sensor) is also taken by a listener of its own (:class:`BridgeListener`,
-arrival time on ``time.perf_counter``), and so is every status (its measured joint speeds). Pose k's readings are those that arrived while the
-trajectory's nominal time ``s`` was in ``[r_k + settle_s, r_k + settle_s + sample_s]`` (``r_k``
-the start of its rest; the run's wall/controller clock maps arrivals to controller time), so a
-hold during a rest only lengthens it. ``R_WS`` comes from the mean measured joints of the
-window through the model.
+While it runs, every FT message on ``hardware.ft_channel`` (``cowlift ft300-bridge``, or the
+simulated robot bridge's sensor) is also taken by a listener of its own
+(:class:`BridgeListener`, arrival time on ``time.perf_counter``), and so is every status (its
+measured joint speeds). Pose k's readings are those that arrived while the trajectory's
+nominal time ``s`` was in ``[r_k + settle_s, r_k + settle_s + sample_s]`` (``r_k`` the start
+of its rest; the run's wall/controller clock maps arrivals to controller time), so a hold
+during a rest only lengthens it. ``R_WS`` comes from the mean measured joints of the window
+through the model.
 
-Refused, with nothing written (:class:`CalibrationRunError`): a run that did not complete, a
-protective stop, a watchdog fault (stale, malformed or out-of-range data, a lost stream) inside
-a sampling window, or a window with fewer than half the expected readings. Holds during a move
-are counted (``holds``) and reported, not refused: the motion paused and resumed at the plan's
-speed.
+Refused, with nothing written (:class:`CalibrationRunError`): a run that did not complete
+(a lost stream, Ctrl-C, the duration limit), a protective stop, a watchdog fault of
+:data:`DATA_FAULTS` inside a sampling window (non-finite or saturated readings, a malformed or
+implausible status, the robot's flags), or a window with fewer than half the expected
+readings (a stream gap). Holds and stale streams outside the windows are counted
+(``holds``) and reported: the motion paused and resumed along the plan.
 
 ``executed_peak_ratio``: the largest measured ``|q̇_i| / v_max,i`` over the bridge's status
 messages, printed beside the plan's ``peak_joint_speed_ratio``.
@@ -40,7 +47,10 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from cowlift_drake.calibration_defaults import HARDWARE_JOINT_SPEED_FRACTION
+from cowlift_drake.calibration_defaults import (
+    HARDWARE_JOINT_SPEED_FRACTION,
+    HARDWARE_TCP_SPEED_FRACTION,
+)
 from cowlift_drake.errors import CowliftError
 from cowlift_drake.ft_calibration import (
     PosePlan,
@@ -171,10 +181,12 @@ def require_robot_at(scenario: Scenario, base: np.ndarray) -> np.ndarray:
 def record_hardware(scenario: Scenario, planner: TransportPlanner, plan: PosePlan, *,
                     settle_s: float = 0.6, sample_s: float = 1.0,
                     joint_speed_fraction: float = HARDWARE_JOINT_SPEED_FRACTION,
+                    tcp_speed_fraction: float = HARDWARE_TCP_SPEED_FRACTION,
                     log=None) -> HardwareRecord:
     """Run the calibration poses on the robot behind the bridge and average the readings at
-    rest (module docstring). ``plan`` should be timed with ``joint_speed_fraction``
-    (:func:`~cowlift_drake.ft_calibration.plan_poses`), as the approach move is; ``log(text)``
+    rest (module docstring). ``plan`` should be timed with ``joint_speed_fraction`` and
+    ``tcp_speed_fraction`` (:func:`~cowlift_drake.ft_calibration.plan_poses`), as the approach
+    move is; ``log(text)``
     gets progress lines. Raises :class:`BridgeError`
     (no bridge, robot away from the base) before anything moves, :class:`CalibrationRunError`
     after a run that cannot be trusted."""
@@ -184,7 +196,7 @@ def record_hardware(scenario: Scenario, planner: TransportPlanner, plan: PosePla
     cfg = hardware_config(scenario)
     n = len(plan.base)
     q_robot = require_robot_at(scenario, plan.base)
-    plan = add_approach(planner, plan, q_robot, joint_speed_fraction)
+    plan = add_approach(planner, plan, q_robot, joint_speed_fraction, tcp_speed_fraction)
     v_max = planner.plant.GetVelocityUpperLimits()[:n]
     motion = calibration_trajectory(plan, settle_s + sample_s, v_max)
     planned = as_planned_transport(planner, motion)

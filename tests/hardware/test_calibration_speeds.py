@@ -20,7 +20,10 @@ import pytest
 from pydrake.lcm import DrakeLcm
 from pydrake.systems.analysis import Simulator
 
-from cowlift_drake.calibration_defaults import HARDWARE_JOINT_SPEED_FRACTION
+from cowlift_drake.calibration_defaults import (
+    HARDWARE_JOINT_SPEED_FRACTION,
+    HARDWARE_TCP_SPEED_FRACTION,
+)
 from cowlift_drake.ft_calibration import (
     add_approach,
     as_planned_transport,
@@ -46,16 +49,19 @@ def setup():
     return scenario, planner, planner.query(0).q_start
 
 
-def _execute(scenario, planner, base, fraction, stall=None, robot_offset=None):
-    """Plan the J6 turn within ``fraction`` of the joint speed limits, send its commands as the
-    controller does (one per controller period, ``utime`` = t + phase; during ``stall`` = (at,
-    for) nothing, then everything owed at once) to the driver's diagram and return (plan peak
-    |q̇|/v_max, executed peak from the status velocities, the largest distance of the executed
-    joints from the plan (rad, best common delay), the status rows)."""
+def _execute(scenario, planner, base, fraction, tcp_fraction=1.0, stall=None,
+             robot_offset=None, offsets=J6_TURN):
+    """Plan the poses (default the J6 turn) within ``fraction`` of the joint speed limits and
+    ``tcp_fraction`` of the TCP speed, send the commands as the controller does (one per
+    controller period, ``utime`` = t + phase; during ``stall`` = (at, for) nothing, then
+    everything owed at once) to the driver's diagram and return (plan peak |q̇|/v_max, executed
+    peak from the status velocities, the largest distance of the executed joints from the plan
+    (rad, best common delay), the gate's counts, the driver's peak TCP speed (m/s))."""
     v_max = planner.plant.GetVelocityUpperLimits()
-    plan = plan_poses(planner, base=base, offsets_deg=J6_TURN, joint_speed_fraction=fraction)
+    plan = plan_poses(planner, base=base, offsets_deg=offsets, joint_speed_fraction=fraction,
+                      tcp_speed_fraction=tcp_fraction)
     q_robot = base if robot_offset is None else base + robot_offset
-    plan = add_approach(planner, plan, q_robot, fraction)
+    plan = add_approach(planner, plan, q_robot, fraction, tcp_fraction)
     motion = calibration_trajectory(plan, 0.3, v_max)
     lcm = DrakeLcm("memq://")
     driver = DriverSim(scenario, planned=as_planned_transport(planner, motion), partner=False,
@@ -88,12 +94,13 @@ def _execute(scenario, planner, base, fraction, stall=None, robot_offset=None):
     lag = min(max(np.max(np.abs(q[i] - traj.value(max(t[i] - d, 0.0)).ravel()))
                   for i in range(len(t)))
               for d in np.arange(0.0, 0.061, 0.004))
-    return motion.peak_joint_speed_ratio, executed, lag, driver.gate.counts(context)
+    return (motion.peak_joint_speed_ratio, executed, lag, driver.gate.counts(context),
+            driver.status_pub.max_tcp_speed_m_s)
 
 
 def test_a_tool_axis_turn_timed_at_the_joint_limit_is_not_executed_as_planned(setup):
     scenario, planner, base = setup
-    planned, executed, lag, counts = _execute(scenario, planner, base, 1.0)
+    planned, executed, lag, counts, _ = _execute(scenario, planner, base, 1.0)
     assert counts["rejected"] == 0
     assert planned > 0.9                  # TOP-RA: the joint limit (with its margin)
     assert 0.8 < executed < 0.9           # the gate's clamp (85 %) and the servo
@@ -103,17 +110,22 @@ def test_a_tool_axis_turn_timed_at_the_joint_limit_is_not_executed_as_planned(se
 
 def test_calibration_moves_are_executed_at_the_plans_joint_speeds(setup):
     scenario, planner, base = setup
-    planned, executed, lag, counts = _execute(scenario, planner, base,
-                                              HARDWARE_JOINT_SPEED_FRACTION)
+    planned, executed, lag, counts, _ = _execute(scenario, planner, base,
+                                                 HARDWARE_JOINT_SPEED_FRACTION,
+                                                 HARDWARE_TCP_SPEED_FRACTION)
     assert counts["rejected"] == 0
     assert planned <= HARDWARE_JOINT_SPEED_FRACTION + 1e-6
     assert 0.95 * planned <= executed <= 1.05 * planned    # measured: 0.475 vs 0.47
     assert lag < 0.012                                     # measured: 0.005 rad
-    # A late controller (100 ms without commands, then all of them at once) and a robot 5 mrad
-    # from the base (the approach move starts where it is): at most the jitter buffer's
-    # catch-up (10 %) and the servo's overshoot above the plan.
-    planned, executed, _, counts = _execute(scenario, planner, base,
-                                            HARDWARE_JOINT_SPEED_FRACTION, stall=(0.6, 0.1),
-                                            robot_offset=np.full(6, 0.005))
+    # A late controller (100 ms without commands, then all of them at once) during a tilt and
+    # turn, with the robot 5 mrad from the base (the approach move starts where it is): at most
+    # the jitter buffer's catch-up (10 %) and the servo's overshoot above the plan, and the TCP
+    # below the protective stop's overspeed threshold (5 % above the nominal speed).
+    planned, executed, _, counts, tcp = _execute(
+        scenario, planner, base, HARDWARE_JOINT_SPEED_FRACTION, HARDWARE_TCP_SPEED_FRACTION,
+        stall=(0.8, 0.1), robot_offset=np.full(6, 0.005),
+        offsets=((0.0, 0.0, 0.0), (0.0, 45.0, 90.0)))
     assert counts["rejected"] == 0
-    assert executed <= 1.15 * planned                      # measured: 0.52 vs 0.47
+    assert executed <= 1.15 * planned, (executed, planned)
+    over = scenario.limits.tcp_speed_m_s * (1 + scenario.safety.overspeed_margin_fraction)
+    assert tcp < over, (tcp, over)
