@@ -67,7 +67,7 @@ from cowlift_drake.hardware.run import (
     read_robot_position,
     run_hardware_transport,
 )
-from cowlift_drake.hardware.watchdog import CAUSE_NAMES
+from cowlift_drake.hardware.watchdog import CAUSE_NAMES, FaultEvent
 from cowlift_drake.planning.transport import TransportPlanner
 from cowlift_drake.scenario import Scenario
 from cowlift_drake.station_ports import FT_SENSOR_FRAME, station_frame
@@ -144,7 +144,7 @@ class HardwareRecord:
     windows_s: list[tuple[float, float]] = field(default_factory=list)
 
 
-def _window_times(t: np.ndarray, s: np.ndarray, a: float, b: float) -> tuple[float, float]:
+def window_times(t: np.ndarray, s: np.ndarray, a: float, b: float) -> tuple[float, float]:
     """Controller times (s) at which the nominal time s first reaches ``a`` and last is ≤ ``b``."""
     inside = np.flatnonzero((s >= a - 1e-9) & (s <= b + 1e-9))
     if inside.size == 0:
@@ -152,10 +152,10 @@ def _window_times(t: np.ndarray, s: np.ndarray, a: float, b: float) -> tuple[flo
     return float(t[inside[0]]), float(t[inside[-1]])
 
 
-def _data_faults(run: HardwareRun, t0: float, t1: float) -> list[str]:
-    """The watchdog's fault events of :data:`DATA_FAULTS` in [t0, t1] (controller time, s)."""
+def window_faults(faults: list[FaultEvent], t0: float, t1: float) -> list[str]:
+    """The fault events of :data:`DATA_FAULTS` in [t0, t1] (controller time, s), as text."""
     return [f"{e.source} {e.cause} at t = {e.t_s:.3f} s: {e.detail}"
-            for e in sorted(run.faults, key=lambda e: e.t_s)
+            for e in sorted(faults, key=lambda e: e.t_s)
             if t0 <= e.t_s <= t1 and e.cause in DATA_FAULTS]
 
 
@@ -228,8 +228,8 @@ def record_hardware(scenario: Scenario, planner: TransportPlanner, plan: PosePla
     counts = []
     # One rest per pose; the last rest (back at the base) is not sampled.
     for k, rest in enumerate(motion.rest_starts[:len(plan.poses)]):
-        t0, t1 = _window_times(log_t, log_s, rest + settle_s, rest + settle_s + sample_s)
-        faults = _data_faults(run, t0, t1)
+        t0, t1 = window_times(log_t, log_s, rest + settle_s, rest + settle_s + sample_s)
+        faults = window_faults(run.faults, t0, t1)
         if faults:
             raise CalibrationRunError(
                 f"calibrate-ft: pose {k + 1}: a watchdog fault while sampling ({faults[0]}); "
@@ -262,6 +262,6 @@ def record_hardware(scenario: Scenario, planner: TransportPlanner, plan: PosePla
                           holds=holds, windows_s=windows)
 
 
-__all__ = ["BridgeListener", "CalibrationRunError", "HardwareRecord", "record_hardware",
-           "require_robot_at"]
+__all__ = ["DATA_FAULTS", "BridgeListener", "CalibrationRunError", "HardwareRecord",
+           "record_hardware", "require_robot_at", "window_faults", "window_times"]
 

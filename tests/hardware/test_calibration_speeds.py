@@ -129,3 +129,32 @@ def test_calibration_moves_are_executed_at_the_plans_joint_speeds(setup):
     assert executed <= 1.15 * planned, (executed, planned)
     over = scenario.limits.tcp_speed_m_s * (1 + scenario.safety.overspeed_margin_fraction)
     assert tcp < over, (tcp, over)
+
+
+def test_sampling_windows_and_the_faults_that_refuse_them():
+    """Which watchdog events make a pose's readings untrustworthy (``calibrate-ft --hardware``
+    then refuses and writes nothing): data faults inside the window, not a stale gap, not
+    events outside it."""
+    from cowlift_drake.hardware.calibrate_run import (
+        DATA_FAULTS,
+        CalibrationRunError,
+        window_faults,
+        window_times,
+    )
+    from cowlift_drake.hardware.watchdog import FaultEvent
+
+    t = np.arange(0.0, 3.0, 0.01)
+    s = np.minimum(t, 1.0) + np.maximum(t - 2.0, 0.0)     # held (σ = 0) from 1 s to 2 s
+    assert window_times(t, s, 0.5, 1.0) == pytest.approx((0.5, 2.0))
+    with pytest.raises(CalibrationRunError, match="never rested"):
+        window_times(t, s, 5.0, 6.0)
+    events = [FaultEvent(0.2, "ft", "out_of_range", "saturated"),
+              FaultEvent(0.7, "ft", "stale", "gap"),
+              FaultEvent(0.8, "watchdog", "hold", "ft stale"),
+              FaultEvent(1.1, "ft", "non_finite", "NaN"),
+              FaultEvent(1.5, "robot", "contact_stop", "flag")]
+    found = window_faults(events, 0.5, 2.0)
+    assert len(found) == 2 and "non_finite" in found[0] and "contact_stop" in found[1]
+    assert window_faults(events, 0.3, 0.9) == []
+    assert {"out_of_range", "non_finite", "lost", "e_stop"} <= DATA_FAULTS
+    assert "stale" not in DATA_FAULTS
