@@ -43,12 +43,15 @@ def test_calibrate_ft_through_the_robot_bridge(tmp_path, capsys):
     url = unique_url()
     # As the other process tests: this shared machine loses its CPUs for tens of ms at a time;
     # a 50 ms watchdog would hold the robot on those stalls (holds are safe but slow the run).
-    # For the same reason the protective stop's tracking error allows 0.5 s of command-to-motion
-    # lag instead of 0.2 s: a driver-sim that loses its CPU for longer falls behind the plan and
-    # catches up at most 10 % faster (a trip then refuses the calibration, which is right on a
-    # cell and not what this test is about).
+    # For the same reason driver-sim's jitter buffer is 0.1 s instead of 20 ms: a controller
+    # that loses its CPU for longer than the buffer makes the simulated robot stop dead and
+    # restart (driver-sim's gate limits the setpoint's speed, not its acceleration), which
+    # saturates the simulated FT and, with the joints yielding under the part's inertia, trips
+    # the protective stop's tracking-error rule; and that rule allows 0.5 s of
+    # command-to-motion lag instead of 0.2 s. A trip refuses the calibration, which is right on
+    # a cell and not what this test is about.
     path = scenario_file(tmp_path, url, realtime_priority=REALTIME_PRIORITY,
-                         status_timeout_s=0.2, ft_timeout_s=0.2)
+                         status_timeout_s=0.2, ft_timeout_s=0.2, driver_buffer_s=0.1)
     lag = ["--set", "safety.hardware_command_lag_s=0.5"]
     truth = ["--set", f"ft_sensor.offset={TRUE_OFFSET}",
              "--set", f"ft_sensor.mounting_rpy_deg={TRUE_RPY_DEG}"]
