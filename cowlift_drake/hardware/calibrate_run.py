@@ -186,10 +186,9 @@ def record_hardware(scenario: Scenario, planner: TransportPlanner, plan: PosePla
     """Run the calibration poses on the robot behind the bridge and average the readings at
     rest (module docstring). ``plan`` should be timed with ``joint_speed_fraction`` and
     ``tcp_speed_fraction`` (:func:`~cowlift_drake.ft_calibration.plan_poses`), as the approach
-    move is; ``log(text)``
-    gets progress lines. Raises :class:`BridgeError`
-    (no bridge, robot away from the base) before anything moves, :class:`CalibrationRunError`
-    after a run that cannot be trusted."""
+    move is; ``log(text)`` gets progress lines. Raises :class:`BridgeError` (no bridge, robot
+    away from the base) before anything moves, :class:`CalibrationRunError` after a run that
+    cannot be trusted."""
     if not (settle_s >= 0 and sample_s > 0):
         raise CowliftError(f"settle_s must be ≥ 0 and sample_s > 0, got {settle_s}, {sample_s}")
     say = log or (lambda text: None)
@@ -206,9 +205,10 @@ def record_hardware(scenario: Scenario, planner: TransportPlanner, plan: PosePla
         run = run_hardware_transport(scenario, planned, "dmp", settle_s=0.2)
     if run.protective_stop is not None:
         trip = run.protective_stop
+        where = f" of joint {trip['joint']}" if "joint" in trip else ""
         raise CalibrationRunError(
-            f"calibrate-ft: protective stop ({trip['cause']} at t = {trip['t_s']:.3f} s); "
-            "nothing written")
+            f"calibrate-ft: protective stop ({trip['cause']}{where} at t = {trip['t_s']:.3f} s: "
+            f"{trip['value']:.4g} > {trip['threshold']:.4g}); nothing written")
     if not run.completed:
         raise CalibrationRunError(
             f"calibrate-ft: the run did not complete ({run.end_reason}"
@@ -253,8 +253,7 @@ def record_hardware(scenario: Scenario, planner: TransportPlanner, plan: PosePla
         say(f"pose {k + 1}/{len(plan.poses)} recorded ({got.shape[0]} readings)")
     record = StaticRecord(q=np.asarray(q_all), R_WS=np.asarray(R_all), mean=np.asarray(mean),
                           std=np.asarray(std), samples=int(min(counts)),
-                          applied_rpy_deg=np.asarray(scenario.hardware.ft300.mounting_rpy_deg,
-                                                     float))
+                          applied_rpy_deg=np.asarray(cfg.ft300.mounting_rpy_deg, float))
     holds = sum(1 for e in run.faults if e.cause == "hold")
     return HardwareRecord(record=record, run=run,
                           plan_peak_ratio=motion.peak_joint_speed_ratio,
