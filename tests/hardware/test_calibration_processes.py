@@ -47,12 +47,12 @@ def test_calibrate_ft_through_the_robot_bridge(tmp_path, capsys):
     # that loses its CPU for longer than the buffer makes the simulated robot stop dead and
     # restart (driver-sim's gate limits the setpoint's speed, not its acceleration), which
     # saturates the simulated FT and, with the joints yielding under the part's inertia, trips
-    # the protective stop's tracking-error rule; and that rule allows 0.5 s of
+    # the protective stop's tracking-error rule; and that rule allows 1 s (its largest) of
     # command-to-motion lag instead of 0.2 s. A trip refuses the calibration, which is right on
     # a cell and not what this test is about.
     path = scenario_file(tmp_path, url, realtime_priority=REALTIME_PRIORITY,
                          status_timeout_s=0.2, ft_timeout_s=0.2, driver_buffer_s=0.1)
-    lag = ["--set", "safety.hardware_command_lag_s=0.5"]
+    lag = ["--set", "safety.hardware_command_lag_s=1.0"]
     truth = ["--set", f"ft_sensor.offset={TRUE_OFFSET}",
              "--set", f"ft_sensor.mounting_rpy_deg={TRUE_RPY_DEG}"]
     scenario = load_scenario(path)
