@@ -41,8 +41,6 @@ messages, printed beside the plan's ``peak_joint_speed_ratio``.
 
 from __future__ import annotations
 
-import threading
-import time
 from dataclasses import dataclass, field
 
 import numpy as np
@@ -67,6 +65,7 @@ from cowlift_drake.hardware.run import (
     read_robot_position,
     run_hardware_transport,
 )
+from cowlift_drake.hardware.streams import message_queues
 from cowlift_drake.hardware.watchdog import CAUSE_NAMES, FaultEvent
 from cowlift_drake.planning.transport import TransportPlanner
 from cowlift_drake.scenario import Scenario
@@ -84,51 +83,58 @@ class CalibrationRunError(CowliftError):
 
 class BridgeListener:
     """Every ``lcmt_force_torque`` on ``ft_channel`` and ``lcmt_iiwa_status`` on
-    ``status_channel`` of ``cfg``'s URL, from a thread of its own: ``ft`` = list of
-    ``(arrival_s, wrench [τ; f])`` (``time.perf_counter``), ``speeds`` = the measured joint
-    velocities (rad/s, model convention) of every valid status."""
+    ``status_channel`` of ``cfg``'s URL, kept as bytes with their arrival time
+    (``time.perf_counter``) by a receiver of its own
+    (:func:`~cowlift_drake.hardware.streams.message_queues`: with a ``udpm://`` URL a socket
+    and a thread that hold the GIL for microseconds per packet — a thread blocking in
+    ``DrakeLcm.HandleSubscriptions`` would hold it, and starve the real-time loop, for as long
+    as it waits); decoded after the run: :meth:`ft` = list of ``(arrival_s, wrench [τ; f])``,
+    :meth:`speeds` = the measured joint velocities (rad/s, model convention) of every valid
+    status."""
 
     def __init__(self, cfg, n_joints: int):
-        from drake import lcmt_force_torque, lcmt_iiwa_status
         from pydrake.lcm import DrakeLcm
 
-        self._lcm = DrakeLcm(cfg.resolved_url())
-        self.ft: list[tuple[float, np.ndarray]] = []
-        self.speeds: list[np.ndarray] = []
-        self._stop = threading.Event()
-
-        def take_ft(data: bytes) -> None:
-            try:
-                msg = lcmt_force_torque.decode(data)
-            except Exception:   # undecodable: the watchdog reports it
-                return
-            self.ft.append((time.perf_counter(), decode_ft(msg)))
-
-        def take_status(data: bytes) -> None:
-            try:
-                decoded, _ = decode_status(lcmt_iiwa_status.decode(data), n_joints,
-                                           cfg.fanuc_j3_convention)
-            except Exception:
-                return
-            if decoded is not None:
-                self.speeds.append(decoded.v)
-
-        self._lcm.Subscribe(cfg.ft_channel, take_ft)
-        self._lcm.Subscribe(cfg.status_channel, take_status)
-        self._thread = threading.Thread(target=self._run, name="cowlift-calibration-listener",
-                                        daemon=True)
-
-    def _run(self) -> None:
-        while not self._stop.is_set():
-            self._lcm.HandleSubscriptions(10)
+        self._cfg, self._n = cfg, n_joints
+        self._queues = message_queues(DrakeLcm(cfg.resolved_url()),
+                                      [cfg.ft_channel, cfg.status_channel])
+        self._ft: tuple = ()
+        self._status: tuple = ()
 
     def __enter__(self) -> BridgeListener:
-        self._thread.start()
+        self._queues.start()
         return self
 
     def __exit__(self, *exc) -> None:
-        self._stop.set()
-        self._thread.join()
+        self._queues.poll()
+        self._ft = self._queues.drain(self._cfg.ft_channel)
+        self._status = self._queues.drain(self._cfg.status_channel)
+        self._queues.close()
+
+    def ft(self) -> list[tuple[float, np.ndarray]]:
+        from drake import lcmt_force_torque
+
+        out = []
+        for arrival, data in self._ft:
+            try:
+                out.append((arrival, decode_ft(lcmt_force_torque.decode(data))))
+            except Exception:   # undecodable: the watchdog reports it
+                continue
+        return out
+
+    def speeds(self) -> np.ndarray:
+        from drake import lcmt_iiwa_status
+
+        out = []
+        for _, data in self._status:
+            try:
+                decoded, _ = decode_status(lcmt_iiwa_status.decode(data), self._n,
+                                           self._cfg.fanuc_j3_convention)
+            except Exception:
+                continue
+            if decoded is not None:
+                out.append(decoded.v)
+        return np.asarray(out, float).reshape(-1, self._n)
 
 
 @dataclass
@@ -215,10 +221,11 @@ def record_hardware(scenario: Scenario, planner: TransportPlanner, plan: PosePla
             f"{': ' + run.end_detail if run.end_detail else ''}); nothing written")
     log_t, log_s = run.log["t_s"], run.log["s_s"]
     q_log = np.column_stack([run.log[f"q{i}_rad"] for i in range(1, n + 1)])
-    speeds = np.asarray(listener.speeds).reshape(-1, n)
+    speeds = listener.speeds()
     executed = float(np.max(np.abs(speeds) / v_max)) if speeds.size else float("nan")
-    arrivals = np.array([a for a, _ in listener.ft])
-    readings = np.array([w for _, w in listener.ft]).reshape(-1, 6)
+    ft = listener.ft()
+    arrivals = np.array([a for a, _ in ft])
+    readings = np.array([w for _, w in ft]).reshape(-1, 6)
     t_arrival = (np.interp(arrivals, run.clock[0], run.clock[1]) if arrivals.size
                  else arrivals)
     expected = sample_s / cfg.ft_period_s

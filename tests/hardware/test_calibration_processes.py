@@ -43,16 +43,8 @@ def test_calibrate_ft_through_the_robot_bridge(tmp_path, capsys):
     url = unique_url()
     # As the other process tests: this shared machine loses its CPUs for tens of ms at a time;
     # a 50 ms watchdog would hold the robot on those stalls (holds are safe but slow the run).
-    # For the same reason driver-sim's jitter buffer is 0.1 s instead of 20 ms: a controller
-    # that loses its CPU for longer than the buffer makes the simulated robot stop dead and
-    # restart (driver-sim's gate limits the setpoint's speed, not its acceleration), which
-    # saturates the simulated FT and, with the joints yielding under the part's inertia, trips
-    # the protective stop's tracking-error rule; and that rule allows 1 s (its largest) of
-    # command-to-motion lag instead of 0.2 s. A trip refuses the calibration, which is right on
-    # a cell and not what this test is about.
     path = scenario_file(tmp_path, url, realtime_priority=REALTIME_PRIORITY,
-                         status_timeout_s=0.2, ft_timeout_s=0.2, driver_buffer_s=0.1)
-    lag = ["--set", "safety.hardware_command_lag_s=1.0"]
+                         status_timeout_s=0.2, ft_timeout_s=0.2)
     truth = ["--set", f"ft_sensor.offset={TRUE_OFFSET}",
              "--set", f"ft_sensor.mounting_rpy_deg={TRUE_RPY_DEG}"]
     scenario = load_scenario(path)
@@ -69,8 +61,7 @@ def test_calibrate_ft_through_the_robot_bridge(tmp_path, capsys):
         assert cowlift_main(["calibrate-ft", str(path), *truth, "--hardware", "--out",
                              str(out)]) == 2
         assert "not at the first pose" in capsys.readouterr().err and not out.exists()
-        rc = cowlift_main(["calibrate-ft", str(path), *truth, *lag, "--hardware", "--out",
-                           str(out),
+        rc = cowlift_main(["calibrate-ft", str(path), *truth, "--hardware", "--out", str(out),
                            "--base-deg", ",".join(f"{x:.9f}" for x in start),
                            "--wrist-offsets", OFFSETS, "--settle", "0.3", "--sample", "0.5"])
         err = capsys.readouterr().err
