@@ -23,13 +23,19 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from cowlift_drake.analysis.physio import analyze_physio, load_study
+from cowlift_drake.analysis.physio import PhysioConfig, analyze_physio, load_study
 from cowlift_drake.analysis.xdf import XdfStreams, load_xdf_study
 from cowlift_drake.modes import mode_label
 from tests.lab.session_helpers import answers, cli, drive, write_protocol
 
 EEG_RATE_HZ = 256.0
 
+
+#: The dry run simulates its transports faster than real time (by default; a scenario's
+#: ``simulator.target_realtime_rate: 1`` paces them), so a transport phase lasts the simulation's
+#: wall time: about 2 s here, less on a faster machine. The paper's 2 s Welch window would then
+#: not fit in a phase; these tests analyse with a 1 s window (the XDF and the CSV side alike).
+ANALYSIS = PhysioConfig(welch_window_s=1.0)
 
 def _start(protocol: Path, names: dict, participant: str, xdf: Path):
     streams = [a for n in names.values() for a in ("--stream", n)]
@@ -87,7 +93,7 @@ def test_dry_run_two_participants_xdf_equals_csv_pipeline(tmp_path):
     # the CLI on both files (streams found by type; markers by type, '' = any name)
     report = tmp_path / "report"
     proc = cli("analyze", "physio", "--xdf", *(str(r[1]) for r in runs.values()), "--out",
-               str(report), "--marker-stream", "", stdin=None)
+               str(report), "--marker-stream", "", "--welch-window-s", "1", stdin=None)
     out, err = proc.communicate(timeout=300)
     assert proc.returncode == 0, err
     assert (report / "physio_phases.csv").is_file() and (report / "report.md").is_file()
@@ -98,7 +104,8 @@ def test_dry_run_two_participants_xdf_equals_csv_pipeline(tmp_path):
     for participant, (protocol, xdf, *_) in runs.items():
         folder = protocol.parent / "participants" / participant
         csv_results = analyze_physio(load_study([_csv_study(folder, participant,
-                                                            tmp_path / f"csv_{participant}")]))
+                                                            tmp_path / f"csv_{participant}")]),
+                                     ANALYSIS)
         reference = {(r.phase.mode, r.phase.trial): r for r in csv_results.phases}
         assert len(reference) == 3   # rest + one transport per mode
         for sync in (False, True):
@@ -109,7 +116,7 @@ def test_dry_run_two_participants_xdf_equals_csv_pipeline(tmp_path):
             offsets = 0.0
             if sync:   # the recorded offsets differ between streams by some µs on loopback
                 offsets = 2e-4
-            results = analyze_physio(study)
+            results = analyze_physio(study, ANALYSIS)
             assert len(results.phases) == 3
             for r in results.phases:
                 ref = reference[(r.phase.mode, r.phase.trial)]
@@ -244,7 +251,7 @@ def _analyse_resumed_recording(xdf: Path, names: dict, folder: Path, tmp_path: P
     # two gaps (after runs 1 and 2) in each of EEG and EDA
     assert sum("no samples for" in n and "started again" in n for n in study.notes) == 4, \
         study.notes
-    results = {(r.phase.mode, r.phase.trial): r for r in analyze_physio(study).phases}
+    results = {(r.phase.mode, r.phase.trial): r for r in analyze_physio(study, ANALYSIS).phases}
     logged = {("rest", 1): json.loads((folder / "steps" / "rest" / "rest.json").read_text())}
     for k in (1, 2):
         logged[("DMP", k)] = json.loads(
@@ -266,6 +273,6 @@ def _analyse_resumed_recording(xdf: Path, names: dict, folder: Path, tmp_path: P
         w = csv.writer(f)
         w.writerow(["subject", "mode", "trial", "start_s", "end_s"])
         w.writerow(["P7", "DMP", 2, repr(t2["lsl_start_s"]), repr(t2["lsl_end_s"])])
-    (ref,) = analyze_physio(load_study([csv_dir])).phases
+    (ref,) = analyze_physio(load_study([csv_dir]), ANALYSIS).phases
     np.testing.assert_allclose(results[("DMP", 2)].scl_uS, ref.scl_uS, rtol=1e-6)
     np.testing.assert_allclose(results[("DMP", 2)].index, ref.index, rtol=1e-6)
