@@ -62,7 +62,7 @@ from cowlift_drake.hardware.protocol import decode_ft, decode_status
 from cowlift_drake.hardware.run import (
     BridgeError,
     HardwareRun,
-    read_robot_position,
+    robot_offset,
     run_hardware_transport,
 )
 from cowlift_drake.hardware.streams import message_queues
@@ -172,14 +172,12 @@ def require_robot_at(scenario: Scenario, base: np.ndarray) -> np.ndarray:
     --hardware`` refuses a robot away from the plan's start."""
     cfg = hardware_config(scenario)
     base = np.asarray(base, float)
-    q_robot = read_robot_position(scenario, len(base))
-    err = np.abs(q_robot - base)
-    worst = int(np.argmax(err))
-    if err[worst] > cfg.start_tolerance_rad:
+    q_robot, worst, delta = robot_offset(scenario, base)
+    if delta > cfg.start_tolerance_rad:
         raise BridgeError(
             f"calibrate-ft: the robot is not at the first pose (the base): joint {worst + 1} is "
             f"at {q_robot[worst]:.4f} rad, the base is {base[worst]:.4f} rad (|Δ| = "
-            f"{err[worst]:.4f} > hardware.start_tolerance_rad = {cfg.start_tolerance_rad:g}); "
+            f"{delta:.4f} > hardware.start_tolerance_rad = {cfg.start_tolerance_rad:g}); "
             "move the robot there first (or give --base-deg)")
     return q_robot
 

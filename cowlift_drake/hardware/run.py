@@ -269,20 +269,29 @@ def read_robot_position(scenario: Scenario, n_joints: int) -> np.ndarray:
     return decoded.q
 
 
+def robot_offset(scenario: Scenario, q_ref: np.ndarray) -> tuple[np.ndarray, int, float]:
+    """``(q, worst, |Δ|)``: the robot's measured joints (rad, :func:`read_robot_position`),
+    the joint farthest from ``q_ref`` and that distance (rad), for the start checks that
+    compare it with ``hardware.start_tolerance_rad``."""
+    q_ref = np.asarray(q_ref, float)
+    q = read_robot_position(scenario, len(q_ref))
+    err = np.abs(q - q_ref)
+    worst = int(np.argmax(err))
+    return q, worst, float(err[worst])
+
+
 def check_robot_at_start(scenario: Scenario, planned: PlannedTransport) -> None:
     """Refuse, with :class:`BridgeError`, unless the robot (:func:`read_robot_position`) is
     within ``hardware.start_tolerance_rad`` of the plan's start: what the closed loop checks
     too, here before the gripper moves."""
     cfg = hardware_config(scenario)
-    q = read_robot_position(scenario, len(planned.query.q_start))
     q0 = planned.timed.trajectory.value(0).ravel()
-    err = np.abs(q - q0)
-    worst = int(np.argmax(err))
-    if err[worst] > cfg.start_tolerance_rad:
+    q, worst, delta = robot_offset(scenario, q0)
+    if delta > cfg.start_tolerance_rad:
         raise BridgeError(
             f"transport {planned.query.name!r}: the robot is not at the start of the plan: joint "
             f"{worst + 1} is at {q[worst]:.4f} rad, the plan starts at {q0[worst]:.4f} "
-            f"rad (|Δ| = {err[worst]:.4f} > hardware.start_tolerance_rad = "
+            f"rad (|Δ| = {delta:.4f} > hardware.start_tolerance_rad = "
             f"{cfg.start_tolerance_rad:g}); move the robot there first")
 
 

@@ -46,13 +46,6 @@ class ReturnRefused(SessionError):
     """No collision-free return to the pick was found (nothing moved)."""
 
 
-def joint_distance_rad(q: np.ndarray, q0: np.ndarray) -> tuple[float, int]:
-    """``(max_i |q_i − q0_i|, i)``: the largest joint offset (rad) and its 0-based joint."""
-    err = np.abs(np.asarray(q, float) - np.asarray(q0, float))
-    worst = int(np.argmax(err))
-    return float(err[worst]), worst
-
-
 def plan_return(planner: TransportPlanner, q_from: np.ndarray, index: int, *,
                 seed: int | None = None, bitrrt_config=None) -> PlannedTransport:
     """Plan, time and check the motion from ``q_from`` (rad, the measured position) to the

@@ -432,11 +432,10 @@ class Session:
         (no collision-free path: nothing moved) or :class:`SessionError` (the return did not
         complete); the step stays undone, the session resumable."""
         from cowlift_drake.hardware.config import hardware_config
-        from cowlift_drake.hardware.run import read_robot_position, summarize_hardware
+        from cowlift_drake.hardware.run import robot_offset, summarize_hardware
         from cowlift_drake.lab.return_motion import (
             RETURN_MODE,
             ReturnRefused,
-            joint_distance_rad,
             plan_return,
             run_return,
         )
@@ -445,8 +444,7 @@ class Session:
 
         scenario = self.scenario()
         q0 = planned.timed.trajectory.value(0).ravel()
-        q = read_robot_position(scenario, len(q0))
-        err, joint = joint_distance_rad(q, q0)
+        q, joint, err = robot_offset(scenario, q0)
         tolerance = hardware_config(scenario).start_tolerance_rad
         if err <= tolerance:
             return []
