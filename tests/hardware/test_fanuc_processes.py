@@ -6,6 +6,7 @@ executed TCP paths are compared as curves (≤ 2 mm) and the durations within 5 
 """
 
 import csv
+import itertools
 import json
 import time
 
@@ -68,6 +69,28 @@ def _bridge(url, ports, tmp_path, *extra):
                        "--set", "hardware.fanuc.ready_hold_s=0.3",
                        "--set", f"hardware.realtime_priority={2 * REALTIME_PRIORITY}", *extra)
     return cmd, report
+
+
+def _command_j6(lcm, q0, j6, bridge, seconds=1.5):
+    """Publish a controller command every 4 ms for ``seconds``: ``q0`` with J6 offset by
+    ``j6(k)`` (rad) at step k, handling LCM between; then handle LCM until the bridge exits
+    (30 s at most from the start). Returns the last J6 offset sent (rad)."""
+    from cowlift_drake.hardware.protocol import encode_command
+
+    t0 = time.monotonic()
+    k = 0
+    offset = 0.0
+    while time.monotonic() - t0 < seconds:
+        offset = j6(k)
+        q = q0 + np.r_[0, 0, 0, 0, 0, offset]
+        lcm.Publish("COWLIFT_COMMAND", encode_command(k * 4000, q, True).encode())
+        k += 1
+        end = t0 + k * 0.004
+        while time.monotonic() < end:
+            lcm.HandleSubscriptions(1)
+    while bridge.poll() is None and time.monotonic() - t0 < 30:
+        lcm.HandleSubscriptions(10)
+    return offset
 
 
 def test_dmp_v_through_the_stream_motion_bridge_matches_the_in_process_simulation(
@@ -268,7 +291,6 @@ def test_a_command_gap_holds_the_robot_within_its_limits(scenario, tmp_path):
     from pydrake.lcm import DrakeLcm
 
     from cowlift_drake.hardware.fanuc_bridge import decode_robot_state
-    from cowlift_drake.hardware.protocol import encode_command
 
     q0 = TransportPlanner(scenario).query(0).q_start
     url = unique_url()
@@ -287,20 +309,10 @@ def test_a_command_gap_holds_the_robot_within_its_limits(scenario, tmp_path):
         bridge_cmd, bridge_report = _bridge(url, ports, tmp_path, "--exit-after-idle", "1.0")
         with spawned(bridge_cmd, bridge_log) as bridge:
             wait_for_status(url, bridge_log)
-            t0 = time.monotonic()
-            k = 0
-            s = 0.0
-            while time.monotonic() - t0 < 1.5:      # J6: ramp to 0.5 rad/s in 0.5 s, then cut
-                t = k * 0.004
-                s += 0.004 * 0.5 * min(t / 0.5, 1.0)
-                q = q0 + np.r_[0, 0, 0, 0, 0, s]
-                lcm.Publish("COWLIFT_COMMAND", encode_command(k * 4000, q, True).encode())
-                k += 1
-                end = t0 + k * 0.004
-                while time.monotonic() < end:
-                    lcm.HandleSubscriptions(1)
-            while bridge.poll() is None and time.monotonic() - t0 < 30:
-                lcm.HandleSubscriptions(10)
+            # J6: ramp to 0.5 rad/s in 0.5 s, then cut
+            ramp = itertools.accumulate(0.004 * 0.5 * min(k * 0.004 / 0.5, 1.0)
+                                        for k in itertools.count())
+            s = _command_j6(lcm, q0, lambda k: next(ramp), bridge)
             assert wait(bridge, bridge_log, 30) == 0, bridge_log.read_text()[-3000:]
         assert wait(fake, fake_log, 30) == 0, fake_log.read_text()[-3000:]
     bridge = read_json(bridge_report)
@@ -376,7 +388,6 @@ def test_alarm_mode_a_command_beyond_the_limits_raises_the_alarm_and_both_sides_
 
     from cowlift_drake.hardware.config import HardwareConfig
     from cowlift_drake.hardware.fanuc_bridge import decode_robot_state
-    from cowlift_drake.hardware.protocol import encode_command
     from cowlift_drake.hardware.streams import MessageBatch
     from cowlift_drake.hardware.watchdog import HardwareWatchdog
 
@@ -395,18 +406,8 @@ def test_alarm_mode_a_command_beyond_the_limits_raises_the_alarm_and_both_sides_
         bridge_cmd, bridge_report = _bridge(url, ports, tmp_path, "--exit-after-idle", "0.5")
         with spawned(bridge_cmd, bridge_log) as bridge:
             wait_for_status(url, bridge_log)
-            t0 = time.monotonic()
-            k = 0
-            while time.monotonic() - t0 < 1.5:    # rest 0.5 s, then J6 at 0.5 rad/s at once
-                t = k * 0.004
-                q = q0 + np.r_[0, 0, 0, 0, 0, 0.5 * max(t - 0.5, 0.0)]
-                lcm.Publish("COWLIFT_COMMAND", encode_command(k * 4000, q, True).encode())
-                k += 1
-                end = t0 + k * 0.004
-                while time.monotonic() < end:
-                    lcm.HandleSubscriptions(1)
-            while bridge.poll() is None and time.monotonic() - t0 < 30:
-                lcm.HandleSubscriptions(10)
+            # rest 0.5 s, then J6 at 0.5 rad/s at once
+            _command_j6(lcm, q0, lambda k: 0.5 * max(k * 0.004 - 0.5, 0.0), bridge)
             assert wait(bridge, bridge_log, 30) == 0, bridge_log.read_text()[-3000:]
         assert wait(fake, fake_log, 30) == 0, fake_log.read_text()[-3000:]
     bridge = read_json(bridge_report)
