@@ -205,9 +205,9 @@ class StationConfig:
     """The simulated station's part attachment and gripper (docs/hardware.md, "The gripper in
     simulation"; the hardware station ignores this section: its model stays welded).
 
-    - ``grasp`` (``"weld"``): ``"weld"``: the part is welded to ``gripper::tcp`` as the
-      directives say, and a simulated transport is the carry alone (the default study's
-      numbers). ``"constraint"``: that weld is removed, the lip is a free body attached by
+    - ``grasp`` (``"weld"`` when omitted; the default scenario sets ``"constraint"``):
+      ``"weld"``: the part is welded to ``gripper::tcp`` as the directives say, and a simulated
+      transport is the carry alone. ``"constraint"``: that weld is removed, the lip is a free body attached by
       SAP weld constraints (the gripper's, active while the fingers hold it; the table's support
       at the pick; the fixture's clamps at the place), and a simulated transport is grasp →
       carry → release, as ``cowlift run --hardware --gripper``.

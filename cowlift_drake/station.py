@@ -37,6 +37,7 @@ simulated controller never reduces its speed; on hardware the controller's safet
 from __future__ import annotations
 
 import copy
+import dataclasses
 from collections.abc import Sequence
 
 import numpy as np
@@ -104,6 +105,17 @@ def add_scene(builder: DiagramBuilder, scenario: Scenario, time_step_s: float | 
     plant, scene_graph = AddMultibodyPlant(config, builder)
     process_workcell_directives(plant, Parser(plant), scenario.directives)
     return plant, scene_graph
+
+
+def with_welded_part(scenario: Scenario) -> Scenario:
+    """``scenario`` with ``station.grasp: weld``: for a simulated station that holds the part
+    throughout and has no gripper steps of its own, i.e. the robot doubles ``driver-sim`` and
+    ``fake-fanuc`` (on a cell the gripper is a device with its own bridge, and their plant's
+    positions are the robot's joints alone)."""
+    if scenario.station.grasp == "weld":
+        return scenario
+    return dataclasses.replace(scenario,
+                               station=dataclasses.replace(scenario.station, grasp="weld"))
 
 
 def make_ft_model(scenario: Scenario, ft_model: FtModelArg = None):

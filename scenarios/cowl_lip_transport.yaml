@@ -42,6 +42,12 @@ simulation:
   scaling_period_s: 0.01    # velocity-scaling law at the FT 300 rate (100 Hz)
   duration_limit_s: 60.0
 
+# The simulated station's part: a free body the simulated 2F-140 grasps at the pick (the table
+# holds it there) and releases at the place (the fixture's clamps take it), so a transport is
+# grasp -> carry -> release as on the cell; 'weld' keeps it welded to the gripper (carry only).
+station:
+  grasp: constraint
+
 # Drake's MultibodyPlantConfig for the simulated robot (keys not given keep the scenario's
 # defaults: a 4 ms discrete step with SAP's 'lagged' contact approximation).
 plant:

@@ -67,7 +67,12 @@ from cowlift_drake.hardware.station import LcmPoller
 from cowlift_drake.hardware.streams import StreamMonitor, TolerantSerializer
 from cowlift_drake.hardware.watchdog import FaultEvent
 from cowlift_drake.scenario import Scenario
-from cowlift_drake.station import MakeStation, get_plant, set_initial_configuration
+from cowlift_drake.station import (
+    MakeStation,
+    get_plant,
+    set_initial_configuration,
+    with_welded_part,
+)
 from cowlift_drake.systems.frame_path import frame_position_path
 from cowlift_drake.systems.human import HumanParams, SimulatedHuman
 
@@ -482,7 +487,8 @@ class DriverSim:
         period = scenario.simulation.controller_period_s
 
         builder = DiagramBuilder()
-        self.station = station = builder.AddNamedSystem("station", MakeStation(scenario))
+        self.station = station = builder.AddNamedSystem(
+            "station", MakeStation(with_welded_part(scenario)))
         plant = get_plant(station)
         robot = plant.GetModelInstanceByName(scenario.robot_model_instance)
         n = plant.num_positions(robot)

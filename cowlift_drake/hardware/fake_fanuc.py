@@ -79,7 +79,12 @@ from cowlift_drake.hardware.rmi import RmiError, decode_line, encode_line
 from cowlift_drake.hardware.shaping import JerkShaper
 from cowlift_drake.planning.timing import DEFAULT_JOINT_ACCELERATION_RAD_S2
 from cowlift_drake.scenario import Scenario
-from cowlift_drake.station import MakeStation, get_plant, set_initial_configuration
+from cowlift_drake.station import (
+    MakeStation,
+    get_plant,
+    set_initial_configuration,
+    with_welded_part,
+)
 
 LOGGER = logging.getLogger("cowlift_drake.hardware.fake_fanuc")
 
@@ -328,7 +333,8 @@ class FakeFanuc:
         self.program = scenario.hardware.fanuc.program if scenario.hardware else "STREAM_MOTN"
         self.T = opt.sampling_ms * 1e-3
         builder = DiagramBuilder()
-        self.station = station = builder.AddNamedSystem("station", MakeStation(scenario))
+        self.station = station = builder.AddNamedSystem(
+            "station", MakeStation(with_welded_part(scenario)))
         plant = self.plant = get_plant(station)
         robot = self.robot = plant.GetModelInstanceByName(scenario.robot_model_instance)
         self.n = n = plant.num_positions(robot)
