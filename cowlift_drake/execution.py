@@ -274,6 +274,10 @@ class TransportLoop:
     mode: str
     planned: PlannedTransport
     protective_stop: ProtectiveStop | None = None
+    #: The robot model the loop's kinematics come from (the plan's paths, the protective stop's
+    #: limits, the log's TCP, the payload): the station's plant, or with ``station.grasp:
+    #: constraint`` the welded control plant (the station's plant has the free lip besides).
+    model_plant: object = None
 
 
 def make_protective_stop(scenario: Scenario, plant, robot, *,
@@ -503,7 +507,7 @@ def build_transport_diagram(
     diagram.set_name(f"transport_{mode}")
     return TransportLoop(diagram=diagram, station=station, source=source, sigmoid=sigmoid,
                          human=person, logger=logger, mode=mode, planned=planned,
-                         protective_stop=stop)
+                         protective_stop=stop, model_plant=plant)
 
 
 @dataclass

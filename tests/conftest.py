@@ -8,14 +8,26 @@ worker processes, except the groups below, each of which runs on one worker in f
   two of them never compete for the cores or see each other's multicast traffic;
 - ``study``: everything under ``tests/study`` — they share the session-scoped mini study
   (``tests/study/conftest.py``), which is then computed once, not once per worker.
+
+The real-time tests run their loops in real time beside the other worker's CPU-bound tests, and
+a real-time process whose threads are not all ``SCHED_FIFO`` (the controller's LCM receive
+threads, say) would share the cores with them as an equal. So under xdist a worker runs every
+test outside the ``realtime`` group at niceness :data:`BACKGROUND_NICENESS` (threads and child
+processes started in the test inherit it) and the ``realtime`` tests at the niceness it started
+with: the kernel then gives the real-time test's processes a core whenever they wake. Raising
+niceness back needs ``CAP_SYS_NICE`` (CI runs as root); a worker without it never lowers its
+priority, and the run is as it would be without this hook.
 """
 
+import os
 from pathlib import Path
 
 import pytest
 
 TESTS = Path(__file__).resolve().parent
 GROUPS = {"hardware": "realtime", "lab": "realtime", "study": "study"}
+#: The niceness of an xdist worker's tests outside the ``realtime`` group (module docstring).
+BACKGROUND_NICENESS = 19
 
 
 def pytest_collection_modifyitems(config, items):
@@ -27,3 +39,53 @@ def pytest_collection_modifyitems(config, items):
         group = GROUPS.get(top)
         if group is not None:
             item.add_marker(pytest.mark.xdist_group(group))
+
+
+def _group(item) -> str | None:
+    marker = item.get_closest_marker("xdist_group")
+    return marker.args[0] if marker is not None and marker.args else None
+
+
+def _set_niceness(value: int) -> bool:
+    """Every thread of this process at niceness ``value`` (Linux: niceness is per thread)."""
+    try:
+        tids = [int(t) for t in os.listdir("/proc/self/task")]
+    except OSError:
+        tids = [0]
+    try:
+        for tid in tids:
+            try:
+                os.setpriority(os.PRIO_PROCESS, tid, value)
+            except ProcessLookupError:   # the thread has ended
+                pass
+    except PermissionError:
+        return False
+    return True
+
+
+def _can_restore_niceness() -> bool:
+    """Whether this process may lower its niceness again (``CAP_SYS_NICE``): tried, one step."""
+    start = os.getpriority(os.PRIO_PROCESS, 0)
+    if start >= BACKGROUND_NICENESS:
+        return False
+    try:
+        os.setpriority(os.PRIO_PROCESS, 0, start + 1)
+        os.setpriority(os.PRIO_PROCESS, 0, start)
+    except PermissionError:
+        return False
+    return True
+
+
+@pytest.hookimpl(tryfirst=True)
+def pytest_runtest_setup(item):
+    config = item.config
+    if not hasattr(config, "workerinput"):   # not an xdist worker: sequential, leave it
+        return
+    if not hasattr(config, "_cowlift_niceness"):
+        config._cowlift_niceness = (os.getpriority(os.PRIO_PROCESS, 0)
+                                    if hasattr(os, "setpriority") and _can_restore_niceness()
+                                    else None)
+    start = config._cowlift_niceness
+    if start is None:
+        return
+    _set_niceness(start if _group(item) == "realtime" else max(start, BACKGROUND_NICENESS))

@@ -220,11 +220,12 @@ def test_logged_tcp_position_is_the_station_tcp_pose(scenario, planned, run_scal
     loop = build_transport_diagram(scenario, planned, "dmp_v")
     context = loop.diagram.CreateDefaultContext()
     plant = loop.station.GetSubsystemByName("plant")
+    robot = plant.GetModelInstanceByName(scenario.robot_model_instance)
     pc = plant.GetMyMutableContextFromRoot(context)
     log = run_scaled.log
     q = _q(log)
     for k in np.linspace(0, len(q) - 1, 7).astype(int):
-        plant.SetPositions(pc, q[k])
+        plant.SetPositions(pc, robot, q[k])   # (the default scenario's lip is a free body)
         X = loop.station.GetOutputPort("tcp.pose").Eval(
             loop.station.GetMyContextFromRoot(context))
         np.testing.assert_allclose(

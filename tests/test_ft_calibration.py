@@ -119,7 +119,7 @@ def test_measured_payload_fields_replace_the_model_payload_only_when_set(planned
     scenario, planned = planned_default
     loop = build_transport_diagram(scenario, planned, "dmp")
     comp = loop.diagram.GetSubsystemByName("wrench_compensation")
-    plant = loop.station.GetSubsystemByName("plant")
+    plant = loop.model_plant   # the welded model (the station's lip is a free body)
     mass, com = payload_in_sensor_frame(plant, station_frame(plant, FT_SENSOR_FRAME))
     assert comp.payload[0] == mass and comp.payload[1].tolist() == com.tolist()
     measured = load_scenario(SCENARIO, overrides={"wrench_compensation.payload_mass_kg": 7.25,

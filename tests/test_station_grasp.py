@@ -34,11 +34,13 @@ from cowlift_drake.station import (
     get_gripper,
     get_plant,
     set_initial_configuration,
+    with_welded_part,
 )
 from cowlift_drake.station_gripper import SimulatedGripper2F140, speed_counts_to_mm_s
 from cowlift_drake.station_ports import FT_SENSOR_FRAME, station_frame
 
-CONSTRAINT = ["station.grasp=constraint"]
+CONSTRAINT = ["station.grasp=constraint"]   # the default scenario's; explicit here
+WELD = ["station.grasp=weld"]
 
 
 @pytest.fixture(scope="module")
@@ -142,8 +144,19 @@ def test_the_station_section_is_checked_at_load_time(override, field):
     assert "\n" not in text and field in text and str(DEFAULT_SCENARIO.name) in text
 
 
+def test_the_default_scenario_grasps_and_the_robot_doubles_keep_the_weld():
+    default = load_scenario(DEFAULT_SCENARIO)
+    assert default.station.grasp == "constraint"
+    welded = with_welded_part(default)   # driver-sim's and fake-fanuc's station
+    assert welded.station.grasp == "weld" and default.station.grasp == "constraint"
+    assert welded.station.part_grasp_width_mm == default.station.part_grasp_width_mm
+    assert with_welded_part(welded) is welded
+    plant = get_plant(MakeStation(welded))
+    assert plant.num_positions() == 6   # the robot's joints alone
+
+
 def test_supports_need_the_constraint_model():
-    weld = load_scenario(DEFAULT_SCENARIO)
+    weld = load_scenario(DEFAULT_SCENARIO, overrides=WELD)
     q = np.zeros(6)
     with pytest.raises(ScenarioError, match=r"station\.grasp"):
         MakeStation(weld, pick_place_q=(q, q))
@@ -205,7 +218,7 @@ def test_the_ft_reading_while_carrying_is_the_welded_models(scenario, planned):
     """The weld constraint's force reaches the sensor's weld reaction: the same wrench as the
     welded part, at rest and along a motion."""
     q0 = planned.timed.trajectory.value(0).ravel()
-    stations = [MakeStation(load_scenario(DEFAULT_SCENARIO)), MakeStation(scenario)]
+    stations = [MakeStation(load_scenario(DEFAULT_SCENARIO, overrides=WELD)), MakeStation(scenario)]
     contexts = []
     for station in stations:   # the constraint station without a pick starts grasped
         context = station.CreateDefaultContext()
@@ -272,8 +285,7 @@ def test_a_grasp_without_an_object_refuses_the_transport(planned, capsys, tmp_pa
     # The command: the steps on the console, one error line, exit status 2, nothing written.
     out = tmp_path / "run"
     assert main(["run", str(DEFAULT_SCENARIO), "--transport", "1", "--quiet", "--out", str(out),
-                 "--set", "station.grasp=constraint",
-                 "--set", "station.part_grasp_width_mm=0"]) == 2
+                 "--set", "station.part_grasp_width_mm=0"]) == 2   # the default scenario grasps
     captured = capsys.readouterr()
     assert captured.out.splitlines() == [
         f"{planned.query.name}: grasp: no object (fingers closed to 0.0 mm)",
