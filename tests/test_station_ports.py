@@ -44,8 +44,14 @@ def test_the_table_itself():
     assert all(p.units is not None and p.meaning for p in PORTS)
 
 
-def test_simulated_station_ports_equal_the_table(scenario):
-    assert port_sizes(MakeStation(scenario)) == _table(hardware=False)
+@pytest.mark.parametrize("grasp, free_lip_states", [("weld", 0), ("constraint", 7 + 6)])
+def test_simulated_station_ports_equal_the_table(grasp, free_lip_states):
+    # With station.grasp: constraint (the default scenario's) plant.state has the free lip's
+    # quaternion, position and spatial velocity besides the robot's 2n.
+    station = MakeStation(load_scenario(DEFAULT_SCENARIO, overrides=[f"station.grasp={grasp}"]))
+    expected = _table(hardware=False)
+    expected[("out", "plant.state")] += free_lip_states
+    assert port_sizes(station) == expected
 
 
 def test_hardware_station_ports_equal_the_table(scenario):
