@@ -1,7 +1,7 @@
 """Suite-wide test configuration: which tests share a pytest-xdist worker.
 
-With ``pytest -n 2 --dist loadgroup`` (optional; CI runs the suite sequentially) the tests are spread over two
-worker processes, except the groups below, each of which runs on one worker in file order:
+With ``pytest -n 2 --dist loadgroup`` (the README's and CI's command) the tests are spread over
+two worker processes, except the groups below, each of which runs on one worker in file order:
 
 - ``realtime``: everything under ``tests/hardware`` and ``tests/lab`` — the multi-process
   real-time tests (bridges, doubles, LCM, UDP, serial ptys, LSL discovery) run one at a time, so
