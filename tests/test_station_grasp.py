@@ -274,6 +274,23 @@ def test_grasp_carry_release_in_order(scenario, planned):
     assert run.summary["max_tracking_error_rad"] < 5e-3
 
 
+def test_the_welded_part_is_the_carry_alone_with_the_grasps_numbers(scenario, planned):
+    """``station.grasp: weld`` (a scenario that omits the field): no gripper steps, and the
+    carry's numbers are those of the default scenario's grasped part (docs/hardware.md)."""
+    welded = load_scenario(DEFAULT_SCENARIO, overrides=WELD)
+    weld_run = run_transport(welded, planned, "dmp_v")
+    grasp_run = run_transport(scenario, planned, "dmp_v")
+    assert weld_run.completed and grasp_run.completed
+    assert weld_run.steps == [] and "gripper_steps" not in weld_run.summary
+    assert [s["step"] for s in grasp_run.steps] == ["grasp", "carry", "carry", "release"]
+    period = scenario.simulation.controller_period_s
+    assert abs(weld_run.duration_s - grasp_run.duration_s) <= period + 1e-9
+    a, b = weld_run.summary, grasp_run.summary
+    assert abs(a["mean_tcp_height_m"] - b["mean_tcp_height_m"]) < 1e-4
+    assert abs(a["max_tcp_speed_m_s"] - b["max_tcp_speed_m_s"]) < 2e-3
+    assert abs(a["max_tracking_error_rad"] - b["max_tracking_error_rad"]) < 2e-4
+
+
 def test_a_grasp_without_an_object_refuses_the_transport(planned, capsys, tmp_path):
     empty = load_scenario(DEFAULT_SCENARIO,
                           overrides=[*CONSTRAINT, "station.part_grasp_width_mm=0"])
