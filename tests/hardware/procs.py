@@ -1,4 +1,5 @@
-"""Helpers for the two-process tests: a unique loopback LCM URL and a bounded subprocess."""
+"""Helpers for the multi-process tests: a unique loopback LCM URL, bounded subprocesses, the
+command lines of the simulated peers, waits on their files, and the path comparison."""
 
 from __future__ import annotations
 
@@ -9,8 +10,11 @@ import signal
 import subprocess
 import sys
 import time
+from collections.abc import Callable
 from contextlib import contextmanager
 from pathlib import Path
+
+import numpy as np
 
 from cowlift_drake.paths import DEFAULT_SCENARIO
 
@@ -40,9 +44,31 @@ def scenario_file(tmp_path: Path, url: str, **hardware) -> Path:
     return path
 
 
+def relaxed_scenario_file(tmp_path: Path, url: str, **hardware) -> Path:
+    """:func:`scenario_file` as the process tests run it: the loops at
+    :data:`REALTIME_PRIORITY` and 0.2 s status and FT watchdog timeouts. This shared machine
+    loses its CPUs for tens of ms at a time; a 50 ms watchdog would hold the robot on those
+    stalls (safe, but the run would no longer be comparable). The 50 ms defaults are tested in
+    ``test_watchdog.py``. ``hardware`` adds or overrides fields."""
+    fields = {"realtime_priority": REALTIME_PRIORITY, "status_timeout_s": 0.2,
+              "ft_timeout_s": 0.2, **hardware}
+    return scenario_file(tmp_path, url, **fields)
+
+
 def hardware_cli(*args: str) -> list[str]:
     """The command line of ``cowlift <args>`` for the hardware sub-commands."""
     return [sys.executable, "-m", "cowlift_drake.cli", *args]
+
+
+def driver_sim_cli(scenario: str | Path, url: str, report: Path, *extra: str, mode: str = "dmp",
+                   max_wait_s: float = 60) -> list[str]:
+    """``cowlift driver-sim`` for transport 1 in ``mode`` on ``url`` at
+    :data:`REALTIME_PRIORITY`: it stops 1 s after the last command (or after ``max_wait_s``
+    without one) and writes its report to ``report``; ``extra`` options appended."""
+    return hardware_cli("driver-sim", str(scenario), "--transport", "1", "--mode", mode,
+                        "--lcm-url", url, "--exit-after-idle", "1.0", "--max-wait",
+                        str(max_wait_s), "--realtime-priority", str(REALTIME_PRIORITY),
+                        "--report", str(report), *extra)
 
 
 @contextmanager
@@ -88,6 +114,39 @@ def wait_for_status(url: str, log: Path, timeout_s: float = 90.0) -> None:
         lcm.HandleSubscriptions(100)
 
 
+def wait_until(ready: Callable[[], object], timeout_s: float, log: Path, what: str):
+    """Poll ``ready()`` every 50 ms until it returns a true value and return that value; after
+    ``timeout_s`` fail with ``what`` and the tail of ``log`` (the output of the process awaited)."""
+    deadline = time.monotonic() + timeout_s
+    while not (value := ready()):
+        if time.monotonic() > deadline:
+            raise AssertionError(f"{what} within {timeout_s} s:\n"
+                                 + (log.read_text()[-3000:] if log.exists() else "(no log)"))
+        time.sleep(0.05)
+    return value
+
+
+def wait_for_file(path: Path, log: Path, timeout_s: float = 60.0) -> None:
+    """Block until ``path`` exists (it is not read: a pty link, say)."""
+    wait_until(path.exists, timeout_s, log, f"no {path}")
+
+
+def wait_for_text(path: Path, text: str, timeout_s: float = 60.0) -> str:
+    """Block until ``text`` appears in the file ``path`` (a process's log); return its content."""
+    def content():
+        found = path.read_text() if path.exists() else ""
+        return found if text in found else None
+    return wait_until(content, timeout_s, path, f"{text!r} not in {path}")
+
+
+def fake_fanuc_ports(path: Path, log: Path, timeout_s: float = 90.0) -> tuple[str, str]:
+    """The (Stream Motion UDP, RMI TCP) ports ``cowlift fake-fanuc --ready-file path`` bound,
+    as command-line strings, once it wrote them."""
+    wait_until(path.exists, timeout_s, log, "fake-fanuc did not start")
+    p = json.loads(path.read_text())
+    return str(p["port"]), str(p["rmi_port"])
+
+
 def read_json(path: Path) -> dict:
     return json.loads(path.read_text())
 
@@ -108,3 +167,34 @@ def hold_ramp_s(scenario, planned) -> float:
     rate, rate2 = hold_rates(planned.timed.trajectory, accel, scenario.safety.stop_jerk_rad_s3,
                              scenario.velocity_scaling.sigma_max)
     return 1.0 / rate + rate / rate2 + 0.02
+
+
+#: Largest distance between the executed TCP paths of a hardware run and its in-process
+#: reference (m).
+PATH_TOLERANCE_M = 0.002
+
+
+def tcp_path(log) -> np.ndarray:
+    """The TCP positions of a run log (``tcp_x_m``, ``tcp_y_m``, ``tcp_z_m`` columns), (N, 3) m."""
+    return np.column_stack([np.asarray(log[k], float) for k in ("tcp_x_m", "tcp_y_m",
+                                                                 "tcp_z_m")])
+
+
+def curve_distance(a: np.ndarray, b: np.ndarray) -> float:
+    """Largest distance from a point of ``a`` to the polyline ``b`` (m): for each x of ``a``,
+    min over the segments [p, q] of ``b`` of |x − (p + w (q − p))|,
+    w = clip((x − p)·(q − p) / |q − p|², 0, 1)."""
+    p, q = b[:-1], b[1:]
+    d = q - p
+    length2 = np.maximum((d * d).sum(axis=1), 1e-18)
+    worst = 0.0
+    for x in a:
+        w = np.clip(((x - p) * d).sum(axis=1) / length2, 0.0, 1.0)
+        worst = max(worst, float(np.min(np.linalg.norm(x - (p + w[:, None] * d), axis=1))))
+    return worst
+
+
+def path_distance(a, b) -> float:
+    """The two-sided distance between the TCP paths of the run logs ``a`` and ``b`` (m): the
+    larger of :func:`curve_distance` either way."""
+    return max(curve_distance(tcp_path(a), tcp_path(b)), curve_distance(tcp_path(b), tcp_path(a)))

@@ -23,10 +23,9 @@ from cowlift_drake.ft_fit import rotate_wrench, rotation_rpy_deg
 from cowlift_drake.planning.transport import TransportPlanner
 from cowlift_drake.scenario import load_scenario
 from tests.hardware.procs import (
-    REALTIME_PRIORITY,
     hardware_cli,
     read_json,
-    scenario_file,
+    relaxed_scenario_file,
     spawned,
     unique_url,
     wait,
@@ -43,8 +42,7 @@ def test_calibrate_ft_through_the_robot_bridge(tmp_path, capsys):
     url = unique_url()
     # As the other process tests: this shared machine loses its CPUs for tens of ms at a time;
     # a 50 ms watchdog would hold the robot on those stalls (holds are safe but slow the run).
-    path = scenario_file(tmp_path, url, realtime_priority=REALTIME_PRIORITY,
-                         status_timeout_s=0.2, ft_timeout_s=0.2)
+    path = relaxed_scenario_file(tmp_path, url)
     truth = ["--set", f"ft_sensor.offset={TRUE_OFFSET}",
              "--set", f"ft_sensor.mounting_rpy_deg={TRUE_RPY_DEG}"]
     scenario = load_scenario(path)

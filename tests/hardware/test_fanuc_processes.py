@@ -8,7 +8,11 @@ executed TCP paths are compared as curves (≤ 2 mm) and the durations within 5 
 import csv
 import itertools
 import json
+import subprocess
 import time
+from contextlib import contextmanager
+from pathlib import Path
+from typing import NamedTuple
 
 import numpy as np
 import pytest
@@ -16,29 +20,20 @@ import pytest
 from cowlift_drake.cli import main as cowlift_main
 from cowlift_drake.execution import run_transport
 from cowlift_drake.planning.transport import TransportPlanner
-from cowlift_drake.scenario import load_scenario
 from tests.hardware.procs import (
+    PATH_TOLERANCE_M,
     REALTIME_PRIORITY,
     SCENARIO,
+    fake_fanuc_ports,
     hardware_cli,
+    path_distance,
     read_json,
-    scenario_file,
+    relaxed_scenario_file,
     spawned,
     unique_url,
     wait,
     wait_for_status,
 )
-from tests.hardware.test_loopback import PATH_TOLERANCE_M, _curve_distance, _tcp
-
-
-@pytest.fixture(scope="module")
-def scenario():
-    return load_scenario(SCENARIO)
-
-
-@pytest.fixture(scope="module")
-def planned(scenario):
-    return TransportPlanner(scenario).plan(0, "dmp")
 
 
 def _start_fake(tmp_path, *extra):
@@ -52,16 +47,6 @@ def _start_fake(tmp_path, *extra):
     return cmd, report, ports
 
 
-def _ports(path, log, timeout_s=90.0):
-    deadline = time.monotonic() + timeout_s
-    while not path.exists():
-        if time.monotonic() > deadline:
-            raise AssertionError(f"fake-fanuc did not start:\n{log.read_text()[-3000:]}")
-        time.sleep(0.1)
-    p = json.loads(path.read_text())
-    return str(p["port"]), str(p["rmi_port"])
-
-
 def _bridge(url, ports, tmp_path, *extra):
     report = tmp_path / "bridge.json"
     cmd = hardware_cli("fanuc-bridge", SCENARIO, "--robot", "127.0.0.1", "--port", ports[0],
@@ -69,6 +54,44 @@ def _bridge(url, ports, tmp_path, *extra):
                        "--set", "hardware.fanuc.ready_hold_s=0.3",
                        "--set", f"hardware.realtime_priority={2 * REALTIME_PRIORITY}", *extra)
     return cmd, report
+
+
+class _Peers(NamedTuple):
+    bridge: subprocess.Popen
+    ports: tuple[str, str]
+    fake_report: Path
+    bridge_report: Path
+
+
+@contextmanager
+def _fake_and_bridge(tmp_path, url, fake_extra, bridge_extra=(), bridge_timeout_s=30):
+    """fake-fanuc (with ``fake_extra``) and fanuc-bridge on its ports (with ``bridge_extra``),
+    the bridge publishing status on ``url``; yields the bridge process, the ports and both
+    report paths. After the body the bridge must exit with status 0 within
+    ``bridge_timeout_s``, then the fake within 30 s."""
+    fake_cmd, fake_report, ports_file = _start_fake(tmp_path, *fake_extra)
+    fake_log, bridge_log = tmp_path / "fake.log", tmp_path / "bridge.log"
+    with spawned(fake_cmd, fake_log) as fake:
+        ports = fake_fanuc_ports(ports_file, fake_log)
+        bridge_cmd, bridge_report = _bridge(url, ports, tmp_path, *bridge_extra)
+        with spawned(bridge_cmd, bridge_log) as bridge:
+            wait_for_status(url, bridge_log)
+            yield _Peers(bridge, ports, fake_report, bridge_report)
+            assert wait(bridge, bridge_log, bridge_timeout_s) == 0, bridge_log.read_text()[-3000:]
+        assert wait(fake, fake_log, 30) == 0, fake_log.read_text()[-3000:]
+
+
+def _robot_states(lcm) -> list:
+    """Subscribe ``lcm`` to the bridge's robot-state channel; the list returned fills with the
+    decoded messages (``decode_robot_state``: None for an undecodable one) as they arrive."""
+    from drake import lcmt_robot_state
+
+    from cowlift_drake.hardware.fanuc_bridge import decode_robot_state
+
+    states = []
+    lcm.Subscribe("COWLIFT_ROBOT_STATE",
+                  lambda d: states.append(decode_robot_state(lcmt_robot_state.decode(d))))
+    return states
 
 
 def _command_j6(lcm, q0, j6, bridge, seconds=1.5):
@@ -97,22 +120,12 @@ def test_dmp_v_through_the_stream_motion_bridge_matches_the_in_process_simulatio
         scenario, planned, tmp_path):
     url = unique_url()
     # As on a real cell: the controller side consumes the bridge's robot-state channel.
-    scenario_path = scenario_file(tmp_path, url, realtime_priority=REALTIME_PRIORITY,
-                                  status_timeout_s=0.2, ft_timeout_s=0.2,
-                                  robot_state_channel="COWLIFT_ROBOT_STATE")
-    fake_cmd, fake_report, ports_file = _start_fake(tmp_path, "--version4", "--limit-mode",
-                                                    "smooth")
-    fake_log, bridge_log = tmp_path / "fake.log", tmp_path / "bridge.log"
+    scenario_path = relaxed_scenario_file(tmp_path, url, robot_state_channel="COWLIFT_ROBOT_STATE")
     out = tmp_path / "out"
-    with spawned(fake_cmd, fake_log) as fake:
-        ports = _ports(ports_file, fake_log)
-        bridge_cmd, bridge_report = _bridge(url, ports, tmp_path, "--exit-after-idle", "1.0")
-        with spawned(bridge_cmd, bridge_log) as bridge:
-            wait_for_status(url, bridge_log)
-            rc = cowlift_main(["run", str(scenario_path), "--hardware", "--mode", "dmp_v",
-                               "--transport", "1", "--out", str(out), "--quiet", "--no-html"])
-            assert wait(bridge, bridge_log, 30) == 0, bridge_log.read_text()[-3000:]
-        assert wait(fake, fake_log, 30) == 0, fake_log.read_text()[-3000:]
+    with _fake_and_bridge(tmp_path, url, ["--version4", "--limit-mode", "smooth"],
+                          ["--exit-after-idle", "1.0"]) as peers:
+        rc = cowlift_main(["run", str(scenario_path), "--hardware", "--mode", "dmp_v",
+                           "--transport", "1", "--out", str(out), "--quiet", "--no-html"])
     assert rc == 0
     folder = out / "section_1_dmp_v_hardware"
     summary = json.loads((folder / "summary.json").read_text())
@@ -126,10 +139,10 @@ def test_dmp_v_through_the_stream_motion_bridge_matches_the_in_process_simulatio
     assert abs(summary["duration_s"] - ref["duration_s"]) <= 0.05 * ref["duration_s"], (
         summary["duration_s"], ref["duration_s"])
     sim = run_transport(scenario, planned, "dmp_v").log
-    dist = max(_curve_distance(_tcp(hw_log), _tcp(sim)), _curve_distance(_tcp(sim), _tcp(hw_log)))
+    dist = path_distance(hw_log, sim)
     assert dist <= PATH_TOLERANCE_M, dist
 
-    bridge = read_json(bridge_report)
+    bridge = read_json(peers.bridge_report)
     assert bridge["started"] and bridge["stop_reason"] == "idle"
     assert bridge["sampling_rate_ms"] == 4 and bridge["version"] == 3
     assert bridge["j3_check"]["independent"]["position_mm"] < 0.1
@@ -139,7 +152,7 @@ def test_dmp_v_through_the_stream_motion_bridge_matches_the_in_process_simulatio
     shutdown = bridge["shutdown"]
     assert shutdown["last_command_sent"] and shutdown["in_motion_cleared"]
     assert shutdown["aborted"] and shutdown["stop_sent"]
-    fake = read_json(fake_report)
+    fake = read_json(peers.fake_report)
     assert fake["alarms"] == [] and fake["sessions"] == 1
     assert fake["rmi"]["FRC_Call"] == 1 and fake["rmi"]["FRC_Abort"] == 1
     kinds = [e["kind"] for e in fake["events"]]
@@ -154,7 +167,7 @@ def _refused(tmp_path, fake_extra, bridge_extra=()):
     fake_cmd, _, ports_file = _start_fake(tmp_path, "--human", "none", *fake_extra)
     fake_log, bridge_log = tmp_path / "fake.log", tmp_path / "bridge.log"
     with spawned(fake_cmd, fake_log):
-        ports = _ports(ports_file, fake_log)
+        ports = fake_fanuc_ports(ports_file, fake_log)
         bridge_cmd, _ = _bridge(unique_url(), ports, tmp_path, "--duration", "1",
                                 *bridge_extra)
         with spawned(bridge_cmd, bridge_log) as bridge:
@@ -180,41 +193,29 @@ def test_a_sampling_rate_other_than_the_status_period_is_refused_naming_both(tmp
 def test_a_start_offset_of_15_mrad_is_spliced_not_rejected(scenario, tmp_path):
     """The robot stands 15 mrad (J1) from the plan's start; a controller (this process) sends
     the plan's start. The bridge moves there at the splice speed, shaped, then follows."""
-    from drake import lcmt_robot_state
     from pydrake.lcm import DrakeLcm
 
-    from cowlift_drake.hardware.fanuc_bridge import decode_robot_state
     from cowlift_drake.hardware.protocol import encode_command
 
     q_plan = TransportPlanner(scenario).query(0).q_start
     url = unique_url()
     # "smooth" (newer firmware): on this loaded test machine a late answer makes a coasted
     # period, which the "alarm" mode may read as jerk.
-    fake_cmd, fake_report, ports_file = _start_fake(tmp_path, "--human", "none",
-                                                    "--start-offset", "0.015",
-                                                    "--limit-mode", "smooth")
-    fake_log, bridge_log = tmp_path / "fake.log", tmp_path / "bridge.log"
     lcm = DrakeLcm(url)
-    states = []
-    lcm.Subscribe("COWLIFT_ROBOT_STATE",
-                  lambda d: states.append(decode_robot_state(lcmt_robot_state.decode(d))))
-    with spawned(fake_cmd, fake_log) as fake:
-        ports = _ports(ports_file, fake_log)
-        bridge_cmd, bridge_report = _bridge(url, ports, tmp_path, "--exit-after-idle", "0.5")
-        with spawned(bridge_cmd, bridge_log) as bridge:
-            wait_for_status(url, bridge_log)
-            t0 = time.monotonic()
-            k = 0
-            while time.monotonic() - t0 < 2.5:          # 2.5 s of commands at the plan's start
-                lcm.Publish("COWLIFT_COMMAND", encode_command(k * 4000, q_plan, True).encode())
-                k += 1
-                end = t0 + k * 0.004
-                while time.monotonic() < end:
-                    lcm.HandleSubscriptions(1)
-            assert wait(bridge, bridge_log, 30) == 0, bridge_log.read_text()[-3000:]
-        assert wait(fake, fake_log, 30) == 0, fake_log.read_text()[-3000:]
-    bridge = read_json(bridge_report)
-    fake = read_json(fake_report)
+    states = _robot_states(lcm)
+    with _fake_and_bridge(tmp_path, url, ["--human", "none", "--start-offset", "0.015",
+                                          "--limit-mode", "smooth"],
+                          ["--exit-after-idle", "0.5"]) as peers:
+        t0 = time.monotonic()
+        k = 0
+        while time.monotonic() - t0 < 2.5:          # 2.5 s of commands at the plan's start
+            lcm.Publish("COWLIFT_COMMAND", encode_command(k * 4000, q_plan, True).encode())
+            k += 1
+            end = t0 + k * 0.004
+            while time.monotonic() < end:
+                lcm.HandleSubscriptions(1)
+    bridge = read_json(peers.bridge_report)
+    fake = read_json(peers.fake_report)
     assert bridge["gate"]["rejected"] == 0 and bridge["splices"] == 1, bridge["events"]
     causes = [e["cause"] for e in bridge["events"]]
     assert "splice" in causes and "splice_done" in causes, (bridge["events"], fake["alarms"])
@@ -236,26 +237,14 @@ def test_contact_stop_holds_and_resumes_and_an_e_stop_ends_the_session(tmp_path)
     its own re-sync. An E-stop (at 3 s) ends the session and the run: reported by both sides,
     clean shutdown."""
     url = unique_url()
-    scenario_path = scenario_file(tmp_path, url, realtime_priority=REALTIME_PRIORITY,
-                                  status_timeout_s=0.2, ft_timeout_s=0.2,
-                                  robot_state_channel="COWLIFT_ROBOT_STATE")
-    fake_cmd, fake_report, ports_file = _start_fake(tmp_path, "--version4",
-                                                    "--contact-stop", "0.8:0.4",
-                                                    "--estop", "3.0:1.0",
-                                                    "--limit-mode", "smooth")
-    fake_log, bridge_log = tmp_path / "fake.log", tmp_path / "bridge.log"
+    scenario_path = relaxed_scenario_file(tmp_path, url, robot_state_channel="COWLIFT_ROBOT_STATE")
     out = tmp_path / "out"
-    with spawned(fake_cmd, fake_log) as fake:
-        ports = _ports(ports_file, fake_log)
-        bridge_cmd, bridge_report = _bridge(url, ports, tmp_path)
-        with spawned(bridge_cmd, bridge_log) as bridge:
-            wait_for_status(url, bridge_log)
-            rc = cowlift_main(["run", str(scenario_path), "--hardware", "--mode", "dmp",
-                               "--transport", "1", "--out", str(out), "--quiet", "--no-html"])
-            assert wait(bridge, bridge_log, 30) == 0, bridge_log.read_text()[-3000:]
-        assert wait(fake, fake_log, 30) == 0, fake_log.read_text()[-3000:]
-    bridge = read_json(bridge_report)
-    fake = read_json(fake_report)
+    with _fake_and_bridge(tmp_path, url, ["--version4", "--contact-stop", "0.8:0.4",
+                                          "--estop", "3.0:1.0", "--limit-mode", "smooth"]) as peers:
+        rc = cowlift_main(["run", str(scenario_path), "--hardware", "--mode", "dmp",
+                           "--transport", "1", "--out", str(out), "--quiet", "--no-html"])
+    bridge = read_json(peers.bridge_report)
+    fake = read_json(peers.fake_report)
     details = [(e["cause"], e["detail"]) for e in bridge["events"]]
     causes = [c for c, _ in details]
     assert ("hold", "robot: contact_stop") in details, details
@@ -287,36 +276,24 @@ def test_contact_stop_holds_and_resumes_and_an_e_stop_ends_the_session(tmp_path)
 def test_a_command_gap_holds_the_robot_within_its_limits(scenario, tmp_path):
     """A controller (this process) moves J6 at up to 0.5 rad/s, then stops sending. The bridge
     reports the gap (report and robot-state channel) and the robot stops within its limits."""
-    from drake import lcmt_iiwa_status, lcmt_robot_state
+    from drake import lcmt_iiwa_status
     from pydrake.lcm import DrakeLcm
-
-    from cowlift_drake.hardware.fanuc_bridge import decode_robot_state
 
     q0 = TransportPlanner(scenario).query(0).q_start
     url = unique_url()
-    fake_cmd, fake_report, ports_file = _start_fake(tmp_path, "--human", "none",
-                                                    "--limit-mode", "smooth")
-    fake_log, bridge_log = tmp_path / "fake.log", tmp_path / "bridge.log"
     lcm = DrakeLcm(url)
-    states = []
-    lcm.Subscribe("COWLIFT_ROBOT_STATE",
-                  lambda d: states.append(decode_robot_state(lcmt_robot_state.decode(d))))
+    states = _robot_states(lcm)
     sent = {}      # utime (µs, = sequence × T) → J6 of the command the bridge sent
     lcm.Subscribe("COWLIFT_STATUS", lambda d: sent.__setitem__(
         (m := lcmt_iiwa_status.decode(d)).utime, m.joint_position_commanded[5]))
-    with spawned(fake_cmd, fake_log) as fake:
-        ports = _ports(ports_file, fake_log)
-        bridge_cmd, bridge_report = _bridge(url, ports, tmp_path, "--exit-after-idle", "1.0")
-        with spawned(bridge_cmd, bridge_log) as bridge:
-            wait_for_status(url, bridge_log)
-            # J6: ramp to 0.5 rad/s in 0.5 s, then cut
-            ramp = itertools.accumulate(0.004 * 0.5 * min(k * 0.004 / 0.5, 1.0)
-                                        for k in itertools.count())
-            s = _command_j6(lcm, q0, lambda k: next(ramp), bridge)
-            assert wait(bridge, bridge_log, 30) == 0, bridge_log.read_text()[-3000:]
-        assert wait(fake, fake_log, 30) == 0, fake_log.read_text()[-3000:]
-    bridge = read_json(bridge_report)
-    fake = read_json(fake_report)
+    with _fake_and_bridge(tmp_path, url, ["--human", "none", "--limit-mode", "smooth"],
+                          ["--exit-after-idle", "1.0"]) as peers:
+        # J6: ramp to 0.5 rad/s in 0.5 s, then cut
+        ramp = itertools.accumulate(0.004 * 0.5 * min(k * 0.004 / 0.5, 1.0)
+                                    for k in itertools.count())
+        s = _command_j6(lcm, q0, lambda k: next(ramp), peers.bridge)
+    bridge = read_json(peers.bridge_report)
+    fake = read_json(peers.fake_report)
     causes = [e["cause"] for e in bridge["events"]]
     assert "command_gap" in causes and bridge["stop_reason"] == "idle", bridge["events"]
     seen = [x for x in states if x is not None]
@@ -350,23 +327,15 @@ def test_a_version_1_controller_is_driven_in_version_1_and_a_second_peer_is_refu
     from cowlift_drake.hardware import stream_motion as sm
 
     url = unique_url()
-    fake_cmd, fake_report, ports_file = _start_fake(tmp_path, "--human", "none",
-                                                    "--version1-only")
-    fake_log, bridge_log = tmp_path / "fake.log", tmp_path / "bridge.log"
-    with spawned(fake_cmd, fake_log) as fake:
-        ports = _ports(ports_file, fake_log)
-        bridge_cmd, bridge_report = _bridge(url, ports, tmp_path, "--duration", "1.5")
-        with spawned(bridge_cmd, bridge_log) as bridge:
-            wait_for_status(url, bridge_log)
-            with socket.socket(socket.AF_INET, socket.SOCK_DGRAM) as intruder:
-                intruder.sendto(sm.encode_start(1), ("127.0.0.1", int(ports[0])))
-                intruder.settimeout(0.3)
-                with pytest.raises(TimeoutError):      # nothing is streamed to it
-                    intruder.recv(2048)
-            assert wait(bridge, bridge_log, 60) == 0, bridge_log.read_text()[-3000:]
-        assert wait(fake, fake_log, 30) == 0, fake_log.read_text()[-3000:]
-    bridge = read_json(bridge_report)
-    fake = read_json(fake_report)
+    with _fake_and_bridge(tmp_path, url, ["--human", "none", "--version1-only"],
+                          ["--duration", "1.5"], bridge_timeout_s=60) as peers:
+        with socket.socket(socket.AF_INET, socket.SOCK_DGRAM) as intruder:
+            intruder.sendto(sm.encode_start(1), ("127.0.0.1", int(peers.ports[0])))
+            intruder.settimeout(0.3)
+            with pytest.raises(TimeoutError):      # nothing is streamed to it
+                intruder.recv(2048)
+    bridge = read_json(peers.bridge_report)
+    fake = read_json(peers.fake_report)
     assert bridge["started"] and bridge["version"] == 1 and bridge["refused_packets"] == {}
     assert fake["sessions"] == 1 and fake["alarms"] == []
     assert fake["refused_packets"].get("second_peer", 0) >= 1
@@ -393,25 +362,17 @@ def test_alarm_mode_a_command_beyond_the_limits_raises_the_alarm_and_both_sides_
 
     q0 = TransportPlanner(scenario).query(0).q_start
     url = unique_url()
-    fake_cmd, fake_report, ports_file = _start_fake(tmp_path, "--human", "none", "--version4",
-                                                    "--limit-mode", "alarm",
-                                                    "--table-scale", "4")
-    fake_log, bridge_log = tmp_path / "fake.log", tmp_path / "bridge.log"
     lcm = DrakeLcm(url)
     heard = []          # (channel, bytes) in arrival order: what the controller side receives
     for channel in ("COWLIFT_STATUS", "COWLIFT_FT", "COWLIFT_ROBOT_STATE"):
         lcm.Subscribe(channel, lambda d, c=channel: heard.append((c, d)))
-    with spawned(fake_cmd, fake_log) as fake:
-        ports = _ports(ports_file, fake_log)
-        bridge_cmd, bridge_report = _bridge(url, ports, tmp_path, "--exit-after-idle", "0.5")
-        with spawned(bridge_cmd, bridge_log) as bridge:
-            wait_for_status(url, bridge_log)
-            # rest 0.5 s, then J6 at 0.5 rad/s at once
-            _command_j6(lcm, q0, lambda k: 0.5 * max(k * 0.004 - 0.5, 0.0), bridge)
-            assert wait(bridge, bridge_log, 30) == 0, bridge_log.read_text()[-3000:]
-        assert wait(fake, fake_log, 30) == 0, fake_log.read_text()[-3000:]
-    bridge = read_json(bridge_report)
-    fake = read_json(fake_report)
+    with _fake_and_bridge(tmp_path, url, ["--human", "none", "--version4", "--limit-mode",
+                                          "alarm", "--table-scale", "4"],
+                          ["--exit-after-idle", "0.5"]) as peers:
+        # rest 0.5 s, then J6 at 0.5 rad/s at once
+        _command_j6(lcm, q0, lambda k: 0.5 * max(k * 0.004 - 0.5, 0.0), peers.bridge)
+    bridge = read_json(peers.bridge_report)
+    fake = read_json(peers.fake_report)
     # The fake: one limit alarm (the bridge did not push on after it), then only holds.
     codes = [a["code"] for a in fake["alarms"]]
     assert codes in (["MOTN-721"], ["MOTN-722"]), fake["alarms"]

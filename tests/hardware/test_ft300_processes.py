@@ -8,7 +8,6 @@ LCM → the double's Modbus/stream protocol on a pty → the bridge's parser and
 """
 
 import json
-import time
 
 import pytest
 
@@ -19,12 +18,14 @@ from cowlift_drake.scenario import load_scenario
 from tests.hardware.procs import (
     REALTIME_PRIORITY,
     SCENARIO,
+    driver_sim_cli,
     hardware_cli,
     read_json,
-    scenario_file,
+    relaxed_scenario_file,
     spawned,
     unique_url,
     wait,
+    wait_for_file,
     wait_for_status,
 )
 
@@ -39,32 +40,19 @@ def reference():
     return run_transport(scenario, planned, "dmp_v").summary
 
 
-def _wait_for_link(link, log, timeout_s=60.0):
-    deadline = time.monotonic() + timeout_s
-    while not link.exists():
-        if time.monotonic() > deadline:
-            raise AssertionError(f"no pty link {link} within {timeout_s} s:\n{log.read_text()}")
-        time.sleep(0.05)
-
-
 @pytest.mark.slow
 def test_dmp_v_transport_through_the_ft300_bridge_matches_the_simulation(reference, tmp_path):
     url = unique_url()
     # As in test_loopback: this shared VM loses its CPUs for tens of ms at a time, so the
     # comparison runs with a 0.2 s watchdog timeout and a 0.15 s gap time in the bridge (their
     # 50 ms defaults are tested in test_ft300_bridge.py and test_watchdog.py).
-    scenario_path = scenario_file(tmp_path, url, realtime_priority=REALTIME_PRIORITY,
-                                  status_timeout_s=0.2, ft_timeout_s=0.2,
-                                  ft300="{frame_timeout_s: 0.15}")
+    scenario_path = relaxed_scenario_file(tmp_path, url, ft300="{frame_timeout_s: 0.15}")
     link = tmp_path / "ttyFT300"
     driver_report, bridge_report, sim_report = (tmp_path / f"{n}.json"
                                                 for n in ("driver", "bridge", "sim"))
     logs = {n: tmp_path / f"{n}.log" for n in ("driver", "sim", "bridge")}
-    driver = hardware_cli("driver-sim", SCENARIO, "--transport", "1", "--mode", "dmp_v",
-                          "--lcm-url", url, "--ft-channel", SIM_CHANNEL,
-                          "--exit-after-idle", "1.0", "--max-wait", "90",
-                          "--realtime-priority", str(REALTIME_PRIORITY),
-                          "--report", str(driver_report))
+    driver = driver_sim_cli(SCENARIO, url, driver_report, "--ft-channel", SIM_CHANNEL,
+                            mode="dmp_v", max_wait_s=90)
     double = hardware_cli("fake-ft300", "--link", str(link), "--wrench-channel", SIM_CHANNEL,
                           "--lcm-url", url, "--report", str(sim_report),
                           "--realtime-priority", str(REALTIME_PRIORITY))
@@ -72,7 +60,7 @@ def test_dmp_v_transport_through_the_ft300_bridge_matches_the_simulation(referen
                           "--report", str(bridge_report))
     out = tmp_path / "out"
     with spawned(driver, logs["driver"]) as drv, spawned(double, logs["sim"]) as sim:
-        _wait_for_link(link, logs["sim"])
+        wait_for_file(link, logs["sim"])
         with spawned(bridge, logs["bridge"]) as brg:
             wait_for_status(url, logs["driver"])
             rc = cowlift_main(["run", str(scenario_path), "--hardware", "--mode", "dmp_v",

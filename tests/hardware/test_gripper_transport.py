@@ -8,58 +8,42 @@ from __future__ import annotations
 import itertools
 import json
 import signal
-import time
 
 import pytest
 from pydrake.lcm import DrakeLcm
 
 from cowlift_drake.cli import main as cowlift_main
 from tests.hardware.procs import (
-    REALTIME_PRIORITY,
     SCENARIO,
+    driver_sim_cli,
     hardware_cli,
     read_json,
-    scenario_file,
+    relaxed_scenario_file,
     spawned,
     unique_url,
     wait,
     wait_for_status,
+    wait_for_text,
 )
-
-
-def _wait_for_text(path, text: str, timeout_s: float = 60.0) -> str:
-    deadline = time.monotonic() + timeout_s
-    while time.monotonic() < deadline:
-        content = path.read_text() if path.exists() else ""
-        if text in content:
-            return content
-        time.sleep(0.05)
-    raise AssertionError(f"{text!r} not in {path} within {timeout_s} s:\n"
-                         + (path.read_text()[-3000:] if path.exists() else "(no file)"))
 
 
 @pytest.mark.slow
 def test_grasp_carry_release_in_order_and_no_object_refuses(tmp_path, capsys):
     url = unique_url()
     # As in test_loopback: relaxed stream timeouts, this shared VM stalls for tens of ms.
-    scenario = scenario_file(tmp_path, url, realtime_priority=REALTIME_PRIORITY,
-                             status_timeout_s=0.2, ft_timeout_s=0.2,
-                             gripper="{modbus_timeout_s: 1.0}")
+    scenario = relaxed_scenario_file(tmp_path, url, gripper="{modbus_timeout_s: 1.0}")
     port_file = tmp_path / "gripper.port"
     driver_report = tmp_path / "driver.json"
-    driver = hardware_cli("driver-sim", SCENARIO, "--transport", "1", "--mode", "dmp",
-                          "--lcm-url", url, "--exit-after-idle", "1.0", "--max-wait", "120",
-                          "--realtime-priority", str(REALTIME_PRIORITY),
-                          "--report", str(driver_report))
+    driver = driver_sim_cli(SCENARIO, url, driver_report, max_wait_s=120)
     sim = hardware_cli("gripper-sim", "--object", "absent", "--port-file", str(port_file))
     logs = {k: tmp_path / f"{k}.log" for k in ("driver", "sim", "bridge")}
     with spawned(driver, logs["driver"]) as robot, spawned(sim, logs["sim"]) as gripper_sim:
-        _wait_for_text(logs["sim"], "gripper-sim: serving")
+        wait_for_text(logs["sim"], "gripper-sim: serving")
         bridge = hardware_cli("gripper-bridge", str(scenario), "--port",
                               port_file.read_text().strip())
         with spawned(bridge, logs["bridge"]):
             wait_for_status(url, logs["driver"])
-            _wait_for_text(logs["bridge"], "activated on", 90.0)
+            wait_for_text(logs["bridge"], "activated on", 90.0)
             commands = []
             listener = DrakeLcm(url)
             listener.Subscribe("COWLIFT_COMMAND", commands.append)
@@ -77,7 +61,7 @@ def test_grasp_carry_release_in_order_and_no_object_refuses(tmp_path, capsys):
 
             # 2. The part is there: grasp, carry, release, in this order.
             gripper_sim.send_signal(signal.SIGUSR1)
-            _wait_for_text(logs["sim"], "object present")
+            wait_for_text(logs["sim"], "object present")
             out = tmp_path / "out"
             assert cowlift_main([*run, "--out", str(out)]) == 0, capsys.readouterr().err
             err = capsys.readouterr().err

@@ -17,49 +17,20 @@ from cowlift_drake.cli import main as cowlift_main
 from cowlift_drake.execution import run_transport
 from cowlift_drake.hardware.config import hardware_config
 from cowlift_drake.hardware.run import run_hardware_transport
-from cowlift_drake.planning.transport import TransportPlanner
-from cowlift_drake.scenario import load_scenario
 from tests.hardware.procs import (
+    PATH_TOLERANCE_M,
     REALTIME_PRIORITY,
     SCENARIO,
-    hardware_cli,
+    driver_sim_cli,
     hold_ramp_s,
+    path_distance,
     read_json,
-    scenario_file,
+    relaxed_scenario_file,
     spawned,
     unique_url,
     wait,
     wait_for_status,
 )
-
-PATH_TOLERANCE_M = 0.002
-
-
-def _tcp(log) -> np.ndarray:
-    return np.column_stack([np.asarray(log[k], float) for k in ("tcp_x_m", "tcp_y_m",
-                                                                 "tcp_z_m")])
-
-
-def _curve_distance(a: np.ndarray, b: np.ndarray) -> float:
-    """Largest distance from a point of ``a`` to the polyline ``b`` (m)."""
-    p, q = b[:-1], b[1:]
-    d = q - p
-    length2 = np.maximum((d * d).sum(axis=1), 1e-18)
-    worst = 0.0
-    for x in a:
-        w = np.clip(((x - p) * d).sum(axis=1) / length2, 0.0, 1.0)
-        worst = max(worst, float(np.min(np.linalg.norm(x - (p + w[:, None] * d), axis=1))))
-    return worst
-
-
-@pytest.fixture(scope="module")
-def scenario():
-    return load_scenario(SCENARIO)
-
-
-@pytest.fixture(scope="module")
-def planned(scenario):
-    return TransportPlanner(scenario).plan(0, "dmp")
 
 
 @pytest.fixture(scope="module")
@@ -70,11 +41,7 @@ def simulated(scenario, planned):
 
 def _driver(url, tmp_path, *extra):
     report = tmp_path / "driver.json"
-    cmd = hardware_cli("driver-sim", SCENARIO, "--transport", "1", "--mode", "dmp_v",
-                       "--lcm-url", url, "--exit-after-idle", "1.0", "--max-wait", "60",
-                       "--realtime-priority", str(REALTIME_PRIORITY),
-                       "--report", str(report), *extra)
-    return cmd, report
+    return driver_sim_cli(SCENARIO, url, report, *extra, mode="dmp_v"), report
 
 
 def test_dmp_v_run_over_lcm_matches_the_in_process_simulation(simulated, tmp_path):
@@ -82,8 +49,7 @@ def test_dmp_v_run_over_lcm_matches_the_in_process_simulation(simulated, tmp_pat
     # This shared VM loses its CPUs for tens of milliseconds at a time (hypervisor steal of
     # 10–20 % measured): a 50 ms watchdog would hold the robot on those stalls and the run
     # would no longer be comparable. The watchdog itself is tested with its defaults below.
-    scenario_path = scenario_file(tmp_path, url, realtime_priority=REALTIME_PRIORITY,
-                                  status_timeout_s=0.2, ft_timeout_s=0.2)
+    scenario_path = relaxed_scenario_file(tmp_path, url)
     cmd, report_path = _driver(url, tmp_path)
     log = tmp_path / "driver.log"
     out = tmp_path / "out"
@@ -104,8 +70,7 @@ def test_dmp_v_run_over_lcm_matches_the_in_process_simulation(simulated, tmp_pat
     assert summary["completed"] and ref["completed"]
     assert abs(summary["duration_s"] - ref["duration_s"]) <= 0.05 * ref["duration_s"], (
         summary["duration_s"], ref["duration_s"])
-    dist = max(_curve_distance(_tcp(hw_log), _tcp(simulated.log)),
-               _curve_distance(_tcp(simulated.log), _tcp(hw_log)))
+    dist = path_distance(hw_log, simulated.log)
     assert dist <= PATH_TOLERANCE_M, dist
     messages = summary["hardware"]["messages"]
     assert messages["status_accepted"] > 0.5 * summary["duration_s"] / 0.004

@@ -15,9 +15,8 @@ import numpy as np
 from cowlift_drake.cli import main as cowlift_main
 from cowlift_drake.execution import EXIT_PROTECTIVE_STOP
 from tests.hardware.procs import (
-    REALTIME_PRIORITY,
-    hardware_cli,
-    scenario_file,
+    driver_sim_cli,
+    relaxed_scenario_file,
     spawned,
     unique_url,
     wait,
@@ -27,14 +26,11 @@ from tests.hardware.procs import (
 
 def test_a_trip_over_lcm_stops_smoothly_is_logged_and_exits_3(tmp_path):
     url = unique_url()
-    path = scenario_file(tmp_path, url, realtime_priority=REALTIME_PRIORITY,
-                         status_timeout_s=0.2, ft_timeout_s=0.2)
+    path = relaxed_scenario_file(tmp_path, url)
     path.write_text(path.read_text() + "\nsafety:\n  tracking_error_rad: "
                     "[0.002, 0.002, 0.002, 0.002, 0.002, 0.002]\n  hardware_command_lag_s: 0.0\n")
     report = tmp_path / "driver.json"
-    cmd = hardware_cli("driver-sim", str(path), "--transport", "1", "--mode", "dmp_v",
-                       "--lcm-url", url, "--exit-after-idle", "1.0", "--max-wait", "60",
-                       "--realtime-priority", str(REALTIME_PRIORITY), "--report", str(report))
+    cmd = driver_sim_cli(path, url, report, mode="dmp_v")
     log = tmp_path / "driver.log"
     out = tmp_path / "out"
     with spawned(cmd, log) as proc:

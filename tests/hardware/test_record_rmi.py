@@ -9,8 +9,7 @@ from cowlift_drake.demo import Demo, load_demo, save_demo
 from cowlift_drake.hardware.driver_sim import hand_guide_trajectory
 from cowlift_drake.planning.transport import TransportPlanner
 from cowlift_drake.scenario import load_scenario
-from tests.hardware.procs import SCENARIO, hardware_cli, spawned
-from tests.hardware.test_fanuc_processes import _ports
+from tests.hardware.procs import SCENARIO, fake_fanuc_ports, hardware_cli, spawned
 
 
 def _scripted_demo(q0: np.ndarray) -> Demo:
@@ -33,7 +32,7 @@ def test_record_demo_from_rmi_follows_the_hand_guided_motion(tmp_path):
                        str(tmp_path / "script.csv"), "--lead-in", "0.6", "--tail", "1.0")
     out = tmp_path / "demo.csv"
     with spawned(cmd, log):
-        _, rmi_port = _ports(ports_file, log)
+        _, rmi_port = fake_fanuc_ports(ports_file, log)
         rc = cowlift_main(["record-demo", SCENARIO, "--source", "rmi", "--robot", "127.0.0.1",
                            "--rmi-port", rmi_port, "--out", str(out), "--quiet"])
     assert rc == 0, log.read_text()[-2000:]

@@ -12,23 +12,12 @@ from cowlift_drake.cli import main as cowlift_main
 from cowlift_drake.hardware.config import hardware_config
 from cowlift_drake.hardware.protocol import encode_ft, encode_status
 from cowlift_drake.hardware.run import BridgeError, run_hardware_transport
-from cowlift_drake.paths import DEFAULT_SCENARIO
 from cowlift_drake.planning.transport import TransportPlanner
-from cowlift_drake.scenario import load_scenario
-from tests.hardware.procs import unique_url
-
-
-@pytest.fixture(scope="module")
-def scenario():
-    return load_scenario(DEFAULT_SCENARIO)
+from tests.hardware.procs import scenario_file, unique_url
 
 
 def test_no_bridge_is_a_one_line_error(tmp_path, capsys):
-    text = DEFAULT_SCENARIO.read_text().replace(
-        "demo: demos/", f"demo: {DEFAULT_SCENARIO.parent}/demos/")
-    path = tmp_path / "scenario.yaml"
-    path.write_text(text + f"\nhardware:\n  lcm_url: \"{unique_url()}\"\n"
-                    "  connect_timeout_s: 0.3\n")
+    path = scenario_file(tmp_path, unique_url(), connect_timeout_s=0.3)
     rc = cowlift_main(["run", str(path), "--hardware", "--transport", "1", "--quiet",
                        "--no-html"])
     err = capsys.readouterr().err

@@ -16,8 +16,6 @@ from cowlift_drake.hardware.station import (
     freeze_kinematic_plant,
     get_watchdog,
 )
-from cowlift_drake.paths import DEFAULT_SCENARIO
-from cowlift_drake.scenario import load_scenario
 from cowlift_drake.station import MakeStation
 from cowlift_drake.station_ports import PORTS
 
@@ -29,11 +27,6 @@ def _ports(diagram, kind):
     n = diagram.num_input_ports() if kind == "in" else diagram.num_output_ports()
     get = diagram.get_input_port if kind == "in" else diagram.get_output_port
     return {get(i).get_name() for i in range(n)}
-
-
-@pytest.fixture(scope="module")
-def scenario():
-    return load_scenario(DEFAULT_SCENARIO)
 
 
 @pytest.fixture(scope="module")

@@ -18,12 +18,10 @@ import pytest
 from cowlift_drake.cli import main as cowlift_main
 from cowlift_drake.hardware.config import hardware_config
 from cowlift_drake.hardware.run import run_hardware_transport
-from cowlift_drake.planning.transport import TransportPlanner
-from cowlift_drake.scenario import load_scenario
 from tests.hardware.procs import (
     REALTIME_PRIORITY,
     SCENARIO,
-    hardware_cli,
+    driver_sim_cli,
     hold_ramp_s,
     read_json,
     scenario_file,
@@ -34,22 +32,9 @@ from tests.hardware.procs import (
 )
 
 
-@pytest.fixture(scope="module")
-def scenario():
-    return load_scenario(SCENARIO)
-
-
-@pytest.fixture(scope="module")
-def planned(scenario):
-    return TransportPlanner(scenario).plan(0, "dmp")
-
-
 def _driver(url, tmp_path):
     report = tmp_path / "driver.json"
-    cmd = hardware_cli("driver-sim", SCENARIO, "--transport", "1", "--mode", "dmp",
-                       "--lcm-url", url, "--exit-after-idle", "1.0", "--max-wait", "60",
-                       "--realtime-priority", str(REALTIME_PRIORITY), "--report", str(report))
-    return cmd, report
+    return driver_sim_cli(SCENARIO, url, report), report
 
 
 def _proxy(bridge_url, controller_url, tmp_path, *faults):

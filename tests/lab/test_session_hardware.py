@@ -21,7 +21,7 @@ from cowlift_drake.scenario import load_scenario
 from tests.hardware.procs import (
     REALTIME_PRIORITY,
     hardware_cli,
-    scenario_file,
+    relaxed_scenario_file,
     spawned,
     unique_url,
     wait,
@@ -34,8 +34,7 @@ from tests.lab.session_helpers import cli, drive, write_protocol
 def test_hardware_session_teaches_and_transports_over_lcm(tmp_path):
     url = unique_url()
     # generous watchdog timeouts: this shared VM stalls for tens of ms (tests/hardware)
-    scenario = scenario_file(tmp_path, url, status_timeout_s=0.2, ft_timeout_s=0.2,
-                             realtime_priority=REALTIME_PRIORITY)
+    scenario = relaxed_scenario_file(tmp_path, url)
     protocol, _ = write_protocol(tmp_path, modes=("dmp",), transports=1, confirm=True,
                                  rest_s=0.5, questionnaire="template")
     text = json.loads(protocol.read_text())
