@@ -3,6 +3,7 @@ command lines of the simulated peers, waits on their files, and the path compari
 
 from __future__ import annotations
 
+import csv
 import itertools
 import json
 import os
@@ -149,6 +150,14 @@ def fake_fanuc_ports(path: Path, log: Path, timeout_s: float = 90.0) -> tuple[st
 
 def read_json(path: Path) -> dict:
     return json.loads(path.read_text())
+
+
+def read_run(folder: Path) -> tuple[dict, dict[str, np.ndarray]]:
+    """A run's output folder: its ``summary.json`` and its ``log.csv`` (column → float array)."""
+    with open(folder / "log.csv") as f:
+        rows = list(csv.DictReader(f))
+    return read_json(folder / "summary.json"), {k: np.array([float(r[k]) for r in rows])
+                                                  for k in rows[0]}
 
 
 SCENARIO = str(DEFAULT_SCENARIO)

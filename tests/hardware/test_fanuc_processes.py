@@ -5,7 +5,6 @@ The reference is the in-process simulation of the same transport (``run_transpor
 executed TCP paths are compared as curves (≤ 2 mm) and the durations within 5 %.
 """
 
-import csv
 import itertools
 import json
 import subprocess
@@ -28,6 +27,7 @@ from tests.hardware.procs import (
     hardware_cli,
     path_distance,
     read_json,
+    read_run,
     relaxed_scenario_file,
     spawned,
     unique_url,
@@ -128,10 +128,7 @@ def test_dmp_v_through_the_stream_motion_bridge_matches_the_in_process_simulatio
                            "--transport", "1", "--out", str(out), "--quiet", "--no-html"])
     assert rc == 0
     folder = out / "section_1_dmp_v_hardware"
-    summary = json.loads((folder / "summary.json").read_text())
-    with open(folder / "log.csv") as f:
-        rows = list(csv.DictReader(f))
-    hw_log = {k: np.array([float(r[k]) for r in rows]) for k in rows[0]}
+    summary, hw_log = read_run(folder)
 
     ref = run_transport(scenario, planned, "dmp_v").summary
     assert summary["completed"] and ref["completed"]

@@ -6,9 +6,7 @@ Path tolerance: the executed TCP paths of the hardware and the in-process run ar
 curves (largest distance of a point of either to the other), ≤ 2 mm.
 """
 
-import csv
 import dataclasses
-import json
 
 import numpy as np
 import pytest
@@ -25,6 +23,7 @@ from tests.hardware.procs import (
     hold_ramp_s,
     path_distance,
     read_json,
+    read_run,
     relaxed_scenario_file,
     spawned,
     unique_url,
@@ -60,10 +59,7 @@ def test_dmp_v_run_over_lcm_matches_the_in_process_simulation(simulated, tmp_pat
         assert wait(proc, log, 30) == 0, log.read_text()[-3000:]
     assert rc == 0
     folder = out / "section_1_dmp_v_hardware"
-    summary = json.loads((folder / "summary.json").read_text())
-    with open(folder / "log.csv") as f:
-        rows = list(csv.DictReader(f))
-    hw_log = {k: np.array([float(r[k]) for r in rows]) for k in rows[0]}
+    summary, hw_log = read_run(folder)
     assert (folder / "faults.csv").exists() and (folder / "speed_override.png").exists()
 
     ref = simulated.summary
