@@ -38,7 +38,11 @@ from pydrake.multibody.plant import MultibodyPlantConfig
 from pydrake.systems.analysis import GetIntegrationSchemes, SimulatorConfig
 
 from cowlift_drake.errors import CowliftError, ScenarioError
-from cowlift_drake.hardware.config import HardwareConfig, validate_hardware_config
+from cowlift_drake.hardware.config import (
+    HARDWARE_FIELD_RANGES,
+    HardwareConfig,
+    validate_hardware_config,
+)
 from cowlift_drake.iso import ISO_10218_REDUCED_SPEED_M_S
 from cowlift_drake.params import (
     ForceScalingParams,
@@ -46,7 +50,7 @@ from cowlift_drake.params import (
     HumanParams,
     ProtectiveStopParams,
 )
-from cowlift_drake.schema import Overrides, Range, check_ranges, load_typed_yaml
+from cowlift_drake.schema import MIN_STEP, Overrides, Range, check_ranges, load_typed_yaml
 
 #: The hard cap must exceed the nominal TCP speed by at least this fraction:
 #: ``limits.tcp_speed_cap_m_s ≥ limits.tcp_speed_m_s × (1 + MIN_CAP_MARGIN_FRACTION)``. The
@@ -314,11 +318,6 @@ _FRACTION = Range(lo=0.0, hi=1.0, lo_strict=True)
 _SEED = Range(lo=0, hi=2**63 - 1, integer=True, why="a 64-bit seed")
 
 
-#: Shortest period or step any scenario field may ask for (s or rad): finer ones would make a
-#: run, a rollout or a collision check take practically forever.
-MIN_STEP = 1e-4
-
-
 def _period(hi: float, why: str = "") -> Range:
     return Range(lo=MIN_STEP, hi=hi, why=why)
 
@@ -415,74 +414,11 @@ FIELD_RANGES: dict[str, Range] = {
     "ft_sensor.seed": _SEED,
     "ft_sensor.mounting_rpy_deg": Range(lo=-180.0, hi=180.0, length=3,
                                         why="roll, pitch, yaw in degrees"),
-    # hardware (see HardwareConfig: s, fraction, N, N·m, rad)
     "station.part_grasp_width_mm": _NONNEG,
     "station.step_timeout_s": _POS,
     "station.grasp_settle_s": Range(lo=0.0, hi=5.0),
-    "hardware.status_period_s": _period(1.0),
-    "hardware.ft_period_s": _period(1.0),
-    "hardware.command_phase": Range(lo=0.05, hi=0.95),
-    "hardware.lcm_poll_period_s": _period(1.0),
-    "hardware.status_timeout_s": _POS,
-    "hardware.ft_timeout_s": _POS,
-    "hardware.resume_after_s": _NONNEG,
-    "hardware.resync_tolerance_rad": _POS,
-    "hardware.ft_force_range_N": _POS,
-    "hardware.ft_torque_range_Nm": _POS,
-    "hardware.connect_timeout_s": _POS,
-    "hardware.start_tolerance_rad": _POS,
-    "hardware.realtime_priority": Range(lo=0, hi=99, integer=True, why="0 = off"),
-    "hardware.driver_speed_limit_fraction": _FRACTION,
-    "hardware.driver_position_margin_rad": _NONNEG,
-    "hardware.driver_buffer_s": _NONNEG,
-    "hardware.stream_give_up_s": Range(lo=0.0, lo_strict=True, hi=600.0,
-                                       why="below simulation.duration_limit_s"),
-    "hardware.status_step_speed_factor": Range(lo=1.0, hi=10.0,
-                                               why="a status step's allowance over the joint "
-                                                   "speed limit"),
-    "hardware.status_step_allowance_rad": Range(lo=0.0, hi=0.05),
-    "hardware.ft300.mounting_rpy_deg": Range(lo=-180.0, hi=180.0, length=3,
-                                             why="roll, pitch, yaw in degrees"),
-    # hardware.fanuc: the Stream Motion bridge (ports, s, mm, degrees, fractions)
-    "hardware.fanuc.port": Range(lo=1, hi=65535, integer=True, why="a UDP port"),
-    "hardware.fanuc.rmi_port": Range(lo=1, hi=65535, integer=True, why="a TCP port"),
-    "hardware.fanuc.reply_timeout_s": Range(lo=0.0, hi=60.0, lo_strict=True),
-    "hardware.fanuc.ready_hold_s": Range(lo=0.0, hi=30.0),
-    "hardware.fanuc.stream_timeout_s": Range(lo=0.0, hi=5.0, lo_strict=True),
-    "hardware.fanuc.pose_tolerance_mm": Range(lo=0.0, hi=10.0, lo_strict=True,
-                                              why="a looser check cannot tell J3 conventions "
-                                                  "apart near J2 = 0"),
-    "hardware.fanuc.pose_tolerance_deg": Range(lo=0.0, hi=1.0, lo_strict=True),
-    "hardware.fanuc.shaping_fraction": Range(lo=0.0, hi=1.0, lo_strict=True),
-    "hardware.fanuc.splice_speed_fraction": Range(lo=0.0, hi=0.5, lo_strict=True,
-                                                  why="a splice is a slow, unplanned move"),
-    "hardware.fanuc.stop_timeout_s": Range(lo=0.0, hi=30.0, lo_strict=True),
-    "hardware.fanuc.command_timeout_s": Range(lo=0.0, hi=1.0, lo_strict=True),
-    # hardware.gripper (see GripperConfig: bit/s, register values 0–255, mm, s)
-    "hardware.gripper.baudrate": Range(lo=1200, hi=4_000_000, integer=True,
-                                       why="a serial baud rate"),
-    "hardware.gripper.slave_id": Range(lo=1, hi=247, integer=True, why="a Modbus slave id"),
-    "hardware.gripper.modbus_timeout_s": Range(lo=0.001, hi=10.0),
-    "hardware.gripper.speed": Range(lo=0, hi=255, integer=True, why="a register byte"),
-    "hardware.gripper.force": Range(lo=0, hi=255, integer=True, why="a register byte"),
-    "hardware.gripper.stroke_mm": Range(lo=1.0, hi=1000.0),
-    "hardware.gripper.activation_timeout_s": Range(lo=0.1, hi=60.0),
-    "hardware.gripper.motion_timeout_s": Range(lo=0.1, hi=60.0),
-    "hardware.gripper.status_period_s": _period(1.0),
-    "hardware.gripper.grasp_timeout_s": Range(lo=0.1, hi=120.0),
-    "hardware.ft300.baud": Range(lo=1200, hi=921600, integer=True, why="bit/s; the FT 300: 19200"),
-    "hardware.ft300.slave_id": Range(lo=1, hi=247, integer=True, why="a Modbus RTU slave address"),
-    "hardware.ft300.modbus_timeout_s": Range(lo=0.01, hi=5.0),
-    "hardware.ft300.frame_timeout_s": Range(lo=0.015, hi=1.0,
-                                            why="above the 10 ms frame period"),
-    "hardware.ft300.start_timeout_s": Range(lo=0.015, hi=10.0),
-    "hardware.ft300.stop_burst_bytes": Range(lo=1, hi=4096, integer=True),
-    "hardware.ft300.stop_silence_s": Range(lo=0.015, hi=2.0, why="above the 10 ms frame period"),
-    "hardware.ft300.restart_attempts": Range(lo=0, hi=100, integer=True),
-    "hardware.ft300.backoff_initial_s": Range(lo=0.001, hi=60.0),
-    "hardware.ft300.backoff_max_s": Range(lo=0.001, hi=600.0),
-    "hardware.ft300.latency_timer_ms": Range(lo=0, hi=255, integer=True, why="0 = leave it"),
-    "hardware.ft300.reanchor_threshold_s": Range(lo=0.001, hi=1.0),
+    # hardware (see HardwareConfig: s, fraction, N, N·m, rad, ports, mm, degrees)
+    **{f"hardware.{key}": rule for key, rule in HARDWARE_FIELD_RANGES.items()},
     # safety: the protective stop on the measured motion (systems/protective_stop.py)
     "safety.tracking_error_rad": Range(lo=0.0, hi=0.5, lo_strict=True,
                                        why="a bound on a joint's tracking error (rad)"),

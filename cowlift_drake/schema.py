@@ -205,6 +205,10 @@ class Range:
 #: A numeric field without an entry in a range table must still be finite.
 FINITE = Range()
 
+#: Shortest period or step any scenario field may ask for (s or rad): finer ones would make a
+#: run, a rollout or a collision check take practically forever.
+MIN_STEP = 1e-4
+
 
 def range_key(path: str) -> str:
     """The table key of a field path: list indices dropped (``transports[2].pick`` →

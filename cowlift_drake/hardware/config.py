@@ -15,12 +15,12 @@ See ``docs/hardware.md`` for the protocol the fields configure.
 
 from __future__ import annotations
 
-import math
 import os
 import re
 from dataclasses import dataclass, field
 
 from cowlift_drake.errors import ScenarioError
+from cowlift_drake.schema import MIN_STEP, Range, check_ranges
 
 #: Default LCM URL: UDP multicast with ``ttl=0``, so no packet leaves this machine.
 DEFAULT_LCM_URL = "udpm://239.241.129.92:20185?ttl=0"
@@ -85,7 +85,7 @@ class Ft300Config:
 
 def validate_ft300_config(cfg: Ft300Config, where: str = "hardware.ft300") -> None:
     """Relations between the :class:`Ft300Config` fields (their ranges are in
-    ``scenario.FIELD_RANGES``); raise :class:`ScenarioError` naming ``<where>.<field>``."""
+    :data:`HARDWARE_FIELD_RANGES`); raise :class:`ScenarioError` naming ``<where>.<field>``."""
     if not isinstance(cfg.port, str) or not cfg.port.strip():
         raise ScenarioError(f"{where}.port: expected a serial device path, got {cfg.port!r}")
     if cfg.backoff_max_s < cfg.backoff_initial_s:
@@ -199,8 +199,8 @@ class FanucConfig:
 
 
 def validate_fanuc_config(cfg: FanucConfig, where: str = "hardware.fanuc") -> None:
-    """Check the names of the FANUC section (the numbers are checked by
-    ``scenario.FIELD_RANGES``); raise :class:`ScenarioError` naming ``<where>.<field>``."""
+    """Check the names of the FANUC section (the numbers are checked against
+    :data:`HARDWARE_FIELD_RANGES`); raise :class:`ScenarioError` naming ``<where>.<field>``."""
     if cfg.j3_convention not in J3_CONVENTIONS:
         raise ScenarioError(f"{where}.j3_convention: {cfg.j3_convention!r}: expected one of "
                             f"{', '.join(J3_CONVENTIONS)}")
@@ -337,6 +337,82 @@ _CHANNEL_RE = re.compile(r"^[A-Za-z0-9_\-./]+$")
 _TTL_RE = re.compile(r"[?&]ttl=(\d+)")
 
 
+_POS = Range(lo=0.0, lo_strict=True)
+_NONNEG = Range(lo=0.0)
+_FRACTION = Range(lo=0.0, hi=1.0, lo_strict=True)
+_PERIOD = Range(lo=MIN_STEP, hi=1.0)
+
+#: The documented range of every numeric field of the ``hardware`` section, keyed by field
+#: path below it (:func:`~cowlift_drake.schema.check_ranges`; ``scenario.FIELD_RANGES`` holds
+#: them as ``hardware.<key>``). A numeric field missing here must still be finite. Relations
+#: between fields (timeouts vs periods, ...) are checked by :func:`validate_hardware_config`.
+HARDWARE_FIELD_RANGES: dict[str, Range] = {
+    # rates, watchdog, driver side (s, fraction, rad, N, N·m; see HardwareConfig)
+    "status_period_s": _PERIOD,
+    "ft_period_s": _PERIOD,
+    "command_phase": Range(lo=0.05, hi=0.95),
+    "lcm_poll_period_s": _PERIOD,
+    "status_timeout_s": _POS,
+    "ft_timeout_s": _POS,
+    "resume_after_s": _NONNEG,
+    "resync_tolerance_rad": _POS,
+    "ft_force_range_N": _POS,
+    "ft_torque_range_Nm": _POS,
+    "connect_timeout_s": _POS,
+    "start_tolerance_rad": _POS,
+    "realtime_priority": Range(lo=0, hi=99, integer=True, why="0 = off"),
+    "driver_speed_limit_fraction": _FRACTION,
+    "driver_position_margin_rad": _NONNEG,
+    "driver_buffer_s": _NONNEG,
+    "stream_give_up_s": Range(lo=0.0, lo_strict=True, hi=600.0,
+                              why="below simulation.duration_limit_s"),
+    "status_step_speed_factor": Range(lo=1.0, hi=10.0,
+                                      why="a status step's allowance over the joint speed limit"),
+    "status_step_allowance_rad": Range(lo=0.0, hi=0.05),
+    # fanuc: the Stream Motion bridge (ports, s, mm, degrees, fractions)
+    "fanuc.port": Range(lo=1, hi=65535, integer=True, why="a UDP port"),
+    "fanuc.rmi_port": Range(lo=1, hi=65535, integer=True, why="a TCP port"),
+    "fanuc.reply_timeout_s": Range(lo=0.0, hi=60.0, lo_strict=True),
+    "fanuc.ready_hold_s": Range(lo=0.0, hi=30.0),
+    "fanuc.stream_timeout_s": Range(lo=0.0, hi=5.0, lo_strict=True),
+    "fanuc.pose_tolerance_mm": Range(lo=0.0, hi=10.0, lo_strict=True,
+                                     why="a looser check cannot tell J3 conventions apart near "
+                                         "J2 = 0"),
+    "fanuc.pose_tolerance_deg": Range(lo=0.0, hi=1.0, lo_strict=True),
+    "fanuc.shaping_fraction": Range(lo=0.0, hi=1.0, lo_strict=True),
+    "fanuc.splice_speed_fraction": Range(lo=0.0, hi=0.5, lo_strict=True,
+                                         why="a splice is a slow, unplanned move"),
+    "fanuc.stop_timeout_s": Range(lo=0.0, hi=30.0, lo_strict=True),
+    "fanuc.command_timeout_s": Range(lo=0.0, hi=1.0, lo_strict=True),
+    # gripper (see GripperConfig: bit/s, register values 0–255, mm, s)
+    "gripper.baudrate": Range(lo=1200, hi=4_000_000, integer=True, why="a serial baud rate"),
+    "gripper.slave_id": Range(lo=1, hi=247, integer=True, why="a Modbus slave id"),
+    "gripper.modbus_timeout_s": Range(lo=0.001, hi=10.0),
+    "gripper.speed": Range(lo=0, hi=255, integer=True, why="a register byte"),
+    "gripper.force": Range(lo=0, hi=255, integer=True, why="a register byte"),
+    "gripper.stroke_mm": Range(lo=1.0, hi=1000.0),
+    "gripper.activation_timeout_s": Range(lo=0.1, hi=60.0),
+    "gripper.motion_timeout_s": Range(lo=0.1, hi=60.0),
+    "gripper.status_period_s": _PERIOD,
+    "gripper.grasp_timeout_s": Range(lo=0.1, hi=120.0),
+    # ft300: the real FT 300 (see Ft300Config: degrees, bit/s, s, bytes, ms)
+    "ft300.mounting_rpy_deg": Range(lo=-180.0, hi=180.0, length=3,
+                                    why="roll, pitch, yaw in degrees"),
+    "ft300.baud": Range(lo=1200, hi=921600, integer=True, why="bit/s; the FT 300: 19200"),
+    "ft300.slave_id": Range(lo=1, hi=247, integer=True, why="a Modbus RTU slave address"),
+    "ft300.modbus_timeout_s": Range(lo=0.01, hi=5.0),
+    "ft300.frame_timeout_s": Range(lo=0.015, hi=1.0, why="above the 10 ms frame period"),
+    "ft300.start_timeout_s": Range(lo=0.015, hi=10.0),
+    "ft300.stop_burst_bytes": Range(lo=1, hi=4096, integer=True),
+    "ft300.stop_silence_s": Range(lo=0.015, hi=2.0, why="above the 10 ms frame period"),
+    "ft300.restart_attempts": Range(lo=0, hi=100, integer=True),
+    "ft300.backoff_initial_s": Range(lo=0.001, hi=60.0),
+    "ft300.backoff_max_s": Range(lo=0.001, hi=600.0),
+    "ft300.latency_timer_ms": Range(lo=0, hi=255, integer=True, why="0 = leave it"),
+    "ft300.reanchor_threshold_s": Range(lo=0.001, hi=1.0),
+}
+
+
 def check_local_url(url: str, allow_remote: bool = False, where: str = "hardware.lcm_url") -> None:
     """Refuse an LCM URL that would send traffic off this machine (unless ``allow_remote``).
 
@@ -358,7 +434,8 @@ def check_local_url(url: str, allow_remote: bool = False, where: str = "hardware
 
 def validate_hardware_config(cfg: HardwareConfig, where: str = "hardware",
                              duration_limit_s: float | None = None) -> None:
-    """Check ranges and names; raise :class:`ScenarioError` naming ``<where>.<field>``.
+    """Check names, ranges (:data:`HARDWARE_FIELD_RANGES`) and the relations between fields;
+    raise :class:`ScenarioError` naming ``<where>.<field>``.
     ``duration_limit_s`` (the scenario's ``simulation.duration_limit_s``, if known) bounds
     ``stream_give_up_s``."""
     check_local_url(cfg.resolved_url(), cfg.allow_remote, f"{where}.lcm_url")
@@ -381,39 +458,10 @@ def validate_hardware_config(cfg: HardwareConfig, where: str = "hardware",
                 f"{where}.{name}: {value!r} is also {where}.{channels[value]}; channels must differ"
             )
         channels[value] = name
-    for name in ("status_period_s", "ft_period_s", "status_timeout_s", "ft_timeout_s",
-                 "connect_timeout_s", "start_tolerance_rad", "ft_force_range_N",
-                 "ft_torque_range_Nm", "lcm_poll_period_s", "stream_give_up_s",
-                 "resync_tolerance_rad"):
-        value = getattr(cfg, name)
-        if not (isinstance(value, int | float) and math.isfinite(value) and value > 0):
-            raise ScenarioError(f"{where}.{name}: expected a positive number, got {value!r}")
-    for name in ("resume_after_s", "driver_position_margin_rad", "driver_buffer_s",
-                 "status_step_allowance_rad"):
-        value = getattr(cfg, name)
-        if not (isinstance(value, int | float) and math.isfinite(value) and value >= 0):
-            raise ScenarioError(f"{where}.{name}: expected a number ≥ 0, got {value!r}")
-    if not (isinstance(cfg.realtime_priority, int) and 0 <= cfg.realtime_priority <= 99):
-        raise ScenarioError(
-            f"{where}.realtime_priority: expected an integer in [0, 99] (0 = off), got "
-            f"{cfg.realtime_priority!r}"
-        )
-    if not (0.05 <= cfg.command_phase <= 0.95):
-        raise ScenarioError(
-            f"{where}.command_phase: expected a fraction of the period in [0.05, 0.95], got "
-            f"{cfg.command_phase!r}"
-        )
-    if not (0 < cfg.driver_speed_limit_fraction <= 1):
-        raise ScenarioError(
-            f"{where}.driver_speed_limit_fraction: expected a number in (0, 1], got "
-            f"{cfg.driver_speed_limit_fraction!r}"
-        )
-    factor = cfg.status_step_speed_factor
-    if not (isinstance(factor, int | float) and math.isfinite(factor) and factor >= 1):
-        raise ScenarioError(
-            f"{where}.status_step_speed_factor: expected a number ≥ 1 (a multiple of the joint "
-            f"speed limits), got {factor!r}"
-        )
+    try:
+        check_ranges(cfg, HARDWARE_FIELD_RANGES)
+    except ValueError as exc:
+        raise ScenarioError(f"{where}.{exc}") from None
     validate_ft300_config(cfg.ft300, f"{where}.ft300")
     timeout = max(cfg.status_timeout_s, cfg.ft_timeout_s)
     if cfg.stream_give_up_s <= timeout:

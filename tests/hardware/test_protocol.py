@@ -123,6 +123,22 @@ def test_config_refuses_traffic_off_the_machine_and_bad_fields():
         validate_hardware_config(HardwareConfig(driver_speed_limit_fraction=1.5))
 
 
+def test_config_ranges_are_the_scenario_loaders_and_cover_the_nested_sections():
+    """One table (HARDWARE_FIELD_RANGES) for the scenario loader and validate_hardware_config:
+    a value out of range, in a nested section too, is one line naming field and range."""
+    from cowlift_drake.hardware.config import HARDWARE_FIELD_RANGES, FanucConfig
+    from cowlift_drake.scenario import FIELD_RANGES
+
+    assert {f"hardware.{k}": r for k, r in HARDWARE_FIELD_RANGES.items()} == {
+        k: r for k, r in FIELD_RANGES.items() if k.startswith("hardware.")}
+    with pytest.raises(ScenarioError, match=r"^hardware\.fanuc\.port: expected a positive "
+                                            r"integer ≥ 1 and ≤ 65535 \(a UDP port\), got 0$"):
+        validate_hardware_config(HardwareConfig(fanuc=FanucConfig(port=0)))
+    with pytest.raises(ScenarioError, match=r"^hardware\.realtime_priority: expected an integer "
+                                            r"≥ 0 and ≤ 99 \(0 = off\), got 100$"):
+        validate_hardware_config(HardwareConfig(realtime_priority=100))
+
+
 def test_hardware_config_reads_the_scenario_section():
     @dataclasses.dataclass
     class FakeScenario:
