@@ -129,6 +129,38 @@ def add_engine_arguments(p) -> None:
                    help="serve the Dask dashboard of the local cluster (address printed)")
 
 
+def add_output_and_engine_arguments(p) -> None:
+    """What ``cowlift study`` and ``cowlift sweep`` take after their file: ``--out DIR`` (the
+    output folder, created or resumed) and the engine's options (:func:`add_engine_arguments`)."""
+    p.add_argument("--out", type=Path, required=True, help="output folder (created; resumed)")
+    add_engine_arguments(p)
+
+
+def add_resume_arguments(p) -> None:
+    """The options ``cowlift study`` and ``cowlift sweep`` end with: ``--retry-failed``,
+    ``--progress``, ``--quiet`` and ``--set`` (fields of the base scenario)."""
+    p.add_argument("--retry-failed", action="store_true", help="redo runs recorded as failed")
+    p.add_argument("--progress", action="store_true",
+                   help="show the progress bar even when stderr is not a terminal")
+    p.add_argument("--quiet", action="store_true", help="no progress bar")
+    add_set_argument(p, "base-scenario")
+
+
+def run_on_engine(run, args, *positional, label: str = "study", **options):
+    """``run(*positional, workers=, scheduler=, dashboard=, retry_failed=, progress=,
+    scenario_overrides=, **options)`` from the arguments of :func:`add_output_and_engine_arguments`
+    and :func:`add_resume_arguments`, with a :class:`StudyProgress` bar (``label``; off with
+    ``--quiet``, forced with ``--progress``) that is closed afterwards; returns ``run``'s result."""
+    bar = StudyProgress(enabled=False if args.quiet else (True if args.progress else None),
+                        label=label)
+    try:
+        return run(*positional, workers=args.workers, scheduler=args.scheduler,
+                   dashboard=args.dashboard, retry_failed=args.retry_failed, progress=bar,
+                   scenario_overrides=args.overrides, **options)
+    finally:
+        bar.close()
+
+
 def _disable(enabled: bool | None) -> bool | None:
     """tqdm's ``disable``: ``None`` = off without a terminal."""
     return None if enabled is None else not enabled

@@ -6,20 +6,17 @@ from __future__ import annotations
 import argparse
 from pathlib import Path
 
-from cowlift_drake.cli._common import StudyProgress, add_engine_arguments, add_set_argument
+from cowlift_drake.cli._common import (
+    add_output_and_engine_arguments,
+    add_resume_arguments,
+    run_on_engine,
+)
 
 
 def cmd_study(args: argparse.Namespace) -> int:
     from cowlift_drake.study.runner import run_study
 
-    bar = StudyProgress(enabled=False if args.quiet else (True if args.progress else None))
-    try:
-        result = run_study(args.study, args.out, workers=args.workers,
-                           scheduler=args.scheduler, dashboard=args.dashboard, users=args.users,
-                           retry_failed=args.retry_failed, progress=bar,
-                           scenario_overrides=args.overrides)
-    finally:
-        bar.close()
+    result = run_on_engine(run_study, args, args.study, args.out, users=args.users)
     n_total = len(result.executed) + len(result.skipped)
     print(f"study: {len(result.executed)} runs done now, {len(result.skipped)} already done "
           f"({n_total} in all), {len(result.failed)} failed now; "
@@ -38,13 +35,8 @@ def add_study_parser(subparsers, handlers: dict) -> None:
                     "reproducible (same seed, same numbers), then writes the tables, figures "
                     "and report.md into --out.")
     p.add_argument("study", type=Path, help="study YAML (e.g. scenarios/study.yaml)")
-    p.add_argument("--out", type=Path, required=True, help="output folder (created; resumed)")
-    add_engine_arguments(p)
+    add_output_and_engine_arguments(p)
     p.add_argument("--users", nargs="+", metavar="USER",
                    help="run only these users (the variability plans are then skipped)")
-    p.add_argument("--retry-failed", action="store_true", help="redo runs recorded as failed")
-    p.add_argument("--progress", action="store_true",
-                   help="show the progress bar even when stderr is not a terminal")
-    p.add_argument("--quiet", action="store_true", help="no progress bar")
-    add_set_argument(p, "base-scenario")
+    add_resume_arguments(p)
     handlers["study"] = cmd_study

@@ -5,21 +5,17 @@ from __future__ import annotations
 import argparse
 from pathlib import Path
 
-from cowlift_drake.cli._common import StudyProgress, add_engine_arguments, add_set_argument
+from cowlift_drake.cli._common import (
+    add_output_and_engine_arguments,
+    add_resume_arguments,
+    run_on_engine,
+)
 
 
 def cmd_sweep(args: argparse.Namespace) -> int:
     from cowlift_drake.study.sweep import run_sweep
 
-    bar = StudyProgress(enabled=False if args.quiet else (True if args.progress else None),
-                        label="sweep")
-    try:
-        result = run_sweep(args.sweep, args.out, workers=args.workers,
-                           scheduler=args.scheduler, dashboard=args.dashboard,
-                           retry_failed=args.retry_failed, progress=bar,
-                           scenario_overrides=args.overrides)
-    finally:
-        bar.close()
+    result = run_on_engine(run_sweep, args, args.sweep, args.out, label="sweep")
     n_total = len(result.executed) + len(result.skipped)
     print(f"sweep: {result.n_points} points, {len(result.executed)} runs done now, "
           f"{len(result.skipped)} already done ({n_total} in all), {len(result.failed)} failed "
@@ -40,11 +36,6 @@ def add_sweep_parser(subparsers, handlers: dict) -> None:
                     "resumable and reproducible, then writes a tidy results table (Parquet, "
                     "or CSV without pyarrow), a figure per factor and report.md into --out.")
     p.add_argument("sweep", type=Path, help="sweep YAML (e.g. scenarios/sweep_example.yaml)")
-    p.add_argument("--out", type=Path, required=True, help="output folder (created; resumed)")
-    add_engine_arguments(p)
-    p.add_argument("--retry-failed", action="store_true", help="redo runs recorded as failed")
-    p.add_argument("--progress", action="store_true",
-                   help="show the progress bar even when stderr is not a terminal")
-    p.add_argument("--quiet", action="store_true", help="no progress bar")
-    add_set_argument(p, "base-scenario")
+    add_output_and_engine_arguments(p)
+    add_resume_arguments(p)
     handlers["sweep"] = cmd_sweep
