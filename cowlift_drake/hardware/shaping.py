@@ -25,6 +25,28 @@ import math
 import numpy as np
 
 
+class _FloatVector:
+    """A per-joint vector attribute of :class:`JerkShaper`: kept in ``_<name>`` as a list of
+    floats (the step's arithmetic), read as a new numpy array, written from any sequence;
+    ``after_set``: the name of a method to call after a write."""
+
+    def __init__(self, *, writable: bool = True, after_set: str | None = None):
+        self.writable, self.after_set = writable, after_set
+
+    def __set_name__(self, owner, name: str) -> None:
+        self.name, self.attr = name, "_" + name
+
+    def __get__(self, obj, owner=None):
+        return self if obj is None else np.array(getattr(obj, self.attr))
+
+    def __set__(self, obj, value) -> None:
+        if not self.writable:
+            raise AttributeError(f"{self.name} is read-only")
+        setattr(obj, self.attr, _floats(value))
+        if self.after_set is not None:
+            getattr(obj, self.after_set)()
+
+
 class JerkShaper:
     """Limited tracking of a setpoint (module docstring). State: the last output ``q`` (rad),
     ``v`` (rad/s), ``a`` (rad/s²) and the last target ``x_prev`` (numpy arrays when read or
@@ -49,60 +71,14 @@ class JerkShaper:
         #: Steps whose output differed from the target (the limits were active).
         self.limited = 0
 
-    # ---- state and limits as arrays -------------------------------------------------------
-    @property
-    def q(self) -> np.ndarray:
-        return np.array(self._q)
-
-    @q.setter
-    def q(self, value) -> None:
-        self._q = _floats(value)
-
-    @property
-    def v(self) -> np.ndarray:
-        return np.array(self._v)
-
-    @v.setter
-    def v(self, value) -> None:
-        self._v = _floats(value)
-
-    @property
-    def a(self) -> np.ndarray:
-        return np.array(self._a)
-
-    @a.setter
-    def a(self, value) -> None:
-        self._a = _floats(value)
-
-    @property
-    def x_prev(self) -> np.ndarray:
-        return np.array(self._x_prev)
-
-    @property
-    def v_lim(self) -> np.ndarray:
-        return np.array(self._v_lim)
-
-    @v_lim.setter
-    def v_lim(self, value) -> None:
-        self._v_lim = _floats(value)
-
-    @property
-    def a_lim(self) -> np.ndarray:
-        return np.array(self._a_lim)
-
-    @a_lim.setter
-    def a_lim(self, value) -> None:
-        self._a_lim = _floats(value)
-        self._braking()
-
-    @property
-    def j_lim(self) -> np.ndarray:
-        return np.array(self._j_lim)
-
-    @j_lim.setter
-    def j_lim(self, value) -> None:
-        self._j_lim = _floats(value)
-        self._braking()
+    # ---- state and limits as arrays (_FloatVector: floats inside, numpy arrays outside) ----
+    q = _FloatVector()
+    v = _FloatVector()
+    a = _FloatVector()
+    x_prev = _FloatVector(writable=False)
+    v_lim = _FloatVector()
+    a_lim = _FloatVector(after_set="_braking")
+    j_lim = _FloatVector(after_set="_braking")
 
     def _braking(self) -> None:
         """Per joint: a_b = f · a_lim, c = a_b² / j_lim, 8 a_b (the braking law's constants)."""
