@@ -46,21 +46,19 @@ def _group(item) -> str | None:
     return marker.args[0] if marker is not None and marker.args else None
 
 
-def _set_niceness(value: int) -> bool:
+def _set_niceness(value: int) -> None:
     """Every thread of this process at niceness ``value`` (Linux: niceness is per thread)."""
     try:
         tids = [int(t) for t in os.listdir("/proc/self/task")]
     except OSError:
         tids = [0]
-    try:
-        for tid in tids:
-            try:
-                os.setpriority(os.PRIO_PROCESS, tid, value)
-            except ProcessLookupError:   # the thread has ended
-                pass
-    except PermissionError:
-        return False
-    return True
+    for tid in tids:
+        try:
+            os.setpriority(os.PRIO_PROCESS, tid, value)
+        except ProcessLookupError:   # the thread has ended
+            pass
+        except PermissionError:      # not allowed after all: leave the rest as they are
+            return
 
 
 def _can_restore_niceness() -> bool:
@@ -85,7 +83,11 @@ def pytest_runtest_setup(item):
         config._cowlift_niceness = (os.getpriority(os.PRIO_PROCESS, 0)
                                     if hasattr(os, "setpriority") and _can_restore_niceness()
                                     else None)
+        config._cowlift_niceness_now = config._cowlift_niceness
     start = config._cowlift_niceness
     if start is None:
         return
-    _set_niceness(start if _group(item) == "realtime" else max(start, BACKGROUND_NICENESS))
+    wanted = start if _group(item) == "realtime" else max(start, BACKGROUND_NICENESS)
+    if wanted != config._cowlift_niceness_now:   # only when the group changes
+        _set_niceness(wanted)
+        config._cowlift_niceness_now = wanted

@@ -60,9 +60,8 @@ from cowlift_drake.ft_calibration import (
 from cowlift_drake.hardware.config import hardware_config
 from cowlift_drake.hardware.protocol import decode_ft, decode_status
 from cowlift_drake.hardware.run import (
-    BridgeError,
     HardwareRun,
-    robot_offset,
+    require_robot_near,
     run_hardware_transport,
 )
 from cowlift_drake.hardware.streams import message_queues
@@ -170,16 +169,9 @@ def require_robot_at(scenario: Scenario, base: np.ndarray) -> np.ndarray:
     :class:`~cowlift_drake.hardware.run.BridgeError` unless every joint is within
     ``hardware.start_tolerance_rad`` of ``base`` (the first pose), as ``cowlift run
     --hardware`` refuses a robot away from the plan's start."""
-    cfg = hardware_config(scenario)
-    base = np.asarray(base, float)
-    q_robot, worst, delta = robot_offset(scenario, base)
-    if delta > cfg.start_tolerance_rad:
-        raise BridgeError(
-            f"calibrate-ft: the robot is not at the first pose (the base): joint {worst + 1} is "
-            f"at {q_robot[worst]:.4f} rad, the base is {base[worst]:.4f} rad (|Δ| = "
-            f"{delta:.4f} > hardware.start_tolerance_rad = {cfg.start_tolerance_rad:g}); "
-            "move the robot there first (or give --base-deg)")
-    return q_robot
+    return require_robot_near(
+        scenario, base, what="calibrate-ft: the robot is not at the first pose (the base)",
+        ref_name="the base is", hint=" (or give --base-deg)")
 
 
 def record_hardware(scenario: Scenario, planner: TransportPlanner, plan: PosePlan, *,

@@ -280,19 +280,31 @@ def robot_offset(scenario: Scenario, q_ref: np.ndarray) -> tuple[np.ndarray, int
     return q, worst, float(err[worst])
 
 
-def check_robot_at_start(scenario: Scenario, planned: PlannedTransport) -> None:
-    """Refuse, with :class:`BridgeError`, unless the robot (:func:`read_robot_position`) is
-    within ``hardware.start_tolerance_rad`` of the plan's start: what the closed loop checks
-    too, here before the gripper moves."""
-    cfg = hardware_config(scenario)
-    q0 = planned.timed.trajectory.value(0).ravel()
-    q, worst, delta = robot_offset(scenario, q0)
-    if delta > cfg.start_tolerance_rad:
+def require_robot_near(scenario: Scenario, q_ref: np.ndarray, *, what: str, ref_name: str,
+                       hint: str = "") -> np.ndarray:
+    """The robot's measured joints (rad, :func:`robot_offset`), or :class:`BridgeError` unless
+    every joint is within ``hardware.start_tolerance_rad`` of ``q_ref``: the one start check of
+    ``run --hardware`` and ``calibrate-ft --hardware``. The message is ``"<what>: joint i is at
+    … rad, <ref_name> … rad (|Δ| = … > tolerance); move the robot there first<hint>"``."""
+    tolerance = hardware_config(scenario).start_tolerance_rad
+    q_ref = np.asarray(q_ref, float)
+    q, worst, delta = robot_offset(scenario, q_ref)
+    if delta > tolerance:
         raise BridgeError(
-            f"transport {planned.query.name!r}: the robot is not at the start of the plan: joint "
-            f"{worst + 1} is at {q[worst]:.4f} rad, the plan starts at {q0[worst]:.4f} "
-            f"rad (|Δ| = {delta:.4f} > hardware.start_tolerance_rad = "
-            f"{cfg.start_tolerance_rad:g}); move the robot there first")
+            f"{what}: joint {worst + 1} is at {q[worst]:.4f} rad, {ref_name} "
+            f"{q_ref[worst]:.4f} rad (|Δ| = {delta:.4f} > hardware.start_tolerance_rad = "
+            f"{tolerance:g}); move the robot there first{hint}")
+    return q
+
+
+def check_robot_at_start(scenario: Scenario, planned: PlannedTransport) -> None:
+    """Refuse, with :class:`BridgeError`, unless the robot is within
+    ``hardware.start_tolerance_rad`` of the plan's start (:func:`require_robot_near`): what the
+    closed loop checks too, here before the gripper moves."""
+    require_robot_near(scenario, planned.timed.trajectory.value(0).ravel(),
+                       what=f"transport {planned.query.name!r}: the robot is not at the start "
+                            "of the plan",
+                       ref_name="the plan starts at")
 
 
 def run_gripper_transport(
