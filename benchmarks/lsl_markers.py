@@ -159,8 +159,9 @@ class TimedAfter(RobotStreamPublisher):
     pusher_class = _TimedPusher
 
 
-def cost_run(scenario, planned, publisher, outlet) -> dict:
-    """One real-time run with ``publisher`` in the loop: its CPU per tick and the loop's."""
+def realtime_simulator(scenario, planned, publisher):
+    """The simulator of a ``dmp_v`` loop with ``publisher`` as its robot stream, at
+    the plan's start, paced at real time and initialized."""
     loop = build_transport_diagram(scenario, planned, "dmp_v", robot_stream=publisher)
     context = loop.diagram.CreateDefaultContext()
     set_initial_configuration(loop.station, context, planned.timed.trajectory.value(0).ravel(),
@@ -168,6 +169,12 @@ def cost_run(scenario, planned, publisher, outlet) -> dict:
     sim = Simulator(loop.diagram, context)
     sim.set_target_realtime_rate(1.0)
     sim.Initialize()
+    return sim
+
+
+def cost_run(scenario, planned, publisher, outlet) -> dict:
+    """One real-time run with ``publisher`` in the loop: its CPU per tick and the loop's."""
+    sim = realtime_simulator(scenario, planned, publisher)
     _Clocked.cpu_s, _Clocked.calls = 0.0, 0
     sim.ResetStatistics()
     cpu0 = time.thread_time()
@@ -208,13 +215,8 @@ def realtime_run(scenario, planned, every: int) -> dict:
     inlet = pylsl.StreamInlet(found[0], max_buflen=60)
     inlet.open_stream(10.0)
     pub = MarkingPublisher(robot, markers, scenario.simulation.scaling_period_s, every)
-    loop = build_transport_diagram(scenario, planned, "dmp_v", robot_stream=pub)
-    context = loop.diagram.CreateDefaultContext()
-    set_initial_configuration(loop.station, context, planned.timed.trajectory.value(0).ravel(),
-                              scenario.robot_model_instance)
-    sim = Simulator(loop.diagram, context)
-    sim.set_target_realtime_rate(1.0)
-    sim.Initialize()
+    sim = realtime_simulator(scenario, planned, pub)
+    context = sim.get_context()
     pub.push_cpu_s, pub.eval_cpu_s, pub.marks = 0.0, 0.0, []
     sim.ResetStatistics()
     c0 = pylsl.local_clock() - context.get_time()
