@@ -57,10 +57,12 @@ def cmd_fake_fanuc(args: argparse.Namespace) -> int:
         q_start = planned.timed.trajectory.value(0).ravel()
     sampling = args.sampling_ms if args.sampling_ms is not None else round(
         cfg.status_period_s * 1e3)
-    options = FakeOptions(sampling_ms=sampling, j3_convention=args.j3 or cfg.fanuc.j3_convention,
+    options = FakeOptions(sampling_ms=sampling, stream_ms=args.stream_ms,
+                          j3_convention=args.j3 or cfg.fanuc.j3_convention,
                           limit_mode=args.limit_mode, version1_only=args.version1_only,
                           version4=args.version4, coast_s=args.coast, estop=args.estop,
-                          contact_stop=args.contact_stop, table_scale=args.table_scale)
+                          contact_stop=args.contact_stop, table_scale=args.table_scale,
+                          rmi_next_sequence_id=args.rmi_next_sequence_id)
     if args.start_offset:
         q_start = q_start + np.r_[args.start_offset, np.zeros(len(q_start) - 1)]
     hand_guide = None
@@ -72,7 +74,17 @@ def cmd_fake_fanuc(args: argparse.Namespace) -> int:
         hand_guide = hand_guide_trajectory(demo, args.lead_in, args.tail)
         if planned is None:
             q_start = demo.q[0]
-    fake = FakeFanuc(scenario, planned, options, hand_guide=hand_guide,
+    wrench_out = None
+    if args.wrench_channel is not None:   # the simulated wrist wrench, for an FT double
+        from pydrake.lcm import DrakeLcm
+
+        from cowlift_drake.hardware.protocol import encode_ft
+
+        lcm = DrakeLcm(cfg.resolved_url())
+
+        def wrench_out(utime, w):
+            lcm.Publish(args.wrench_channel, encode_ft(utime, w).encode())
+    fake = FakeFanuc(scenario, planned, options, hand_guide=hand_guide, wrench_out=wrench_out,
                      port=args.port if args.port is not None else cfg.fanuc.port,
                      rmi_port=args.rmi_port if args.rmi_port is not None else cfg.fanuc.rmi_port,
                      partner=args.human != "none", q_start=q_start)
@@ -123,10 +135,14 @@ def cmd_fanuc_bridge(args: argparse.Namespace) -> int:
               file=sys.stderr, flush=True)
     try:
         report = bridge.run(args.duration, idle_exit_s=args.exit_after_idle)
-    except CowliftError:
+    except CowliftError as exc:
         if args.report:
             write_report(args.report, bridge.report)
-        raise
+        if getattr(exc, "exit_code", 2) == 2:
+            raise
+        # A bring-up that saw no ready in time: exit 1 with the one line of what it saw.
+        print(f"cowlift fanuc-bridge: error: {exc}", file=sys.stderr)
+        return exc.exit_code
     if args.report:
         write_report(args.report, report)
     if not args.quiet:
@@ -157,12 +173,25 @@ def add_fanuc_commands(subparsers, handlers: dict) -> None:
                    help="simulated partner: the scenario's, or none")
     p.add_argument("--sampling-ms", type=int,
                    help="the controller's period (ms; default hardware.status_period_s)")
+    p.add_argument("--stream-ms", type=int, metavar="MS",
+                   help="stream at this period while GetCapability reports --sampling-ms (a "
+                   "controller that disagrees with itself; default: the same)")
+    p.add_argument("--rmi-next-sequence-id", type=int, default=1, metavar="N",
+                   help="the RMI SequenceID the controller expects first (1); it persists "
+                   "across RMI sessions, an instruction with another one is dropped")
+    p.add_argument("--wrench-channel", metavar="CHANNEL",
+                   help="publish the simulated wrist wrench (lcmt_force_torque) on this LCM "
+                   "channel, e.g. for cowlift fake-ft300 --wrench-channel")
+    p.add_argument("--lcm-url", help="the LCM URL of --wrench-channel (default "
+                   "hardware.lcm_url)")
     p.add_argument("--j3", choices=("independent", "coupled"),
                    help="the controller's J3 convention (default hardware.fanuc.j3_convention)")
     p.add_argument("--limit-mode", choices=("alarm", "smooth"), default="alarm",
                    help="what a command over the limits does (alarm)")
     p.add_argument("--version1-only", action="store_true", help="an old controller")
-    p.add_argument("--version4", action="store_true", help="send v4 status (with force)")
+    p.add_argument("--version4", action="store_true", help="offer version 4 (GetCapability): "
+                   "a session started at 4 gets the v4 status with force, one started at 3 "
+                   "the v3 status")
     p.add_argument("--coast", type=float, default=0.1, help="coasting time when commands "
                    "stop (s, 0.1)")
     p.add_argument("--estop", type=_window, metavar="AT:FOR", help="E-stop window (s of "

@@ -167,6 +167,18 @@ class FanucConfig:
     - ``reply_timeout_s`` (2 s): how long the bridge waits for each RMI and UDP reply during
       bring-up.
     - ``ready_hold_s`` (2 s): status bit 0 (ready) must hold this long before the first motion.
+    - ``ready_timeout_s`` (10 s): from the Start packet, the bridge waits at most this long for
+      ready to have held ``ready_hold_s``; then it ends with exit 1 and one line saying what it
+      saw (FRC_GetStatus's program status, the status bits, E-stop, contact stop), and tells
+      the controller side on the robot-state channel (``bridge_end`` = ``ready_timeout``).
+    - ``max_version`` (4): the highest Stream Motion version the bridge starts; it starts
+      ``min(max_version, GetCapability's available_version)`` and refuses a controller that
+      offers less than 3 (version 1 only: naming it).
+    - ``period_check_statuses`` (50) / ``period_tolerance_fraction`` (0.2): before the first
+      motion the period actually streamed is measured over this many statuses, from their
+      arrival (median interval) and their ``time_stamp`` field (ms, median step); both must
+      agree with GetCapability's sampling rate and ``hardware.status_period_s`` within this
+      fraction of the period, else the bridge refuses before any motion.
     - ``stream_timeout_s`` (0.2 s): a status stream silent this long has ended (the bridge
       reports ``status_lost`` and shuts down).
     - ``pose_tolerance_mm`` (1 mm) / ``pose_tolerance_deg`` (0.1°): the model's flange pose from
@@ -188,6 +200,10 @@ class FanucConfig:
     program: str = "STREAM_MOTN"
     reply_timeout_s: float = 2.0
     ready_hold_s: float = 2.0
+    ready_timeout_s: float = 10.0
+    max_version: int = 4
+    period_check_statuses: int = 50
+    period_tolerance_fraction: float = 0.2
     stream_timeout_s: float = 0.2
     pose_tolerance_mm: float = 1.0
     pose_tolerance_deg: float = 0.1
@@ -374,6 +390,10 @@ HARDWARE_FIELD_RANGES: dict[str, Range] = {
     "fanuc.rmi_port": Range(lo=1, hi=65535, integer=True, why="a TCP port"),
     "fanuc.reply_timeout_s": Range(lo=0.0, hi=60.0, lo_strict=True),
     "fanuc.ready_hold_s": Range(lo=0.0, hi=30.0),
+    "fanuc.ready_timeout_s": Range(lo=0.0, hi=600.0, lo_strict=True),
+    "fanuc.max_version": Range(lo=3, hi=4, integer=True, why="Stream Motion version 3 or 4"),
+    "fanuc.period_check_statuses": Range(lo=2, hi=10000, integer=True),
+    "fanuc.period_tolerance_fraction": Range(lo=0.0, hi=0.5, lo_strict=True),
     "fanuc.stream_timeout_s": Range(lo=0.0, hi=5.0, lo_strict=True),
     "fanuc.pose_tolerance_mm": Range(lo=0.0, hi=10.0, lo_strict=True,
                                      why="a looser check cannot tell J3 conventions apart near "

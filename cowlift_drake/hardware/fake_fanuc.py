@@ -93,6 +93,8 @@ Window = tuple[float, float]
 #: The simulation advances to ``(k − PERIOD_EDGE_FRACTION) T`` at the end of period k: far
 #: above the rounding of ``k T`` (1e-16 relative), far below a plant step.
 PERIOD_EDGE_FRACTION = 1e-6
+#: The robot counts as in motion (status bit 3) while a joint moves faster than this (rad/s).
+IN_MOTION_RAD_S = 1e-3
 
 
 def j3_to_wire(q_model: np.ndarray, convention: str) -> np.ndarray:
@@ -147,6 +149,10 @@ class FakeOptions:
     """How the simulated controller behaves (``cowlift fake-fanuc`` options)."""
 
     sampling_ms: int = 4
+    #: The period it actually streams at (ms; None: ``sampling_ms``). Another value injects a
+    #: controller whose GetCapability disagrees with its stream (REFERENCE §7, "The sampling
+    #: period is the controller's").
+    stream_ms: int | None = None
     j3_convention: str = "independent"
     limit_mode: str = "alarm"
     version1_only: bool = False
@@ -159,6 +165,19 @@ class FakeOptions:
     #: > 1 injects a controller whose tables do not match its limit checks, e.g. set for
     #: another payload, so that a command within the tables trips the limit mode).
     table_scale: float = 1.0
+    #: The RMI SequenceID the controller expects next when the fake starts; it persists across
+    #: RMI sessions (airo-fanuc's measurement, REFERENCE §7 "RMI sequence ids").
+    rmi_next_sequence_id: int = 1
+
+    @property
+    def available_version(self) -> int:
+        """What GetCapability reports: 1 (version-1-only), 4 (``version4``) or 3."""
+        return 1 if self.version1_only else (4 if self.version4 else 3)
+
+    @property
+    def period_ms(self) -> int:
+        """The period streamed (ms)."""
+        return self.sampling_ms if self.stream_ms is None else self.stream_ms
 
     def __post_init__(self) -> None:
         if self.limit_mode not in ("alarm", "smooth"):
@@ -166,8 +185,13 @@ class FakeOptions:
         if self.j3_convention not in ("independent", "coupled"):
             raise CowliftError(f"J3 convention {self.j3_convention!r}: expected independent or "
                                "coupled")
-        if not (1 <= self.sampling_ms <= 100):
-            raise CowliftError(f"sampling rate {self.sampling_ms} ms: expected 1 to 100 ms")
+        for name in ("sampling_ms", "stream_ms"):
+            ms = getattr(self, name)
+            if ms is not None and not (1 <= ms <= 100):
+                raise CowliftError(f"{name} {ms} ms: expected 1 to 100 ms")
+        if not (isinstance(self.rmi_next_sequence_id, int) and self.rmi_next_sequence_id >= 1):
+            raise CowliftError(f"RMI sequence id {self.rmi_next_sequence_id!r}: expected an "
+                               "integer ≥ 1")
         if not (math.isfinite(self.table_scale) and self.table_scale > 0):
             raise CowliftError(f"table scale {self.table_scale!r}: expected a number > 0")
         for name in ("estop", "contact_stop"):
@@ -189,6 +213,10 @@ class FakeReport:
     commands: dict = field(default_factory=dict)
     refused_packets: dict = field(default_factory=dict)
     alarms: list = field(default_factory=list)
+    #: Protocol deviations of the peer this fake can detect, by kind (module docstring).
+    deviations: dict = field(default_factory=dict)
+    #: Commands with ``is_last_command`` received.
+    last_commands: int = 0
     events: list = field(default_factory=list)
     rmi: dict = field(default_factory=dict)
     sim_time_s: float = 0.0
@@ -202,8 +230,21 @@ class FakeReport:
 
 class RmiResponder:
     """A minimal RMI server on loopback (a thread): FRC_Connect → PortNumber (a second
-    listener), FRC_Initialize, FRC_Reset, FRC_Abort, FRC_ReadJointAngles (coupled J3, 0.001°),
-    FRC_Call (its reply is held until the program ends), FRC_Disconnect. One session at a time.
+    listener), FRC_Initialize, FRC_Reset, FRC_Abort, FRC_GetStatus, FRC_ReadJointAngles (coupled
+    J3, 0.001°), FRC_Call (its reply is held until the program ends), FRC_Disconnect. One
+    session at a time.
+
+    Sequence ids (REFERENCE §7 "RMI sequence ids", from FANUC's driver and airo-fanuc): every
+    instruction (``FRC_Call``) must carry the controller's next SequenceID, which
+    ``FRC_GetStatus`` reports as ``NextSequenceID``; one with another id is **dropped
+    silently** (no reply; the program never runs, so ready never comes) and counted as the
+    deviation ``stale_sequence_id``. The id starts at ``rmi_next_sequence_id`` and persists
+    across RMI sessions (airo-fanuc); ``FRC_Initialize`` resets it to 1 (FANUC's driver).
+    ``FRC_GetStatus`` fields as FANUC's driver declares them (``rmi/packets.hpp``):
+    ``ServoReady`` (0 in error or E-stopped, else 1), ``TPMode`` 0, ``RMIMotionStatus`` 0,
+    ``ProgramStatus`` (this fake's own encoding — the RMI manual's enumeration is not in
+    REFERENCE: 1 while the program runs, else 0), ``SingleStepMode`` 0, ``NumberUTool`` 1,
+    ``NextSequenceID``, ``NumberUFrame`` 0, ``Override`` 100.
     """
 
     def __init__(self, controller: FakeFanuc, port: int = 0, host: str = "127.0.0.1"):
@@ -213,6 +254,7 @@ class RmiResponder:
         self.port = self._listen.getsockname()[1]
         self.session_port = self._session.getsockname()[1]
         self._stop = False
+        self.next_sequence_id = controller.options.rmi_next_sequence_id
         self.counts: dict[str, int] = {}
         self._pending_call: tuple[socket.socket, int] | None = None
         self._lock = threading.Lock()
@@ -285,17 +327,28 @@ class RmiResponder:
                 c.rmi_reset()
             elif name == "FRC_Abort":
                 c.rmi_abort()
+            elif name == "FRC_Initialize":
+                self.next_sequence_id = 1
+            elif name == "FRC_GetStatus":
+                reply.update(c.rmi_status(), NextSequenceID=self.next_sequence_id)
             elif name == "FRC_ReadJointAngles":
                 q = j3_to_wire(c.rmi_joints(), "coupled")
                 angles = {f"J{i + 1}": round(math.degrees(x), 3) for i, x in enumerate(q)}
                 angles.update({f"J{i}": 0.0 for i in range(len(q) + 1, 10)})
                 reply.update(JointAngle=angles, TimeTag=int(time.monotonic() * 1000) & 0xFFFFFF,
                              Group=req.get("Group", 1))
-            elif name not in ("FRC_Initialize",):
+            else:
                 reply["ErrorID"] = 2556941          # Invalid RMI Command
         elif req.get("Instruction") == "FRC_Call":
             name = "FRC_Call"
-            seq = int(req.get("SequenceID", 0))
+            seq = req.get("SequenceID")
+            if seq != self.next_sequence_id:
+                # Not the controller's next id: dropped without a reply (module docstring).
+                c.deviation("stale_sequence_id", f"FRC_Call with SequenceID {seq!r}, the "
+                            f"controller expects {self.next_sequence_id}: dropped, no reply")
+                self._count(name)
+                return
+            self.next_sequence_id += 1
             if req.get("ProgramName") != c.program:
                 reply = {"Instruction": name, "ErrorID": 2556981, "SequenceID": seq}
             else:
@@ -322,7 +375,7 @@ class FakeFanuc:
     def __init__(self, scenario: Scenario, planned, options: FakeOptions | None = None, *,
                  port: int = 0, rmi_port: int = 0, host: str = "127.0.0.1",
                  partner: bool = True, q_start: np.ndarray | None = None,
-                 hand_guide=None):
+                 hand_guide=None, wrench_out=None):
         self.options = opt = options if options is not None else FakeOptions()
         #: A scripted hand-guided motion (a Trajectory of the model's joints, rad, of seconds
         #: since the first FRC_ReadJointAngles): what RMI reports instead of the simulated
@@ -331,7 +384,12 @@ class FakeFanuc:
         self._hand_guide_t0: float | None = None
         self.scenario = scenario
         self.program = scenario.hardware.fanuc.program if scenario.hardware else "STREAM_MOTN"
-        self.T = opt.sampling_ms * 1e-3
+        #: The period it streams at (s): ``stream_ms`` (default ``sampling_ms``).
+        self.T = opt.period_ms * 1e-3
+        #: ``wrench_out(utime_us, wrench)``: called once per period while streaming with the
+        #: simulated wrist sensor's reading ``[τ; f]`` (the physical world's wrench, for an FT
+        #: sensor's double such as ``cowlift fake-ft300 --wrench-channel``); None: not published.
+        self.wrench_out = wrench_out
         builder = DiagramBuilder()
         self.station = station = builder.AddNamedSystem(
             "station", MakeStation(with_welded_part(scenario)))
@@ -395,6 +453,10 @@ class FakeFanuc:
         self.max_speed = np.zeros(n)
         self.path: list[list[float]] = []
         self._estop_latched = False
+        #: Statuses sent since the process started (the ``time_stamp`` clock, module docstring).
+        self._clock_periods = 0
+        self._q_prev_meas: np.ndarray | None = None
+        self._measured_speed = 0.0
         self._coasted = False
         self._smoother: JerkShaper | None = None
         self._late_applied = False
@@ -425,6 +487,22 @@ class FakeFanuc:
             return np.array(self.plant.GetPositions(
                 self.plant.GetMyContextFromRoot(self.context), self.robot))
 
+    def rmi_status(self) -> dict:
+        """FRC_GetStatus's fields but NextSequenceID (:class:`RmiResponder`)."""
+        with self._lock:
+            servo = 0 if (self.in_error or self._estop_active()) else 1
+            return {"ServoReady": servo, "TPMode": 0, "RMIMotionStatus": 0,
+                    "ProgramStatus": int(self.program_running), "SingleStepMode": 0,
+                    "NumberUTool": 1, "NumberUFrame": 0, "Override": 100}
+
+    def deviation(self, kind: str, detail: str) -> None:
+        """Count one protocol deviation of the peer (the first three of a kind are events)."""
+        d = self.report.deviations
+        d[kind] = d.get(kind, 0) + 1
+        if d[kind] <= 3:
+            self._event("deviation", f"{kind}: {detail}")
+        LOGGER.warning("fake-fanuc deviation %s: %s", kind, detail)
+
     def rmi_call(self) -> None:
         with self._lock:
             self.program_running = True
@@ -432,6 +510,9 @@ class FakeFanuc:
 
     def rmi_abort(self) -> None:
         with self._lock:
+            if self.streaming and self.in_motion:
+                self.deviation("abort_in_motion", "FRC_Abort while status bit 3 (in motion) is "
+                               "set: the stop must wait for it to clear")
             self._end_program("FRC_Abort")
 
     def rmi_reset(self) -> None:
@@ -516,7 +597,7 @@ class FakeFanuc:
             if cap is not None:
                 self.sock.sendto(sm.encode_capability(sm.Capability(
                     cap.kind, cap.version, cap.id, self.options.sampling_ms, cap.start_move,
-                    1 if self.options.version1_only else 3, 0)), addr)
+                    self.options.available_version, 0)), addr)
             return
         cmd = self.counter.decode(sm.decode_command, data)
         if cmd is None:
@@ -524,18 +605,19 @@ class FakeFanuc:
         self._command(cmd)
 
     def _start(self, version: int, addr) -> None:
-        if version >= 3 and self.options.version1_only:
+        available = self.options.available_version
+        if (version >= 3) != (available >= 3) or version > available:
             self._alarm("MOTN-607", f"protocol version mismatch: Start version {version}, this "
-                        "controller speaks version 1")
-            self.counter.refuse(sm.PacketError("version", "Start version 3 on a version-1 "
-                                               "controller (MOTN-607)"))
-            return
-        if not self.program_running:
-            self.counter.refuse(sm.PacketError("field", "Start while STREAM_MOTN is not running"))
+                        f"controller offers version {available}")
+            self.counter.refuse(sm.PacketError("version", f"Start version {version} on a "
+                                               f"version-{available} controller (MOTN-607)"))
+            self.deviation("version", f"Start version {version} above the available {available}")
             return
         self.peer, self.version = addr, version
         self.streaming = True
-        self.ready = not self.in_error
+        # Without STREAM_MOTN running (e.g. its FRC_Call was dropped) statuses flow but ready
+        # never comes (REFERENCE §7 "RMI sequence ids").
+        self.ready = self.program_running and not self.in_error
         self.ended = False
         self.coasting_since = None
         self.coast_stopped = False
@@ -544,6 +626,9 @@ class FakeFanuc:
 
     def _stop_streaming(self, why: str) -> None:
         if self.streaming:
+            if self.in_motion:
+                self.deviation("stop_in_motion", "Stop packet while status bit 3 (in motion) is "
+                               "set")
             self._event("stop", why)
         self.streaming = False
         self.peer = None
@@ -553,6 +638,11 @@ class FakeFanuc:
         self._count("received")
         if not self.streaming:
             self._count("ignored")
+            return
+        if self.ended:
+            # After is_last_command no command may follow (REFERENCE §7 "Stop exactly once").
+            self.deviation("command_after_last", f"command {cmd.sequence_no} after the "
+                           "is_last_command")
             return
         sent = {self.seq: self._t_status, self.seq - 1: self._t_status_prev}.get(cmd.sequence_no)
         if sent is not None:
@@ -591,6 +681,7 @@ class FakeFanuc:
         self.command_received = True
         if cmd.is_last:
             self.ended = True
+            self.report.last_commands += 1
             self.v_cmd[:] = 0.0
             self.a_cmd[:] = 0.0
             self._event("last_command", "is_last_command received: motion ends")
@@ -723,14 +814,21 @@ class FakeFanuc:
             self.simulator.AdvanceTo((self.periods - PERIOD_EDGE_FRACTION) * self.T)
             self._timing["step"].append(time.perf_counter() - t_step)
             q = self._measured_unlocked()
+            if self._q_prev_meas is not None:
+                self._measured_speed = float(np.max(np.abs(q - self._q_prev_meas))) / self.T
+            self._q_prev_meas = q
             if len(self.path) == 0 or self.sim_time() - self.path[-1][0] >= 0.02 - 1e-9:
                 self.path.append([self.sim_time(), *[float(x) for x in q]])
-        self.in_motion = self.moving_started and not self.ended and bool(
-            np.any(np.abs(self.v_cmd) > 1e-9))
+        # In motion: commanded to move, or (after the last command too) the robot still moving
+        # faster than IN_MOTION_RAD_S.
+        self.in_motion = self.moving_started and (
+            (not self.ended and bool(np.any(np.abs(self.v_cmd) > 1e-9)))
+            or self._measured_speed > IN_MOTION_RAD_S)
         self._measurement = self._measure()
 
     def _open_period(self) -> None:
         """Open period k + 1: send its status (at the deadline)."""
+        self._clock_periods += 1
         if self.streaming:
             self.seq += 1
             self.got_command = False
@@ -749,9 +847,11 @@ class FakeFanuc:
         pose = faceplate_xyzwpr(self.flange(q))
         joints = list(np.degrees(j3_to_wire(q, self.options.j3_convention)))
         force = None
-        if self.options.version4:
+        if self.options.version4 or self.wrench_out is not None:
             w = self.diagram.GetOutputPort("wrench").Eval(self.context)
             force = [float(x) for x in (*w[3:], *w[:3])]
+            if self.wrench_out is not None and self.streaming:
+                self.wrench_out(round(self._clock_periods * self.T * 1e6), np.asarray(w, float))
         return pose, joints, force
 
     def _status_packet(self) -> bytes:
@@ -763,10 +863,13 @@ class FakeFanuc:
         robot = int(self.in_error) | int(self._estop_active()) << 2
         contact = 2 if self._contact_active() else 0
         scale = self.options.contact_scale if contact else 1.0
+        # time_stamp: the controller's clock in ms, one period per status since it started
+        # (REFERENCE §7: it shows the period actually streamed).
+        stamp = (self._clock_periods * self.options.period_ms) & 0xFFFFFFFF
+        force = force if self.version >= 4 else None     # 204 only to a version-4 session
         return sm.encode_status(sm.Status(
-            self.seq, status, robot, contact, round(self.sim_time() * 1000) & 0xFFFFFFFF,
-            pose, joints, [0.0] * self.n, scale, force, 1 if force else None,
-            self.version))
+            self.seq, status, robot, contact, stamp, pose, joints, [0.0] * self.n, scale,
+            force, 1 if force else None, self.version))
 
     def run(self, duration_s: float = math.inf, idle_exit_s: float | None = None) -> FakeReport:
         """Serve until stopped, ``duration_s`` of simulation time, or (after a session) no

@@ -70,6 +70,7 @@ disconnect; the JSON report says what happened.
 from __future__ import annotations
 
 import copy
+import itertools
 import logging
 import math
 import select
@@ -101,7 +102,12 @@ from cowlift_drake.hardware.fake_fanuc import (
 from cowlift_drake.hardware.protocol import (  # the robot-state codec: re-exported
     ROBOT_STATE_FIELDS as ROBOT_STATE_FIELDS,
 )
-from cowlift_drake.hardware.protocol import decode_command, encode_status, utime_us
+from cowlift_drake.hardware.protocol import (
+    bridge_end_code,
+    decode_command,
+    encode_status,
+    utime_us,
+)
 from cowlift_drake.hardware.protocol import decode_robot_state as decode_robot_state
 from cowlift_drake.hardware.protocol import encode_robot_state as encode_robot_state
 from cowlift_drake.hardware.realtime import realtime_loop
@@ -114,7 +120,21 @@ from cowlift_drake.workcell import build_workcell_model
 LOGGER = logging.getLogger("cowlift_drake.hardware.fanuc")
 
 class FanucBridgeError(CowliftError):
-    """The bridge refused to start or lost the controller (the message says why)."""
+    """The bridge refused to start or lost the controller (the message says why).
+    ``exit_code``: what ``cowlift fanuc-bridge`` exits with (2: refused; 1: the bring-up saw no
+    ready in time)."""
+
+    exit_code = 2
+
+
+class ReadyTimeout(FanucBridgeError):
+    """No ready within ``hardware.fanuc.ready_timeout_s`` (the message says what was seen)."""
+
+    exit_code = 1
+
+
+#: The highest Stream Motion version this bridge speaks, and the lowest.
+MAX_VERSION, MIN_VERSION = 4, 3
 
 
 @dataclass
@@ -125,7 +145,15 @@ class FanucBridgeReport:
     stop_reason: str = ""
     stop_detail: str = ""
     sampling_rate_ms: int = 0
+    #: GetCapability's available_version, and the version started.
+    available_version: int = 0
     version: int = 0
+    #: FRC_GetStatus before FRC_Call (with the NextSequenceID used) and, after a ready
+    #: timeout, again then.
+    rmi_status: dict = field(default_factory=dict)
+    #: The period measured over the first statuses (module docstring): median arrival interval
+    #: and median ``time_stamp`` step, ms, and the statuses measured.
+    period_check: dict = field(default_factory=dict)
     thresholds: dict = field(default_factory=dict)
     j3_check: dict = field(default_factory=dict)
     statuses: int = 0
@@ -208,6 +236,16 @@ class FanucBridge:
         self._held_cause = ""
         #: The next period's command, computed after this one was sent (:meth:`tick`).
         self._ahead: tuple | None = None
+        #: Wall-clock instant of the Start packet (the ready timeout counts from it).
+        self._t_start: float | None = None
+        #: Motion has been possible once (the ready wait is over).
+        self._ready_reached = False
+        #: The first statuses' (sequence_no, arrival s, time_stamp ms) for the period check;
+        #: None once it passed.
+        self._period_samples: list[tuple[int, float, int]] | None = []
+        #: Why the session ends, for the robot-state channel (a value of BRIDGE_END, or "").
+        self._end_reason = ""
+        self._last: sm.Status | None = None
 
     # ---- small helpers --------------------------------------------------------------------
     def _event(self, t: float, cause: str, detail: str) -> None:
@@ -275,17 +313,29 @@ class FanucBridge:
         self.rmi = RmiClient(self.host, self.rmi_port, fc.reply_timeout_s)
         self.rmi.connect()
         self.rmi.reset()
-        self.rmi.call_program(fc.program)          # its reply comes when the program ends
+        # Every instruction must carry the controller's next SequenceID (one with a stale id
+        # is dropped silently and STREAM_MOTN never runs): read it first.
+        status = self.rmi.get_status()
+        self.report.rmi_status = {"before_call": status}
+        self.rmi.call_program(fc.program, status["NextSequenceID"])  # reply: when it ends
         self.sock.send(sm.encode_stop())
         cap = self._request(sm.encode_capability(sm.Capability()), sm.decode_capability,
                             "GetCapability")
         self.report.sampling_rate_ms = cap.sampling_rate_ms
+        self.report.available_version = cap.available_version
         if abs(cap.sampling_rate_ms * 1e-3 - self.T) > 1e-9:
             raise FanucBridgeError(
-                f"the controller streams every {cap.sampling_rate_ms} ms but "
+                f"the controller streams every {cap.sampling_rate_ms} ms (GetCapability) but "
                 f"hardware.status_period_s is {self.T * 1e3:g} ms: set "
                 f"hardware.status_period_s: {cap.sampling_rate_ms * 1e-3:g}")
-        self.version = 1 if cap.available_version == 1 else 3
+        if cap.available_version < MIN_VERSION:
+            raise FanucBridgeError(
+                f"the controller offers Stream Motion version {cap.available_version} only "
+                f"(GetCapability available_version); this bridge speaks versions {MIN_VERSION} "
+                f"and {MAX_VERSION} (J519 on controller software V9.40P/77 or later): update "
+                "the controller's J519 option")
+        # The highest version both sides support (a session started at 3 gets type 202).
+        self.version = min(cap.available_version, fc.max_version, MAX_VERSION)
         self.report.version = self.version
         tables = {}
         for kind, name in enumerate(("velocity", "acceleration", "jerk")):
@@ -305,7 +355,11 @@ class FanucBridge:
         a_lim = f * np.radians(tables["acceleration"])
         j_lim = f * np.radians(tables["jerk"])
         self.sock.send(sm.encode_start(self.version))
-        first = self._wait_status(fc.reply_timeout_s, "the first status after Start")
+        self._t_start = time.monotonic()
+        try:
+            first = self._wait_status(fc.reply_timeout_s, "the first status after Start")
+        except FanucBridgeError as exc:
+            raise FanucBridgeError(f"{exc}; {self._rmi_summary()}") from None
         self._check_j3(first)
         q = self._measured(first)
         self.shaper = JerkShaper(q, self.T, v_lim, a_lim, j_lim)
@@ -328,6 +382,59 @@ class FanucBridge:
             if st is not None:
                 self.report.statuses += 1
                 return st
+
+    def _rmi_summary(self) -> str:
+        """What FRC_GetStatus says now, one clause (best effort: the failure if it fails)."""
+        if self.rmi is None:
+            return "no RMI session"
+        try:
+            st = self.rmi.get_status()
+        except CowliftError as exc:
+            return f"FRC_GetStatus failed ({exc})"
+        self.report.rmi_status["at_failure"] = st
+        running = ("running" if st.get("ProgramStatus") else "not running")
+        return (f"FRC_GetStatus: ProgramStatus {st.get('ProgramStatus')} ({self.fc.program} "
+                f"{running}?), ServoReady {st.get('ServoReady')}, RMIMotionStatus "
+                f"{st.get('RMIMotionStatus')}, TPMode {st.get('TPMode')}, NextSequenceID "
+                f"{st.get('NextSequenceID')}")
+
+    @staticmethod
+    def status_summary(st: sm.Status | None) -> str:
+        """A status's bits as one clause."""
+        if st is None:
+            return "no status received"
+        return (f"status bits: ready {int(st.ready)}, command received "
+                f"{int(st.command_received)}, SYSRDY {int(st.sysrdy)}, in motion "
+                f"{int(st.in_motion)}; in error {int(st.in_error)}, E-stop {int(st.e_stopped)}, "
+                f"TP enabled {int(st.tp_enabled)}, contact stop {st.contact_stop}")
+
+    def _check_period(self) -> None:
+        """The period actually streamed (module docstring): from the first
+        ``period_check_statuses`` statuses, the median arrival interval and the median
+        ``time_stamp`` step per sequence step must agree with ``hardware.status_period_s``
+        (= GetCapability's) within ``period_tolerance_fraction``; else refuse."""
+        samples = self._period_samples
+        arrival, stamp = [], []
+        for (s0, t0, m0), (s1, t1, m1) in itertools.pairwise(samples):
+            steps = s1 - s0
+            if steps >= 1:
+                arrival.append((t1 - t0) / steps * 1e3)
+                stamp.append(((m1 - m0) & 0xFFFFFFFF) / steps)
+        a_ms, s_ms = float(np.median(arrival)), float(np.median(stamp))
+        T_ms, tol = self.T * 1e3, self.fc.period_tolerance_fraction
+        self.report.period_check = {"arrival_ms": a_ms, "time_stamp_ms": s_ms,
+                                    "statuses": len(samples)}
+        bad = [f"{what} {value:.2f} ms" for what, value in
+               (("arrival every", a_ms), ("time_stamp steps of", s_ms))
+               if abs(value - T_ms) > tol * T_ms]
+        if bad:
+            raise FanucBridgeError(
+                f"the controller streams at another period than it reports: over the first "
+                f"{len(samples)} statuses, {' and '.join(bad)}, but GetCapability says "
+                f"{self.report.sampling_rate_ms} ms and hardware.status_period_s is "
+                f"{T_ms:g} ms (tolerance {tol:g} × the period): check the controller's "
+                "Stream Motion sampling rate; refused before any motion")
+        self._period_samples = None
 
     def _measured(self, st: sm.Status, convention: str | None = None) -> np.ndarray:
         """The status's joints in the model's convention (rad; j3_from_wire on plain floats)."""
@@ -372,7 +479,7 @@ class FanucBridge:
     # ---- the tick -------------------------------------------------------------------------
     def motion_possible(self, st: sm.Status) -> bool:
         return (st.ready and not st.in_error and not st.e_stopped and st.contact_stop == 0
-                and self._ready_since is not None
+                and self._period_samples is None and self._ready_since is not None
                 and (self.seq_last - self._ready_since_seq) * self.T >= self.fc.ready_hold_s)
 
     def tick(self, st: sm.Status) -> None:
@@ -391,13 +498,20 @@ class FanucBridge:
         if steps > 1:
             self.report.sequence_gaps += steps - 1
         self.seq_last = seq
+        self._last = st
         t = (seq - self.seq0) * self.T
+        if self._period_samples is not None:
+            arrival = self._t_rx if self._t_rx is not None else time.perf_counter()
+            self._period_samples.append((seq, arrival, st.time_stamp_ms))
+            if len(self._period_samples) >= self.fc.period_check_statuses:
+                self._check_period()
         if st.ready and self._ready_since is None:
             self._ready_since, self._ready_since_seq = t, seq
         elif not st.ready:
             self._ready_since = None
         now = time.perf_counter()
         possible = self.motion_possible(st)
+        self._ready_reached = self._ready_reached or possible
         ahead, self._ahead = self._ahead, None
         if (ahead is not None and possible and steps == 1 and ahead[0] == seq
                 and self.core.active(self.x)):
@@ -436,7 +550,15 @@ class FanucBridge:
             self._event(t, "hold", f"robot: {self._held_cause}")
         if possible and core.active(x):
             if self.report.motion_commands == 0:
-                target = shaper.q                # the first motion command: where it is
+                # The first motion command: where the robot is. The commands that arrived
+                # while motion was not yet possible are not played back late: the playback
+                # skips to the newest (as on a resume), spliced if that is farther than one
+                # period's speed.
+                core.skip_to_newest(x)
+                if not self._splice and np.any(np.abs(x[core.sp] - shaper.q)
+                                               > self.v_model * self.T):
+                    self._start_splice(q)
+                target = shaper.q
             elif self._splice:
                 target = self._splice_step(steps)
             else:
@@ -567,21 +689,32 @@ class FanucBridge:
     # ---- running --------------------------------------------------------------------------
     def run(self, duration_s: float | None = None, idle_exit_s: float | None = None
             ) -> FanucBridgeReport:
-        """Bring up, tick until a stop condition (module docstring), shut down; the report."""
+        """Bring up, tick until a stop condition (module docstring), tell the controller side
+        why the session ends (robot-state ``bridge_end``), shut down; the report. A refusal
+        or a ready timeout is raised after the shutdown (:class:`FanucBridgeError`)."""
         wall0 = time.perf_counter()
+        failure: FanucBridgeError | None = None
         try:
             self.bring_up()
             with realtime_loop(self.config.realtime_priority):
                 self._loop(duration_s, idle_exit_s)
         except FanucBridgeError as exc:
-            self.report.stop_reason = self.report.stop_reason or "refused"
+            failure = exc
+            self.report.stop_reason = self.report.stop_reason or (
+                "ready_timeout" if isinstance(exc, ReadyTimeout) else "refused")
             self.report.stop_detail = str(exc)
-            if not self.report.started:
-                self._close()
-                raise
+            if self.report.started:
+                self._end_reason = self._end_reason or (
+                    "ready_timeout" if isinstance(exc, ReadyTimeout) else "bridge_refused")
         finally:
             self.report.wall_time_s = time.perf_counter() - wall0
+        if not self.report.started:
+            self._close()
+            raise failure
+        self._announce_end()
         self._shutdown()
+        if failure is not None:
+            raise failure
         return self.report
 
     def _loop(self, duration_s: float | None, idle_exit_s: float | None) -> None:
@@ -589,6 +722,7 @@ class FanucBridge:
         while True:
             if self.stop_requested:
                 self.report.stop_reason = "stopped"
+                self._end_reason = "bridge_stopped"
                 return
             data = self._recv(fc.stream_timeout_s)
             if data is None:
@@ -597,6 +731,7 @@ class FanucBridge:
                                            f"(last sequence_no {self.seq_last})")
                 self._event((self.seq_last - self.seq0) * self.T, "status_lost",
                             self.report.stop_detail)
+                self._end_reason = "status_lost"
                 return
             self._t_rx = time.perf_counter()
             st = self._newest_status(data)
@@ -610,15 +745,33 @@ class FanucBridge:
                 if not any(e["cause"] == "e_stop" for e in self.report.events):
                     self._event(t, "e_stop", "the controller reports an E-stop; ending")
                 self._publish_until(0.3)
+                self._end_reason = "e_stop"
                 return
+            if (not self._ready_reached
+                    and time.monotonic() - self._t_start > fc.ready_timeout_s):
+                self._ready_timeout(st)
             if duration_s is not None and t >= duration_s:
                 self.report.stop_reason = "duration"
+                self._end_reason = "bridge_stopped"
                 return
             last = self._last_command_wall
             if idle_exit_s is not None and last is not None and \
                     time.perf_counter() - last > idle_exit_s:
                 self.report.stop_reason = "idle"
+                self._end_reason = "bridge_stopped"
                 return
+
+    def _ready_timeout(self, st: sm.Status) -> None:
+        """No ready within ``ready_timeout_s`` (raises :class:`ReadyTimeout`, one line)."""
+        fc = self.fc
+        held = (f"ready held {(self.seq_last - self._ready_since_seq) * self.T:.2f} s of "
+                f"hardware.fanuc.ready_hold_s = {fc.ready_hold_s:g} s"
+                if self._ready_since is not None else "ready never set")
+        period = ("; the period check has not passed"
+                  if self._period_samples is not None and st.ready else "")
+        raise ReadyTimeout(
+            f"no ready within hardware.fanuc.ready_timeout_s = {fc.ready_timeout_s:g} s after "
+            f"Start ({held}{period}): {self.status_summary(st)}; {self._rmi_summary()}")
 
     def _newest_status(self, data: bytes) -> sm.Status | None:
         """The newest valid status among ``data`` and every datagram already queued: when the
@@ -647,33 +800,85 @@ class FanucBridge:
                 self.report.statuses += 1
                 self.tick(st)
 
+    #: The session's end is announced on the robot-state channel this many times (LCM is
+    #: UDP), one status period apart.
+    END_ANNOUNCEMENTS = 3
+
+    def _announce_end(self) -> None:
+        """Tell the controller side why the session ends: robot-state messages with
+        ``bridge_end`` = the reason's code and motion not possible (module docstring)."""
+        if not self._end_reason or self.seq_last is None:
+            return
+        st = self._last
+        flags = {"e_stop": float(bool(st and st.e_stopped)),
+                 "in_error": float(bool(st and st.in_error)), "motion_possible": 0.0,
+                 "contact_stop": float(st.contact_stop if st else 0),
+                 "safety_scale": st.safety_scale if st else 0.0,
+                 "sequence_gaps": float(self.report.sequence_gaps),
+                 "ready": float(bool(st and st.ready)),
+                 "bridge_end": float(bridge_end_code(self._end_reason))}
+        channel = robot_state_publish_channel(self.config)
+        for k in range(1, self.END_ANNOUNCEMENTS + 1):
+            utime = utime_us(self.T * (self.seq_last + k))
+            self.lcm.Publish(channel, encode_robot_state(utime, flags).encode())
+            time.sleep(self.T)
+        self.report.shutdown["announced"] = self._end_reason
+
+    def _next_status(self, deadline: float) -> sm.Status | None:
+        """The newest status that arrives before ``deadline`` (None: none did)."""
+        while time.monotonic() < deadline:
+            data = self._recv(min(self.fc.stream_timeout_s, deadline - time.monotonic()))
+            if data is None:
+                return None
+            st = self._newest_status(data)
+            if st is not None:
+                return st
+        return None
+
+    #: Braking before the last command ends when every joint of the command is this slow
+    #: (rad/s) and this close to its stopping point (rad).
+    BRAKE_DONE_RAD_S, BRAKE_DONE_RAD = 1e-4, 1e-6
+
     def _shutdown(self) -> None:
-        """Last command, wait for "in motion" to clear, FRC_Abort, Stop (module docstring)."""
-        info = {"last_command_sent": False, "in_motion_cleared": False, "aborted": False,
-                "stop_sent": False}
+        """Stop exactly once (REFERENCE §7): a command still moving is first brought to rest
+        within the shaping limits (statuses answered as usual); then **one** command with
+        ``is_last_command = 1`` and no command after it; wait for status bit 3 (in motion) to
+        clear; FRC_Abort; the Stop packet; RMI disconnect. Bounded by ``stop_timeout_s``."""
+        info = self.report.shutdown
+        info.update({"braked_periods": 0, "last_command_sent": False,
+                     "in_motion_cleared": False, "aborted": False, "stop_sent": False})
         try:
             deadline = time.monotonic() + self.fc.stop_timeout_s
-            sent = 0
-            while time.monotonic() < deadline:
-                data = self._recv(min(self.fc.stream_timeout_s, deadline - time.monotonic()))
-                if data is None:
-                    break
-                st = self._newest_status(data)
-                if st is None:
-                    continue
-                q = self.shaper.q if self.shaper is not None else self._measured(st)
-                # Every answer carries the last-command flag until the motion has ended (one
-                # answer may be too late to count).
-                self._send_command(st.sequence_no, q, False, last=True)
-                sent += 1
+            st = self._next_status(deadline)
+            sh = self.shaper
+            # 1. Bring a moving command to rest (shaped), while the robot may move.
+            stop_at = None
+            while (st is not None and sh is not None and self.motion_possible(st)
+                   and self.report.motion_commands
+                   and np.max(np.abs(sh.v)) > self.BRAKE_DONE_RAD_S):
+                if stop_at is None:
+                    stop_at = sh.stopping_point()
+                    sh.retarget(stop_at)
+                steps = max(st.sequence_no - self.seq_last, 1)
+                self.seq_last = st.sequence_no
+                self._send_command(st.sequence_no, sh.step(stop_at, steps), True)
+                info["braked_periods"] += 1
+                st = self._next_status(deadline)
+            # 2. The one last command, at the command's (resting) position.
+            if st is not None:
+                q = sh.q if sh is not None else self._measured(st)
+                self._send_command(st.sequence_no, q, self.motion_possible(st), last=True)
                 info["last_command_sent"] = True
-                if sent > 1 and not st.in_motion:
+                info["last_command_sequence_no"] = st.sequence_no
+            # 3. Statuses are read, not answered, until "in motion" clears.
+            while st is not None:
+                st = self._next_status(deadline)
+                if st is not None and not st.in_motion:
                     info["in_motion_cleared"] = True
                     break
         except (OSError, FanucBridgeError) as exc:
             info["error"] = str(exc)
         self._close(info)
-        self.report.shutdown = info
 
     def _close(self, info: dict | None = None) -> None:
         info = info if info is not None else {}

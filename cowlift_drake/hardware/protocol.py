@@ -14,7 +14,8 @@ A fourth, optional one (``hardware.robot_state_channel``, e.g. ``COWLIFT_ROBOT_S
 by ``cowlift fanuc-bridge``, not by ``driver-sim``) carries the robot's state flags as an
 ``lcmt_robot_state`` (robot → controller): ``joint_name`` = :data:`ROBOT_STATE_FIELDS`,
 ``joint_position`` their values (1/0; ``contact_stop`` the controller's code, 0 = none; the
-safety speed scale 0–1; the count of sequence gaps), ``utime`` as the status.
+safety speed scale 0–1; the count of sequence gaps; ``bridge_end``, 0 while the bridge serves
+the robot, else why it ended its session, :data:`BRIDGE_END`), ``utime`` as the status.
 
 Field use:
 
@@ -44,10 +45,13 @@ import numpy as np
 from drake import lcmt_force_torque, lcmt_iiwa_command, lcmt_iiwa_status, lcmt_robot_state
 
 __all__ = [
+    "BRIDGE_END",
     "J2",
     "J3",
     "ROBOT_STATE_FIELDS",
+    "ROBOT_STATE_OPTIONAL",
     "DecodedStatus",
+    "bridge_end_code",
     "decode_command",
     "decode_ft",
     "decode_robot_state",
@@ -201,23 +205,38 @@ def utime_us(t_s: float) -> int:
     return math.floor(t_s * 1e6 + 0.5)
 
 
-#: The flags of the robot-state message, in order (``joint_name`` / ``joint_position``).
+#: The flags of the robot-state message, in order (``joint_name`` / ``joint_position``); a
+#: message must carry every one.
 ROBOT_STATE_FIELDS = ("e_stop", "in_error", "motion_possible", "contact_stop",
                       "safety_scale", "sequence_gaps", "ready")
+#: Flags a message may omit (older bridges), with the value an omitted one means; sent always.
+#: ``bridge_end``: 0 while the bridge serves the robot, else the code (:data:`BRIDGE_END`) of
+#: why it has ended its session — the controller side's watchdog ends the run with that reason.
+ROBOT_STATE_OPTIONAL = {"bridge_end": 0.0}
+#: ``bridge_end`` codes → the reason the controller side's run ends with.
+BRIDGE_END = {1: "status_lost", 2: "ready_timeout", 3: "bridge_refused", 4: "e_stop",
+              5: "bridge_stopped"}
+
+
+def bridge_end_code(reason: str) -> int:
+    """The ``bridge_end`` code of ``reason`` (a value of :data:`BRIDGE_END`)."""
+    return next(code for code, name in BRIDGE_END.items() if name == reason)
 
 
 def encode_robot_state(utime: int, flags: dict[str, float]) -> lcmt_robot_state:
-    """The robot-state message (:data:`ROBOT_STATE_FIELDS`)."""
+    """The robot-state message (:data:`ROBOT_STATE_FIELDS`, then :data:`ROBOT_STATE_OPTIONAL`)."""
+    names = (*ROBOT_STATE_FIELDS, *ROBOT_STATE_OPTIONAL)
     msg = lcmt_robot_state()
     msg.utime = int(utime)
-    msg.num_joints = len(ROBOT_STATE_FIELDS)
-    msg.joint_name = list(ROBOT_STATE_FIELDS)
-    msg.joint_position = [float(flags.get(k, 0.0)) for k in ROBOT_STATE_FIELDS]
+    msg.num_joints = len(names)
+    msg.joint_name = list(names)
+    msg.joint_position = [float(flags.get(k, ROBOT_STATE_OPTIONAL.get(k, 0.0))) for k in names]
     return msg
 
 
 def decode_robot_state(msg: lcmt_robot_state) -> dict[str, float] | None:
-    """The flags of a robot-state message, or ``None`` if it is not one."""
+    """The flags of a robot-state message (an omitted optional flag filled in), or ``None`` if
+    it is not one."""
     if msg.num_joints != len(msg.joint_name) or msg.num_joints != len(msg.joint_position):
         return None
     flags = dict(zip(msg.joint_name, msg.joint_position, strict=True))
@@ -225,4 +244,6 @@ def decode_robot_state(msg: lcmt_robot_state) -> dict[str, float] | None:
         return None
     if not all(math.isfinite(v) for v in flags.values()):
         return None
+    for k, v in ROBOT_STATE_OPTIONAL.items():
+        flags.setdefault(k, v)
     return flags

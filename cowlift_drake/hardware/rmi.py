@@ -11,6 +11,12 @@ Requests used here: ``FRC_Initialize`` (``GroupMask``), ``FRC_Reset``, ``FRC_Abo
 resolution, J3 coupled to J2, and ``TimeTag``), ``FRC_Disconnect``, and the instruction
 ``FRC_Call`` (``ProgramName``, ``SequenceID``), whose reply may come only when the program ends:
 :meth:`RmiClient.call_program` sends it **without waiting** (a client that waits hangs).
+
+``FRC_GetStatus`` (reply: ``ServoReady``, ``TPMode``, ``RMIMotionStatus``, ``ProgramStatus``,
+``SingleStepMode``, ``NumberUTool``, ``NextSequenceID``, ``NumberUFrame``, ``Override``; FANUC's
+driver, ``rmi/packets.hpp``) gives the SequenceID the controller expects of the next
+instruction: an instruction with another one is dropped without a reply, and the id persists
+across sessions (airo-fanuc), so :meth:`RmiClient.call_program` takes it from there.
 """
 
 from __future__ import annotations
@@ -51,7 +57,6 @@ class RmiClient:
         self.host, self.port, self.timeout_s = host, int(port), float(timeout_s)
         self._sock: socket.socket | None = None
         self._buf = b""
-        self._sequence_id = 0
         #: Replies that arrived while waiting for another one (e.g. a late ``FRC_Call``).
         self.unsolicited: list[dict] = []
 
@@ -130,6 +135,15 @@ class RmiClient:
     def abort(self) -> None:
         self.request("Command", "FRC_Abort")
 
+    def get_status(self) -> dict:
+        """``FRC_GetStatus``'s reply (module docstring); :class:`RmiError` without a valid
+        ``NextSequenceID`` (an integer ≥ 1)."""
+        reply = self.request("Command", "FRC_GetStatus")
+        seq = reply.get("NextSequenceID")
+        if not (isinstance(seq, int) and not isinstance(seq, bool) and seq >= 1):
+            raise RmiError(f"RMI: FRC_GetStatus reply without a valid NextSequenceID: {reply}")
+        return reply
+
     def read_joint_angles(self) -> tuple[list[float], int]:
         """``(J1..J6 in degrees as RMI reports them, TimeTag)``."""
         reply = self.request("Command", "FRC_ReadJointAngles", Group=1)
@@ -140,13 +154,15 @@ class RmiClient:
             raise RmiError(f"RMI: FRC_ReadJointAngles reply without J1..J6: {reply}") from None
         return joints, int(reply.get("TimeTag", 0))
 
-    def call_program(self, program: str) -> int:
+    def call_program(self, program: str, sequence_id: int | None = None) -> int:
         """Send ``FRC_Call`` for ``program`` and return its SequenceID, **without waiting** for
-        the reply (it may come only when the program ends)."""
-        self._sequence_id += 1
-        self._send({"Instruction": "FRC_Call", "SequenceID": self._sequence_id,
+        the reply (it may come only when the program ends). ``sequence_id``: the controller's
+        ``NextSequenceID`` (:meth:`get_status`); None: read it now."""
+        if sequence_id is None:
+            sequence_id = int(self.get_status()["NextSequenceID"])
+        self._send({"Instruction": "FRC_Call", "SequenceID": int(sequence_id),
                     "ProgramName": program})
-        return self._sequence_id
+        return int(sequence_id)
 
     def close(self) -> None:
         """``FRC_Disconnect`` (best effort) and close."""

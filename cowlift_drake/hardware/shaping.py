@@ -97,6 +97,20 @@ class JerkShaper:
         self._x_prev = list(self._q)
         self._vx_prev = [0.0] * n
 
+    def stopping_point(self) -> np.ndarray:
+        """Where each joint comes to rest braking from its speed as :meth:`step` does
+        (deceleration ramping to ``a_b`` at ``j_lim``): ``q + sign(v) (v² / (2 a_b) +
+        |v| a_b / (2 j))`` (rad)."""
+        return np.array([qi + math.copysign(vi * vi / (2.0 * ab) + abs(vi) * ab / (2.0 * j), vi)
+                         for qi, vi, ab, j in zip(self._q, self._v, self._a_b, self._j_lim,
+                                                  strict=True)])
+
+    def retarget(self, target: np.ndarray) -> None:
+        """Make ``target`` the target at rest (no feed-forward of its jump): the next
+        :meth:`step` toward it brakes or moves there within the limits."""
+        self._x_prev = _floats(target)
+        self._vx_prev = [0.0] * len(self._x_prev)
+
     def step(self, target: np.ndarray, steps: int = 1) -> np.ndarray:
         """One period toward ``target``; ``steps`` > 1: the ``steps − 1`` periods before were
         not answered, and the controller coasted through them at the last velocity. Returns

@@ -20,6 +20,7 @@ from pydrake.systems.framework import BasicVector, Context, DiscreteValues, Even
 
 from cowlift_drake.hardware.config import HardwareConfig
 from cowlift_drake.hardware.protocol import (
+    BRIDGE_END,
     DecodedStatus,
     decode_ft,
     decode_robot_state,
@@ -50,9 +51,12 @@ ROBOT_STATE_INVALID = 16384
 ROBOT_STATE_LOST = 32768
 #: A robot-state hold waits for the re-sync of measured and commanded positions.
 OUT_OF_SYNC = 65536
+#: The robot bridge reported (``bridge_end`` ≠ 0) that it has ended its session.
+ROBOT_BRIDGE_ENDED = 131072
 #: Causes of the robot-state channel (a hold with any of them ends only after a re-sync).
 ROBOT_CAUSES = (ROBOT_E_STOP | ROBOT_IN_ERROR | ROBOT_CONTACT_STOP | ROBOT_NO_MOTION
-                | ROBOT_STATE_STALE | ROBOT_STATE_INVALID | ROBOT_STATE_LOST)
+                | ROBOT_STATE_STALE | ROBOT_STATE_INVALID | ROBOT_STATE_LOST
+                | ROBOT_BRIDGE_ENDED)
 #: Causes that hold the robot (``watchdog.fault``).
 WATCHDOG_CAUSES = (STATUS_STALE | STATUS_WRONG_JOINTS | STATUS_NON_FINITE | STATUS_IMPLAUSIBLE
                    | STATUS_LOST | FT_STALE | FT_NON_FINITE | FT_LOST | ROBOT_CAUSES
@@ -60,12 +64,12 @@ WATCHDOG_CAUSES = (STATUS_STALE | STATUS_WRONG_JOINTS | STATUS_NON_FINITE | STAT
 #: Causes that make the FT reading unusable (``ft.fault``).
 FT_CAUSES = FT_STALE | FT_NON_FINITE | FT_OUT_OF_RANGE | FT_LOST
 #: Causes that end the run (the watchdog gives up).
-LOST_CAUSES = STATUS_LOST | FT_LOST | ROBOT_STATE_LOST | ROBOT_E_STOP
+LOST_CAUSES = STATUS_LOST | FT_LOST | ROBOT_STATE_LOST | ROBOT_E_STOP | ROBOT_BRIDGE_ENDED
 # Causes that belong to the newest message of a stream (until the next one replaces them).
 _STATUS_MSG = STATUS_WRONG_JOINTS | STATUS_NON_FINITE | STATUS_IMPLAUSIBLE
 _FT_MSG = FT_NON_FINITE | FT_OUT_OF_RANGE
 _ROBOT_MSG = ROBOT_E_STOP | ROBOT_IN_ERROR | ROBOT_CONTACT_STOP | ROBOT_NO_MOTION \
-    | ROBOT_STATE_INVALID
+    | ROBOT_STATE_INVALID | ROBOT_BRIDGE_ENDED
 CAUSE_NAMES = {
     STATUS_STALE: ("status", "stale"),
     STATUS_WRONG_JOINTS: ("status", "wrong_joint_count"),
@@ -84,6 +88,7 @@ CAUSE_NAMES = {
     ROBOT_STATE_INVALID: ("robot_state", "invalid"),
     ROBOT_STATE_LOST: ("robot_state", "lost"),
     OUT_OF_SYNC: ("watchdog", "out_of_sync"),
+    ROBOT_BRIDGE_ENDED: ("robot", "bridge_ended"),
 }
 #: At most this many out-of-order / replayed messages per stream get a row of their own in the
 #: fault log (a bridge replaying for minutes would otherwise fill it); all are counted.
@@ -130,6 +135,7 @@ _FIELDS = (
     "n_robot_rejected",
     "robot_hold",       # the current hold involves a robot-state cause: resume needs a re-sync
     "robot_contact",    # the contact-stop code of the last message reporting one
+    "robot_end",        # the bridge's ``bridge_end`` code (0: serving; BRIDGE_END)
     "robot_scale",      # the safety speed scale of the newest robot state (0-1)
     "robot_scale_min",  # the lowest safety speed scale reported
     "robot_gaps",       # the bridge's count of sequence gaps (newest robot state)
@@ -510,6 +516,11 @@ class HardwareWatchdog(LeafSystem):
             x[i["robot_contact"]] = flags["contact_stop"]
         if flags["motion_possible"] < 0.5:
             causes |= ROBOT_NO_MOTION
+        end = int(flags.get("bridge_end", 0.0))
+        if end:
+            # The bridge has ended its session (and says why): the run ends with that reason.
+            causes |= ROBOT_BRIDGE_ENDED
+            x[i["robot_end"]] = end
         x[i["robot_scale"]] = flags["safety_scale"]
         x[i["robot_scale_min"]] = min(x[i["robot_scale_min"]], flags["safety_scale"])
         x[i["robot_gaps"]] = flags["sequence_gaps"]
@@ -570,7 +581,7 @@ class HardwareWatchdog(LeafSystem):
             clocks.append(("t_robot", ROBOT_STATE_LOST))
             if t - x[i["t_robot"]] > cfg.status_timeout_s + slack:
                 causes |= ROBOT_STATE_STALE
-            lost_e_stop = causes & ROBOT_E_STOP
+            lost_e_stop = causes & (ROBOT_E_STOP | ROBOT_BRIDGE_ENDED)
         else:
             lost_e_stop = 0
         lost = int(x[i["lost"]]) | lost_e_stop
@@ -617,7 +628,7 @@ class HardwareWatchdog(LeafSystem):
         """``""`` while both streams live; else the reason (``status_lost``, ``ft_lost`` or
         ``status_lost+ft_lost``). ``context`` is the root context."""
         lost = int(self._get(self.GetMyContextFromRoot(context), "lost"))
-        return _lost_reason(lost)
+        return _lost_reason(lost, int(self._get(self.GetMyContextFromRoot(context), "robot_end")))
 
     # ---- the fault log --------------------------------------------------------------------
     def _event(self, t: float, source: str, cause: str, detail: str, warn: bool = True) -> None:
@@ -661,6 +672,10 @@ class HardwareWatchdog(LeafSystem):
             return "robot-state message without every flag or with non-finite values: rejected"
         if bit == ROBOT_E_STOP:
             return "the robot reports an E-stop: holding; the run ends"
+        if bit == ROBOT_BRIDGE_ENDED:
+            code = int(x[i["robot_end"]])
+            return (f"the robot bridge ended its session: {BRIDGE_END.get(code, code)} "
+                    "(robot-state channel; its log says more): the run ends")
         if bit == ROBOT_IN_ERROR:
             return "the robot reports an error (alarm): holding"
         if bit == ROBOT_CONTACT_STOP:
@@ -741,9 +756,10 @@ class HardwareWatchdog(LeafSystem):
         if lost and self._stop_on_loss and not self._raised:
             self._raised = True
             self._log_stream_counts(t)
-            bit = next(b for b in (ROBOT_E_STOP, STATUS_LOST, FT_LOST, ROBOT_STATE_LOST)
-                       if lost & b)
-            raise StreamLost(_lost_reason(lost), t, self._detail(bit, x, t))
+            bit = next(b for b in (ROBOT_BRIDGE_ENDED, ROBOT_E_STOP, STATUS_LOST, FT_LOST,
+                                   ROBOT_STATE_LOST) if lost & b)
+            raise StreamLost(_lost_reason(lost, int(x[i["robot_end"]])), t,
+                             self._detail(bit, x, t))
         return EventStatus.Succeeded()
 
     def _log_safety_scale(self, t: float, scale: float) -> None:
@@ -827,12 +843,17 @@ class HardwareWatchdog(LeafSystem):
             out["robot_safety_scale_min"] = float(x[i["robot_scale_min"]])
             out["robot_sequence_gaps"] = int(x[i["robot_gaps"]])
         out["holds"] = sum(1 for e in self.events if e.cause == "hold")
-        out["lost"] = _lost_reason(int(x[i["lost"]]))
+        out["lost"] = _lost_reason(int(x[i["lost"]]), int(x[i["robot_end"]]))
         return out
 
 
-def _lost_reason(lost: int) -> str:
-    return "+".join(name for bit, name in ((ROBOT_E_STOP, "e_stop"), (STATUS_LOST, "status_lost"),
-                                           (FT_LOST, "ft_lost"),
-                                           (ROBOT_STATE_LOST, "robot_state_lost"))
-                    if lost & bit)
+def _lost_reason(lost: int, end_code: int = 0) -> str:
+    """The reason of the lost bits, ``+``-joined; the bridge's end code names its own (e.g.
+    ``status_lost``: the bridge lost the controller's status stream)."""
+    names = []
+    if lost & ROBOT_BRIDGE_ENDED:
+        names.append(BRIDGE_END.get(end_code, "bridge_ended"))
+    names += [name for bit, name in ((ROBOT_E_STOP, "e_stop"), (STATUS_LOST, "status_lost"),
+                                     (FT_LOST, "ft_lost"), (ROBOT_STATE_LOST, "robot_state_lost"))
+              if lost & bit]
+    return "+".join(dict.fromkeys(names))

@@ -69,15 +69,20 @@ def test_skipped_periods_are_coasted_at_the_last_velocity():
 
 def test_robot_state_round_trip_and_refusal():
     flags = {"e_stop": 1.0, "in_error": 1.0, "motion_possible": 0.0, "contact_stop": 2.0,
-             "safety_scale": 0.5, "sequence_gaps": 3.0, "ready": 0.0}
+             "safety_scale": 0.5, "sequence_gaps": 3.0, "ready": 0.0, "bridge_end": 1.0}
     msg = encode_robot_state(1234, flags)
-    assert list(msg.joint_name) == list(ROBOT_STATE_FIELDS)
+    assert list(msg.joint_name) == [*ROBOT_STATE_FIELDS, "bridge_end"]
     back = decode_robot_state(type(msg).decode(msg.encode()))
     assert back == flags
-    msg.joint_position = msg.joint_position[:-1]
-    msg.num_joints -= 1
-    msg.joint_name = msg.joint_name[:-1]
-    assert decode_robot_state(msg) is None
+    # An older bridge's message without the optional flag: read as "serving" (0).
+    old = encode_robot_state(1234, flags)
+    old.joint_name, old.joint_position = old.joint_name[:-1], old.joint_position[:-1]
+    old.num_joints -= 1
+    assert decode_robot_state(old) == {**flags, "bridge_end": 0.0}
+    # A required flag missing: not a robot-state message.
+    old.joint_name, old.joint_position = old.joint_name[:-1], old.joint_position[:-1]
+    old.num_joints -= 1
+    assert decode_robot_state(old) is None
 
 
 def test_rmi_lines_are_json_with_crlf():
@@ -159,6 +164,7 @@ def test_the_command_computed_ahead_is_the_command_computed_on_arrival():
         bridge.x = bridge.core.initial(q0)
         bridge.seq0, bridge.seq_last = 1, 0
         bridge.q_meas = bridge._q_prev = q0
+        bridge._period_samples = None   # statuses come as fast as the test sends them
         sides.append((bridge, sink, lcm))
     pose = faceplate_xyzwpr(sides[0][0].flange(q0))
     q_robot = q0.copy()
