@@ -94,12 +94,19 @@ def _robot_states(lcm) -> list:
     return states
 
 
-def _command_j6(lcm, q0, j6, bridge, seconds=1.5):
-    """Publish a controller command every 4 ms for ``seconds``: ``q0`` with J6 offset by
-    ``j6(k)`` (rad) at step k, handling LCM between; then handle LCM until the bridge exits
-    (30 s at most from the start). Returns the last J6 offset sent (rad)."""
+def _command_j6(lcm, q0, j6, bridge, seconds=1.5, states=None):
+    """As the controller side does: wait until the robot-state channel says motion is possible
+    (``states``, from :func:`_robot_states` on ``lcm``; 20 s at most), then publish a command
+    every 4 ms for ``seconds``: ``q0`` with J6 offset by ``j6(k)`` (rad) at step k, handling LCM
+    between; then handle LCM until the bridge exits (30 s at most from the start). Returns the
+    last J6 offset sent (rad)."""
     from cowlift_drake.hardware.protocol import encode_command
 
+    if states is not None:
+        deadline = time.monotonic() + 20.0
+        while not any(x and x["motion_possible"] for x in states):
+            assert time.monotonic() < deadline, "the bridge never reported motion possible"
+            lcm.HandleSubscriptions(10)
     t0 = time.monotonic()
     k = 0
     offset = 0.0
@@ -141,7 +148,7 @@ def test_dmp_v_through_the_stream_motion_bridge_matches_the_in_process_simulatio
 
     bridge = read_json(peers.bridge_report)
     assert bridge["started"] and bridge["stop_reason"] == "idle"
-    assert bridge["sampling_rate_ms"] == 4 and bridge["version"] == 3
+    assert bridge["sampling_rate_ms"] == 4 and bridge["version"] == 4
     assert bridge["j3_check"]["independent"]["position_mm"] < 0.1
     assert bridge["gate"]["rejected"] == 0 and bridge["gate"]["accepted"] > 1000
     assert bridge["motion_commands"] > 0.5 * summary["duration_s"] / 0.004
@@ -184,7 +191,7 @@ def test_a_sampling_rate_other_than_the_status_period_is_refused_naming_both(tmp
     rc, log = _refused(tmp_path, ["--sampling-ms", "8"])
     assert rc == 2, log
     line = next(x for x in log.splitlines() if "error:" in x)
-    assert "streams every 8 ms but hardware.status_period_s is 4 ms" in line
+    assert "streams every 8 ms (GetCapability) but hardware.status_period_s is 4 ms" in line
 
 
 def test_a_start_offset_of_15_mrad_is_spliced_not_rejected(scenario, tmp_path):
@@ -288,7 +295,7 @@ def test_a_command_gap_holds_the_robot_within_its_limits(scenario, tmp_path):
         # J6: ramp to 0.5 rad/s in 0.5 s, then cut
         ramp = itertools.accumulate(0.004 * 0.5 * min(k * 0.004 / 0.5, 1.0)
                                     for k in itertools.count())
-        s = _command_j6(lcm, q0, lambda k: next(ramp), peers.bridge)
+        s = _command_j6(lcm, q0, lambda k: next(ramp), peers.bridge, states=states)
     bridge = read_json(peers.bridge_report)
     fake = read_json(peers.fake_report)
     causes = [e["cause"] for e in bridge["events"]]
@@ -318,23 +325,32 @@ def test_a_command_gap_holds_the_robot_within_its_limits(scenario, tmp_path):
     assert abs(fake["q_final_rad"][5] - (q0[5] + s)) < 0.01
 
 
-def test_a_version_1_controller_is_driven_in_version_1_and_a_second_peer_is_refused(tmp_path):
+def test_a_version_1_controller_is_refused_naming_its_version(tmp_path):
+    """A controller that offers Stream Motion version 1 only (GetCapability): the bridge
+    refuses before Start, naming the version; the fake saw no Start and no alarm."""
+    rc, log = _refused(tmp_path, ["--version1-only"])
+    assert rc == 2, log
+    line = next(x for x in log.splitlines() if "error:" in x)
+    assert "offers Stream Motion version 1 only" in line and "versions 3 and 4" in line, line
+
+
+def test_a_second_peer_is_refused(tmp_path):
     import socket
 
     from cowlift_drake.hardware import stream_motion as sm
 
     url = unique_url()
-    with _fake_and_bridge(tmp_path, url, ["--human", "none", "--version1-only"],
+    with _fake_and_bridge(tmp_path, url, ["--human", "none", "--version4"],
                           ["--duration", "1.5"], bridge_timeout_s=60) as peers:
         with socket.socket(socket.AF_INET, socket.SOCK_DGRAM) as intruder:
-            intruder.sendto(sm.encode_start(1), ("127.0.0.1", int(peers.ports[0])))
+            intruder.sendto(sm.encode_start(3), ("127.0.0.1", int(peers.ports[0])))
             intruder.settimeout(0.3)
             with pytest.raises(TimeoutError):      # nothing is streamed to it
                 intruder.recv(2048)
     bridge = read_json(peers.bridge_report)
     fake = read_json(peers.fake_report)
-    assert bridge["started"] and bridge["version"] == 1 and bridge["refused_packets"] == {}
-    assert fake["sessions"] == 1 and fake["alarms"] == []
+    assert bridge["started"] and bridge["version"] == 4 and bridge["refused_packets"] == {}
+    assert fake["sessions"] == 1 and fake["alarms"] == [] and fake["deviations"] == {}
     assert fake["refused_packets"].get("second_peer", 0) >= 1
     assert bridge["shutdown"]["stop_sent"] and bridge["shutdown"]["aborted"]
 
@@ -363,11 +379,13 @@ def test_alarm_mode_a_command_beyond_the_limits_raises_the_alarm_and_both_sides_
     heard = []          # (channel, bytes) in arrival order: what the controller side receives
     for channel in ("COWLIFT_STATUS", "COWLIFT_FT", "COWLIFT_ROBOT_STATE"):
         lcm.Subscribe(channel, lambda d, c=channel: heard.append((c, d)))
+    ready = _robot_states(lcm)
     with _fake_and_bridge(tmp_path, url, ["--human", "none", "--version4", "--limit-mode",
                                           "alarm", "--table-scale", "4"],
                           ["--exit-after-idle", "0.5"]) as peers:
         # rest 0.5 s, then J6 at 0.5 rad/s at once
-        _command_j6(lcm, q0, lambda k: 0.5 * max(k * 0.004 - 0.5, 0.0), peers.bridge)
+        _command_j6(lcm, q0, lambda k: 0.5 * max(k * 0.004 - 0.5, 0.0), peers.bridge,
+                    states=ready)
     bridge = read_json(peers.bridge_report)
     fake = read_json(peers.fake_report)
     # The fake: one limit alarm (the bridge did not push on after it), then only holds.
