@@ -19,6 +19,11 @@ Frame conventions (all right-handed, SI units):
   ``flange`` is at the centre of the flange face with +x out of the face (ROS-Industrial
   ``flange`` convention); ``tool0`` is the same point with +z out of the face and +x along the
   flange frame's +z (rpy (π, −π/2, 0) from ``flange``, as ROS-Industrial's FANUC ``tool0``).
+  ``flange`` and the joint axes are fanuc_description's (``crx30ia_urdf_macro.xacro``).
+  The frames of the pose a FANUC controller reports (REFERENCE.md §7): ``fanuc_world`` on
+  ``base_link`` at the J2 axis height (FANUC's world frame, fanuc_description's ``wbase``) and
+  ``faceplate``, the flange rotated by rpy (π, −π/2, 0) (FANUC's faceplate, fanuc_description's
+  ``fanuc_flange``; the same frame as ``tool0``).
 - Tools (FT 300, 2F-140) have +z along the tool axis, away from the robot; ``mount`` is the face
   on the robot side. ``tcp`` has +z along the approach direction, +x along the part (the fingers
   close along ±y).
@@ -190,6 +195,13 @@ CRX_JOINTS = [
     RobotJoint("joint_6", "link_5", "link_6", (0.180, -0.185, 0), (-1, 0, 0), 225.0, 180, 120),
 ]
 
+#: FANUC's world frame (the frame of the Stream Motion status pose, REFERENCE.md §7): on the J1
+#: axis at the height of the J2 axis (0.370 m), axes parallel to ``base_link``'s.
+FANUC_WORLD_Z_M = CRX_JOINTS[0].xyz_m[2] + CRX_JOINTS[1].xyz_m[2]
+#: FANUC's faceplate in the model's ``flange`` frame (roll, pitch, yaw, rad): +z out of the face,
+#: +x along the flange frame's +z (fanuc_description's ``fanuc_flange``).
+FACEPLATE_RPY_RAD = (math.pi, -math.pi / 2, 0.0)
+
 _COLORS = {
     "white": "0.92 0.92 0.90 1",
     "green": "0.35 0.65 0.30 1",
@@ -272,6 +284,12 @@ def crx25ia_urdf() -> str:
         f'  <frame name="tool0" link="link_6" xyz="0 0 0" rpy="{_fmt([math.pi, -math.pi / 2])} 0"/>',
         "  <!-- J1/J2 axes intersection (0.370 m above the base). -->",
         '  <frame name="shoulder" link="link_1" xyz="0 0 0.37" rpy="0 0 0"/>',
+        "  <!-- FANUC's world frame (the Stream Motion status pose's): on the J1 axis at the",
+        "       height of the J2 axis, axes parallel to base_link's (fanuc_description 'wbase'). -->",
+        f'  <frame name="fanuc_world" link="base_link" xyz="0 0 {_fmt([FANUC_WORLD_Z_M])}" rpy="0 0 0"/>',
+        "  <!-- FANUC's faceplate (the status pose's): the flange rotated by rpy (180, -90, 0) deg,",
+        "       +z out of the face (fanuc_description 'fanuc_flange'; the same frame as tool0). -->",
+        f'  <frame name="faceplate" link="link_6" xyz="0 0 0" rpy="{_fmt(FACEPLATE_RPY_RAD)}"/>',
         "</robot>",
         "",
     ]

@@ -63,6 +63,8 @@ def base_scenario() -> Scenario:
     t.place.xyz, t.place.rpy_deg = [0.0] * 3, [0.0] * 3
     s.limits.joint_acceleration_rad_s2 = [5.0] * 6
     s.wrench_compensation.payload_com_m = [0.0, 0.0, 0.1]   # optional list: give it items
+    s.hardware.fanuc.world_offset_m = [0.0, 0.0, 0.370]      # (these too)
+    s.hardware.fanuc.faceplate_rpy_deg = [180.0, -90.0, 0.0]
     validate_scenario(s)
     return s
 

@@ -169,8 +169,18 @@ class FanucConfig:
     - ``ready_hold_s`` (2 s): status bit 0 (ready) must hold this long before the first motion.
     - ``stream_timeout_s`` (0.2 s): a status stream silent this long has ended (the bridge
       reports ``status_lost`` and shuts down).
-    - ``pose_tolerance_mm`` (1 mm) / ``pose_tolerance_deg`` (0.1°): the model's flange pose from
-      the received joints must match the status packet's faceplate pose within these.
+    - ``pose_tolerance_mm`` (1 mm) / ``pose_tolerance_deg`` (0.1°): the pose the controller
+      reports, computed from the received joints with the model (the faceplate in FANUC's world
+      frame, :mod:`~cowlift_drake.hardware.fanuc_pose`), must match the status packet's within
+      these.
+    - ``world_offset_m`` (``None``: the robot model's frame ``fanuc_world``; the shipped
+      CRX-25iA's is [0, 0, 0.370]): the origin of FANUC's world frame, the frame of the status
+      pose, in the model's ``base_link`` (m; axes parallel): on the J1 axis at the height of the
+      J2 axis (0.245 m on a CRX-10iA/L or 20iA/L). Set it for a model without that frame.
+    - ``faceplate_rpy_deg`` (``None``: the robot model's frame ``faceplate``; the shipped
+      CRX-25iA's is [180, −90, 0]): FANUC's faceplate, the frame of the status pose's
+      orientation, in the model's ``flange`` frame (roll, pitch, yaw about its x, y, z, deg;
+      fanuc_description's ``fanuc_flange``: [180, −90, 0] from its ``flange``).
     - ``shaping_fraction`` (0.9): commands are shaped to this fraction of the controller's
       threshold tables (acceleration, jerk) and of the model's joint speed limits.
     - ``splice_speed_fraction`` (0.1): the start splice moves from the measured position to the
@@ -191,6 +201,8 @@ class FanucConfig:
     stream_timeout_s: float = 0.2
     pose_tolerance_mm: float = 1.0
     pose_tolerance_deg: float = 0.1
+    world_offset_m: list[float] | None = None
+    faceplate_rpy_deg: list[float] | None = None
     shaping_fraction: float = 0.9
     splice_speed_fraction: float = 0.1
     stop_timeout_s: float = 2.0
@@ -379,6 +391,10 @@ HARDWARE_FIELD_RANGES: dict[str, Range] = {
                                      why="a looser check cannot tell J3 conventions apart near "
                                          "J2 = 0"),
     "fanuc.pose_tolerance_deg": Range(lo=0.0, hi=1.0, lo_strict=True),
+    "fanuc.world_offset_m": Range(lo=-2.0, hi=2.0, length=3,
+                                  why="x, y, z in metres, in the robot's base_link"),
+    "fanuc.faceplate_rpy_deg": Range(lo=-180.0, hi=180.0, length=3,
+                                     why="roll, pitch, yaw in degrees"),
     "fanuc.shaping_fraction": Range(lo=0.0, hi=1.0, lo_strict=True),
     "fanuc.splice_speed_fraction": Range(lo=0.0, hi=0.5, lo_strict=True,
                                          why="a splice is a slow, unplanned move"),

@@ -42,8 +42,14 @@ p99, max in ms); ``commands.stalls`` counts periods whose deadline this process 
 by more than a period (the clock then restarts: no burst of statuses).
 
 Status: sequence number, bits (ready, command received, SYSRDY, in motion; in error,
-E-stopped; contact stop), the faceplate pose from the model's flange pose in the robot's base
-frame (X, Y, Z mm; W, P, R deg with R = Rz(R)·Ry(P)·Rx(W)), the joint angles in degrees in the
+E-stopped; contact stop), the pose as a controller reports it (REFERENCE.md §7, "The status pose
+is in FANUC's frames, not the URDF's"; :mod:`~cowlift_drake.hardware.fanuc_pose`): the
+faceplate (no tool) — the model's flange rotated by rpy (180°, −90°, 0) — in FANUC's world frame,
+whose origin is on the J1 axis at the height of the J2 axis (0.370 m above the base mounting
+plane on the CRX-30iA/25iA), X, Y, Z mm; W, P, R deg with R = Rz(R)·Ry(P)·Rx(W) (at all-zero
+joints a CRX-25iA reports (930, −185, 950) mm, (180, −90, 0)°); the frames are the model's
+``fanuc_world`` / ``faceplate`` or ``hardware.fanuc.world_offset_m`` / ``faceplate_rpy_deg``,
+as the bridge's. Then the joint angles in degrees in the
 configured J3 convention (``coupled``: J3 = q3 − q2), the safety scale (1, or
 ``contact_scale`` during a contact stop), and with ``version4`` the wrist wrench (v4 packet).
 
@@ -67,13 +73,14 @@ import time
 from dataclasses import asdict, dataclass, field
 
 import numpy as np
-from pydrake.math import RollPitchYaw
 from pydrake.systems.analysis import Simulator
 from pydrake.systems.framework import DiagramBuilder
 
 from cowlift_drake.errors import CowliftError
 from cowlift_drake.hardware import stream_motion as sm
+from cowlift_drake.hardware.config import hardware_config
 from cowlift_drake.hardware.driver_sim import add_simulated_partner
+from cowlift_drake.hardware.fanuc_pose import fanuc_pose
 from cowlift_drake.hardware.realtime import realtime_loop
 from cowlift_drake.hardware.rmi import RmiError, decode_line, encode_line
 from cowlift_drake.hardware.shaping import JerkShaper
@@ -110,27 +117,6 @@ def j3_from_wire(q_wire: np.ndarray, convention: str) -> np.ndarray:
     if convention == "coupled":
         out[2] += out[1]
     return out
-
-
-def faceplate_xyzwpr(pose) -> list[float]:
-    """A Drake ``RigidTransform`` (m) → FANUC's X, Y, Z (mm), W, P, R (deg)."""
-    rpy = RollPitchYaw(pose.rotation()).vector()
-    return [*(1000.0 * pose.translation()), *np.degrees(rpy)]
-
-
-class FlangePose:
-    """The model's flange pose in the robot's base frame, ``pose(q)`` (q: model joints, rad),
-    on a private plant context."""
-
-    def __init__(self, plant, robot):
-        self._plant, self._robot = plant, robot
-        self._context = plant.CreateDefaultContext()
-        self._flange = plant.GetFrameByName("flange", robot)
-        self._base = plant.GetFrameByName("base_link", robot)
-
-    def __call__(self, q: np.ndarray):
-        self._plant.SetPositions(self._context, self._robot, q)
-        return self._flange.CalcPose(self._context, self._base)
 
 
 def default_thresholds(v_max: np.ndarray, accel: np.ndarray) -> dict[str, np.ndarray]:
@@ -350,7 +336,8 @@ class FakeFanuc:
                  if scenario.limits.joint_acceleration_rad_s2 is not None
                  else DEFAULT_JOINT_ACCELERATION_RAD_S2)
         self.tables = default_thresholds(v_max, accel)
-        self.flange = FlangePose(plant, robot)
+        #: The pose a controller reports for model joints (FANUC's world frame, faceplate).
+        self.status_pose = fanuc_pose(plant, robot, hardware_config(scenario).fanuc)
         if planned is None and (partner or q_start is None):
             raise CowliftError("FakeFanuc: without a planned transport give q_start and "
                                "partner=False")
@@ -743,10 +730,11 @@ class FakeFanuc:
             self.report.status_sent += 1
 
     def _measure(self) -> tuple[list[float], list[float], list[float] | None]:
-        """What a status reports of the simulated robot: the faceplate pose (mm, deg), the
-        joints (deg, in the controller's J3 convention) and, with ``version4``, the wrench."""
+        """What a status reports of the simulated robot: the faceplate pose in FANUC's world
+        frame (mm, deg; module docstring), the joints (deg, in the controller's J3 convention)
+        and, with ``version4``, the wrench."""
         q = self._measured_unlocked()
-        pose = faceplate_xyzwpr(self.flange(q))
+        pose = self.status_pose.xyzwpr(q)
         joints = list(np.degrees(j3_to_wire(q, self.options.j3_convention)))
         force = None
         if self.options.version4:

@@ -12,10 +12,12 @@ come only when the program ends); UDP Stop (defensive), GetCapability (the sampl
 equal ``hardware.status_period_s``, else refused naming both; version 1 if that is all the
 controller has), the threshold tables (velocity, acceleration, jerk, per axis), Start; then
 every status is answered, and motion is allowed once status bit 0 (ready) has held for
-``hardware.fanuc.ready_hold_s``. The J3 convention is verified on the first status: the
-model's flange pose from the received joints (in ``hardware.fanuc.j3_convention``) must match
-the status's faceplate pose within ``pose_tolerance_mm`` / ``pose_tolerance_deg``; otherwise
-the bridge refuses and names the convention that fits.
+``hardware.fanuc.ready_hold_s``. The J3 convention is verified on the first status: the pose
+the controller reports — the faceplate in FANUC's world frame (origin on J1 at the J2 axis
+height; the faceplate is the flange rotated by rpy (180°, −90°, 0);
+:mod:`~cowlift_drake.hardware.fanuc_pose`) — computed with the model from the received joints
+(in ``hardware.fanuc.j3_convention``) must match the status's within ``pose_tolerance_mm`` /
+``pose_tolerance_deg``; otherwise the bridge refuses and names the convention that fits.
 
 The tick (:meth:`FanucBridge.tick`, once per status, never on the bridge's own clock): the
 status with sequence number s is answered by exactly one command with sequence number s. The
@@ -81,7 +83,6 @@ from dataclasses import asdict, dataclass, field
 import numpy as np
 from drake import lcmt_force_torque, lcmt_iiwa_command
 from pydrake.lcm import DrakeLcm, DrakeLcmInterface
-from pydrake.math import RigidTransform, RollPitchYaw
 
 from cowlift_drake.errors import CowliftError
 from cowlift_drake.fileio import write_json_atomic
@@ -94,10 +95,7 @@ from cowlift_drake.hardware.config import (
     robot_state_publish_channel,
 )
 from cowlift_drake.hardware.driver_sim import TcpPoint
-from cowlift_drake.hardware.fake_fanuc import (
-    FlangePose,
-    faceplate_xyzwpr,
-)
+from cowlift_drake.hardware.fanuc_pose import fanuc_pose
 from cowlift_drake.hardware.protocol import (  # the robot-state codec: re-exported
     ROBOT_STATE_FIELDS as ROBOT_STATE_FIELDS,
 )
@@ -169,7 +167,8 @@ class FanucBridge:
         lower = plant.GetPositionLowerLimits()[:n]
         upper = plant.GetPositionUpperLimits()[:n]
         self.v_model = plant.GetVelocityUpperLimits()[:n]
-        self.flange = FlangePose(plant, robot)
+        #: The pose the controller reports for model joints (FANUC's world frame, faceplate).
+        self.status_pose = fanuc_pose(plant, robot, fc)
         tcp = TcpPoint(plant, plant.GetFrameByName(
             "tcp", plant.GetModelInstanceByName("gripper")), robot)
         self.core = CommandGateCore(n, lower, upper, self.v_model,
@@ -337,15 +336,10 @@ class FanucBridge:
         return np.array(q)
 
     def pose_error(self, st: sm.Status, convention: str) -> tuple[float, float]:
-        """(position mm, rotation deg) between the status's faceplate pose and the model's
-        flange pose from its joints read in ``convention``."""
-        ref = np.asarray(st.position[:6], float)
-        pose = self.flange(self._measured(st, convention))
-        got = faceplate_xyzwpr(pose)
-        dp = float(np.linalg.norm(np.asarray(got[:3]) - ref[:3]))
-        r_ref = RigidTransform(RollPitchYaw(np.radians(ref[3:6])), np.zeros(3)).rotation()
-        angle = r_ref.inverse().multiply(pose.rotation()).ToAngleAxis().angle()
-        return dp, float(np.degrees(angle))
+        """(position mm, rotation deg) between the status's pose (the faceplate in FANUC's
+        world frame) and the same pose computed with the model from the status's joints read
+        in ``convention`` (compared as rotations: W and R are degenerate at P = ±90°)."""
+        return self.status_pose.error(self._measured(st, convention), st.position[:6])
 
     def _check_j3(self, st: sm.Status) -> None:
         fc = self.fc
@@ -360,13 +354,16 @@ class FanucBridge:
             return
         dp, dr = errors[fc.j3_convention]
         others = [c for c in J3_CONVENTIONS if c != fc.j3_convention and fits(c)]
+        pose = self.status_pose
         hint = (f"the convention that fits is {others[0]!r}: set hardware.fanuc.j3_convention: "
                 f"{others[0]}" if others else "no J3 convention fits: check the robot model, "
-                "the tool frame (faceplate, not TCP) and the user frame")
+                f"FANUC's world frame ({pose.world_source}), the faceplate's rotation "
+                f"({pose.faceplate_source}), that the status reports the faceplate (no tool, "
+                "not a TCP) and the user frame")
         raise FanucBridgeError(
             f"hardware.fanuc.j3_convention: {fc.j3_convention!r} does not fit the controller: the "
-            f"model's flange pose from the received joints is {dp:.1f} mm / {dr:.2f}° from the "
-            f"status's faceplate pose (tolerance {fc.pose_tolerance_mm:g} mm / "
+            f"faceplate pose in FANUC's world frame computed from the received joints is "
+            f"{dp:.1f} mm / {dr:.2f}° from the status's (tolerance {fc.pose_tolerance_mm:g} mm / "
             f"{fc.pose_tolerance_deg:g}°); {hint}")
 
     # ---- the tick -------------------------------------------------------------------------

@@ -229,4 +229,10 @@
   <frame name="tool0" link="link_6" xyz="0 0 0" rpy="3.141592654 -1.570796327 0"/>
   <!-- J1/J2 axes intersection (0.370 m above the base). -->
   <frame name="shoulder" link="link_1" xyz="0 0 0.37" rpy="0 0 0"/>
+  <!-- FANUC's world frame (the Stream Motion status pose's): on the J1 axis at the
+       height of the J2 axis, axes parallel to base_link's (fanuc_description 'wbase'). -->
+  <frame name="fanuc_world" link="base_link" xyz="0 0 0.37" rpy="0 0 0"/>
+  <!-- FANUC's faceplate (the status pose's): the flange rotated by rpy (180, -90, 0) deg,
+       +z out of the face (fanuc_description 'fanuc_flange'; the same frame as tool0). -->
+  <frame name="faceplate" link="link_6" xyz="0 0 0" rpy="3.141592654 -1.570796327 0"/>
 </robot>

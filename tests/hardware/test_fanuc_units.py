@@ -132,7 +132,7 @@ def test_the_command_computed_ahead_is_the_command_computed_on_arrival():
     from pydrake.lcm import DrakeLcm
 
     from cowlift_drake.hardware import stream_motion as sm
-    from cowlift_drake.hardware.fake_fanuc import default_thresholds, faceplate_xyzwpr
+    from cowlift_drake.hardware.fake_fanuc import default_thresholds
     from cowlift_drake.hardware.fanuc_bridge import FanucBridge
     from cowlift_drake.hardware.protocol import encode_command
     from cowlift_drake.planning.timing import DEFAULT_JOINT_ACCELERATION_RAD_S2
@@ -160,7 +160,7 @@ def test_the_command_computed_ahead_is_the_command_computed_on_arrival():
         bridge.seq0, bridge.seq_last = 1, 0
         bridge.q_meas = bridge._q_prev = q0
         sides.append((bridge, sink, lcm))
-    pose = faceplate_xyzwpr(sides[0][0].flange(q0))
+    pose = sides[0][0].status_pose.xyzwpr(q0)
     q_robot = q0.copy()
     sent = ([], [])
     seq = 0
