@@ -157,7 +157,9 @@ class FanucConfig:
     """The real CRX's Stream Motion interface (``cowlift fanuc-bridge``, docs/hardware.md).
 
     - ``j3_convention`` (``"independent"``): how the controller's Stream Motion joint angles
-      measure J3: ``independent`` = the URDF's q3 (current CRX firmware, REFERENCE §3);
+      measure J3: ``independent`` = the URDF's q3 (current CRX firmware, REFERENCE §3; the
+      measured CRX-10iA/L joint/pose pair of REFERENCE §7 fits it to 0.005 mm, ``coupled`` is
+      32 mm off there: ``tests/hardware/test_fanuc_pose.py``);
       ``coupled`` = relative to J2 (``J3 = q3 − q2``, as RMI and the pendant report it). The
       bridge verifies it at start-up against the status packet's faceplate pose and refuses,
       naming the one that fits, when it is wrong.

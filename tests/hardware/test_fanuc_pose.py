@@ -27,7 +27,7 @@ from cowlift_drake.scenario import load_scenario
 from cowlift_drake.workcell import build_workcell_model, load_directives
 from tests.hardware.procs import SCENARIO
 
-#: What the brief and the README promise for the model's pose at the anchors.
+#: The tolerances docs/hardware.md ("The J3 question") states for the model's pose at the anchors.
 TOL_MM, TOL_DEG = 0.05, 0.01
 
 ZERO_REPORTED = [930.0, -185.0, 950.0, 180.0, -90.0, 0.0]
