@@ -14,11 +14,12 @@ from pathlib import Path
 import numpy as np
 import pytest
 from pydrake.common.eigen_geometry import AngleAxis
+from pydrake.lcm import DrakeLcm
 from pydrake.math import RigidTransform, RollPitchYaw, RotationMatrix
 from pydrake.multibody.parsing import Parser
 from pydrake.multibody.plant import MultibodyPlant
 
-from cowlift_drake.errors import CowliftError
+from cowlift_drake.errors import CowliftError, ScenarioError
 from cowlift_drake.hardware import stream_motion as sm
 from cowlift_drake.hardware.fake_fanuc import FakeFanuc, FakeOptions
 from cowlift_drake.hardware.fanuc_bridge import FanucBridge, FanucBridgeError
@@ -172,7 +173,6 @@ def test_the_fields_replace_the_model_frames(crx10ia_l):
 
 
 def test_the_field_ranges_are_checked():
-    from cowlift_drake.errors import ScenarioError
     with pytest.raises(ScenarioError, match=r"hardware\.fanuc\.world_offset_m: expected 3"):
         load_scenario(SCENARIO, overrides=["hardware.fanuc.world_offset_m=[0, 0.37]"])
     with pytest.raises(ScenarioError, match=r"hardware\.fanuc\.faceplate_rpy_deg\[1\]"):
@@ -205,7 +205,6 @@ class _Wire:
     UDP link on loopback (a socket of the test's, or ``controller_port``'s: the fake's)."""
 
     def __init__(self, scenario, controller_port: int | None = None):
-        from pydrake.lcm import DrakeLcm
         self.controller = None
         if controller_port is None:
             self.controller = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
