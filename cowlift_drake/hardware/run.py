@@ -30,7 +30,7 @@ from cowlift_drake.execution import Progress, TransportRun, make_simulator
 from cowlift_drake.gripper_steps import grasp_carry_release
 from cowlift_drake.hardware.config import hardware_config
 from cowlift_drake.hardware.gripper_protocol import GraspRefused  # noqa: F401  (re-exported)
-from cowlift_drake.hardware.protocol import decode_ft, decode_status
+from cowlift_drake.hardware.protocol import BRIDGE_END, decode_ft, decode_status
 from cowlift_drake.hardware.realtime import realtime_loop
 from cowlift_drake.hardware.station import (
     freeze_kinematic_plant,
@@ -40,6 +40,7 @@ from cowlift_drake.hardware.station import (
     take_received,
     take_robot_state,
     wait_for_bridge,
+    wait_for_motion_possible,
 )
 from cowlift_drake.hardware.watchdog import FaultEvent, StreamLost
 from cowlift_drake.planning.transport import PlannedTransport
@@ -124,6 +125,24 @@ def _check_start(loop, context, scenario: Scenario, planned: PlannedTransport, c
                                                   robot_state)
 
 
+def _wait_for_motion(station, cfg) -> None:
+    """Wait until the robot-state channel says motion is possible (``BridgeError`` if the
+    bridge ended its session instead, or after ``connect_timeout_s + fanuc.ready_timeout_s``)."""
+    timeout = cfg.connect_timeout_s + cfg.fanuc.ready_timeout_s
+    flags = wait_for_motion_possible(station, timeout)
+    end = int(flags.get("bridge_end", 0.0)) if flags is not None else 0
+    if end:
+        raise BridgeError(f"the robot bridge ended its session before the first motion: "
+                          f"{BRIDGE_END.get(end, end)} (robot-state channel "
+                          f"{cfg.robot_state_channel!r}; the bridge's log says why)")
+    if flags is None or flags["motion_possible"] < 0.5:
+        seen = ("no robot-state message" if flags is None else
+                ", ".join(f"{k} {v:g}" for k, v in flags.items()))
+        raise BridgeError(f"the robot bridge did not report motion possible within {timeout:g} s "
+                          f"(hardware.connect_timeout_s + hardware.fanuc.ready_timeout_s): "
+                          f"{seen}")
+
+
 def run_hardware_transport(
     scenario: Scenario,
     planned: PlannedTransport,
@@ -172,6 +191,10 @@ def run_hardware_transport(
                 f"{cfg.connect_timeout_s:g} s on {cfg.resolved_url()}; is it (e.g. "
                 "'cowlift driver-sim') running?"
             )
+        if cfg.robot_state_channel:
+            # The plan's clock starts when the robot can move (not while the bridge's ready
+            # hold runs: the first motion would then lag the plan by that wait).
+            _wait_for_motion(loop.station, cfg)
         simulator.Initialize()
         _check_start(loop, context, scenario, planned, cfg)
         # The logger's t = 0 sample was taken by Initialize() before the first status arrived.

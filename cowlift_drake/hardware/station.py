@@ -42,6 +42,7 @@ section (:class:`~cowlift_drake.hardware.config.HardwareConfig`).
 from __future__ import annotations
 
 import functools
+import time
 
 from drake import lcmt_force_torque, lcmt_iiwa_command, lcmt_iiwa_status, lcmt_robot_state
 from pydrake.common.value import Value
@@ -303,6 +304,23 @@ def take_robot_state(station: Diagram, timeout_s: float) -> tuple[int, dict] | N
     return newest
 
 
+def wait_for_motion_possible(station: Diagram, timeout_s: float) -> dict | None:
+    """With ``hardware.robot_state_channel`` set: wait up to ``timeout_s`` until the newest
+    robot state says motion is possible, or that the bridge ended its session
+    (``bridge_end`` ≠ 0); returns those flags, or the newest flags seen (``None``: none) at the
+    timeout. The controller side starts its plan's clock only then (docs/hardware.md)."""
+    deadline = time.monotonic() + timeout_s
+    newest = None
+    while True:
+        got = take_robot_state(station, min(0.1, max(deadline - time.monotonic(), 0.0)))
+        if got is not None:
+            newest = got[1]
+            if newest["motion_possible"] > 0.5 or newest.get("bridge_end", 0.0) != 0.0:
+                return newest
+        if time.monotonic() >= deadline:
+            return newest
+
+
 def take_received(station: Diagram) -> tuple[lcmt_iiwa_status | None, lcmt_force_torque | None]:
     """Take every message that arrived so far (before a run: the watchdog never sees them) and
     return the last decodable status and FT messages (``None`` if there is none)."""
@@ -339,4 +357,5 @@ __all__ = [
     "get_watchdog",
     "take_received",
     "wait_for_bridge",
+    "wait_for_motion_possible",
 ]
