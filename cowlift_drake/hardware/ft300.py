@@ -4,8 +4,9 @@ Facts (REFERENCE.md §7: ros-industrial/robotiq ``robotiq_ft_sensor``, the FT 30
 
 - RS-485 through a USB adapter, 19200 bit/s 8N1, Modbus RTU slave 9 (:mod:`.modbus_rtu`).
 - Holding registers: 180–182 Fx, Fy, Fz (int16, value/100 N), 183–185 Mx, My, Mz (int16,
-  value/1000 N·m), 500– the firmware version (ASCII, starts with ``'F'``), 510–513 the serial
-  number; writing 0x0200 to register 410 starts the stream.
+  value/1000 N·m), 500–502 the firmware version, 510–513 the serial number
+  (:func:`decode_firmware`, :func:`decode_serial`); writing 0x0200 to register 410 starts the
+  stream.
 - Stream mode (not Modbus): 100 frames per second of 16 bytes each::
 
       0x20 0x4E | Fx Fy Fz Mx My Mz (int16, little endian) | CRC-16/Modbus (low byte first)
@@ -19,10 +20,12 @@ garbage) and returns **every** valid frame in it, in order; frames split over re
 completed by the next read. It resynchronizes on the next ``0x20 0x4E`` header after a bad byte
 or a CRC error and counts what it saw (:class:`ParserCounts`).
 
-A count at the int16 limit (−32768 or 32767) is *saturated*: the physical value is at or
-beyond ±327.67 N / ±32.767 N·m, beyond the sensor's rated ±300 N / ±30 N·m. Such a frame is
-still passed on (the controller's range check, ``hardware.ft_force_range_N``, flags it) and
-counted.
+A count with ``|count| ≥ 32767`` (:data:`SATURATION_COUNT`: 32767, −32767 or −32768) is
+*saturated*: the physical value is at or beyond ±327.67 N / ±32.767 N·m, beyond the sensor's
+rated ±300 N / ±30 N·m. REFERENCE.md §7: treat ``|raw| ≥ 32767`` as the range limit on either
+side, since which negative value the sensor sends at its limit is not documented (−32767, the
+mirror of 32767, or int16's −32768). Such a frame is still passed on (the controller's range
+check, ``hardware.ft_force_range_N``, flags it) and counted.
 """
 
 from __future__ import annotations
@@ -43,6 +46,7 @@ __all__ = [
     "FRAME_PERIOD_S",
     "INT16_MAX",
     "INT16_MIN",
+    "SATURATION_COUNT",
     "SERIAL_REGISTER",
     "SERIAL_REGISTERS",
     "STREAM_REGISTER",
@@ -62,9 +66,9 @@ __all__ = [
 
 #: The first register of Fx, Fy, Fz, Mx, My, Mz (six int16 registers).
 WRENCH_REGISTER = 180
-#: Firmware version: this many registers (ASCII, two characters each) from 500.
+#: Firmware version: registers 500–502 (three characters, then three numbers).
 FIRMWARE_REGISTER, FIRMWARE_REGISTERS = 500, 3
-#: Serial number: registers 510–513.
+#: Serial number: registers 510–513 (three characters, then a 32-bit number).
 SERIAL_REGISTER, SERIAL_REGISTERS = 510, 4
 #: Writing :data:`STREAM_START_VALUE` here starts the stream.
 STREAM_REGISTER, STREAM_START_VALUE = 410, 0x0200
@@ -76,6 +80,8 @@ FRAME_PERIOD_S = 0.01
 #: Counts per newton and per newton-metre.
 FORCE_SCALE, TORQUE_SCALE = 100.0, 1000.0
 INT16_MIN, INT16_MAX = -32768, 32767
+#: A count this large in magnitude is the sensor's range limit (either sign; module docstring).
+SATURATION_COUNT = 32767
 
 _BODY = struct.Struct("<2s6h")
 _FRAME = struct.Struct("<2s6hH")
@@ -115,28 +121,59 @@ def encode_frame(counts) -> bytes:
     return body + struct.pack("<H", crc16_modbus(body))
 
 
+def _char(byte: int) -> str:
+    """One byte as C's ``%c`` prints it when it is printable ASCII, else ``\\xNN``."""
+    return chr(byte) if 32 <= byte < 127 else f"\\x{byte:02x}"
+
+
+def _bytes_of(registers: list[int], n: int, what: str) -> list[int]:
+    """The bytes of ``n`` 16-bit registers, each high byte first."""
+    if len(registers) != n:
+        raise ValueError(f"{what}: expected {n} registers, got {len(registers)}")
+    return [b for r in registers for b in (int(r) >> 8 & 0xFF, int(r) & 0xFF)]
+
+
 def decode_firmware(registers: list[int]) -> str:
-    """The firmware string of registers 500– (two ASCII characters per register, high byte
-    first; NULs dropped, other non-printable bytes as ``\\xNN``)."""
-    raw = b"".join(struct.pack(">H", r) for r in registers).rstrip(b"\x00")
-    return "".join(chr(b) if 32 <= b < 127 else f"\\x{b:02x}" for b in raw)
+    """The firmware version of registers 500–502, as the maker's driver prints it: three
+    characters, a dash, three numbers (``FTS-3.0.2``).
+
+    Source (REFERENCE.md §7; ros-industrial/robotiq ``robotiq_ft_sensor/src/rq_sensor_com.cpp``):
+    its Modbus read builds each register from the reply's two data bytes, the first one as the
+    high byte (Modbus's big-endian register order), and ``rq_sensor_com_read_info_high_lvl``
+    prints ``%c%c%c-%hhu.%hhu.%hhu`` of, in order, the high and low byte of 500, the high and
+    low byte of 501 and the high and low byte of 502. So the six bytes as they come on the wire
+    are ``'F' 'T' 'S' 3 0 2`` for ``FTS-3.0.2``. A character that is not printable ASCII is
+    shown as ``\\xNN`` (the C driver would print the raw byte; a NUL would cut its string).
+    """
+    b = _bytes_of(registers, FIRMWARE_REGISTERS, "firmware (500–502)")
+    return f"{_char(b[0])}{_char(b[1])}{_char(b[2])}-{b[3]}.{b[4]}.{b[5]}"
 
 
 def decode_serial(registers: list[int]) -> str:
-    """The serial number of registers 510–513: ASCII if printable, else hexadecimal."""
-    raw = b"".join(struct.pack(">H", r) for r in registers)
-    text = raw.rstrip(b"\x00")
-    if text and all(32 <= b < 127 for b in text):
-        return text.decode("ascii")
-    return raw.hex()
+    """The serial number of registers 510–513, as the maker's driver prints it: three
+    characters, a dash, the number with at least four digits (``DBL-4242``); ``UNKNOWN`` when
+    the number is 0.
+
+    Source (REFERENCE.md §7; ros-industrial/robotiq ``rq_sensor_com.cpp``,
+    ``rq_sensor_com_read_info_high_lvl``): the characters are the high and low byte of 510 and
+    the high byte of 511 (the low byte of 511 is not used); the number is 512 as its low 16 bits
+    and 513 as its high 16 bits (``n = r513 · 65536 + r512``), printed ``%.4lu`` (zero-padded to
+    four digits). Registers are big endian (high byte first on the wire), as for
+    :func:`decode_firmware`. A character that is not printable ASCII is shown as ``\\xNN``.
+    """
+    b = _bytes_of(registers, SERIAL_REGISTERS, "serial number (510–513)")
+    number = (int(registers[3]) & 0xFFFF) << 16 | (int(registers[2]) & 0xFFFF)
+    if number == 0:
+        return "UNKNOWN"
+    return f"{_char(b[0])}{_char(b[1])}{_char(b[2])}-{number:04d}"
 
 
 @dataclass(frozen=True)
 class Frame:
     """One valid stream frame: its int16 ``counts`` (Fx, Fy, Fz, Mx, My, Mz), whether one is
-    at the int16 limit, and ``lost_before``: the frames presumably lost just before it (the
-    bytes skipped since the previous valid frame, in frames, rounded: a corrupted frame is one,
-    a few noise bytes none)."""
+    at the range limit (``|count| ≥ 32767``), and ``lost_before``: the frames presumably lost
+    just before it (the bytes skipped since the previous valid frame, in frames, rounded: a
+    corrupted frame is one, a few noise bytes none)."""
 
     counts: tuple[int, int, int, int, int, int]
     saturated: bool
@@ -158,7 +195,7 @@ class ParserCounts:
     - ``resyncs``: times the parser lost the frame boundary and skipped bytes to the next header
       (after garbage, a CRC error, or the first bytes of a stream joined mid-frame);
       ``skipped_bytes``: the bytes it dropped doing so.
-    - ``saturated``: valid frames with a count at the int16 limit.
+    - ``saturated``: valid frames with a count at the range limit (``|count| ≥ 32767``).
     """
 
     frames: int = 0
@@ -229,7 +266,8 @@ class StreamParser:
                 self._skip(1)
                 continue
             counts = fields[1:7]
-            saturated = any(v == INT16_MIN or v == INT16_MAX for v in counts)
+            saturated = any(v >= SATURATION_COUNT or v <= -SATURATION_COUNT
+                            for v in counts)
             if saturated:
                 c.saturated += 1
             del buf[:FRAME_LENGTH]

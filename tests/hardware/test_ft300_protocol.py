@@ -113,21 +113,64 @@ def test_resync_after_garbage_and_crc_errors():
     assert c.frames == 5 and c.bytes == len(stream)
 
 
-def test_saturated_counts_are_counted_and_passed_on():
+def test_saturation_is_counted_at_the_range_limit_on_both_sides():
+    """|raw| ≥ 32767 is the range limit on either side (REFERENCE.md §7: the negative limit is
+    not documented, so −32767 and −32768 both count); 32766 and −32766 are in range."""
+    limits = [(32767, 0, 0, 0, 0, 0), (0, -32767, 0, 0, 0, 0), (0, 0, 0, 0, 0, -32768),
+              (0, 0, 0, -32767, 32767, 0)]
+    inside = [(32766, -32766, 0, 0, 0, 0), (0, 0, 0, 0, 0, 0)]
     parser = StreamParser()
-    out = parser.feed(encode_frame((32767, 0, 0, 0, 0, 0)) + encode_frame((0, 0, 0, 0, 0, -32768))
-                      + encode_frame((32766, 0, 0, 0, 0, -32767)))
-    assert [f.saturated for f in out] == [True, True, False]
-    assert parser.counts.saturated == 2
+    out = parser.feed(b"".join(encode_frame(c) for c in [*limits, *inside]))
+    assert [f.saturated for f in out] == [True] * len(limits) + [False] * len(inside)
+    assert parser.counts.saturated == len(limits) and parser.counts.frames == 6
     assert isinstance(out[0], Frame) and out[0].wrench[3] == pytest.approx(327.67)
+    assert out[1].wrench[4] == pytest.approx(-327.67)          # passed on as read
+    assert out[2].wrench[2] == pytest.approx(-32.768)
+
+
+def _fc03_reply(data: bytes, slave: int = 9) -> bytes:
+    """An FC03 reply carrying ``data`` as the device sends it (slave, 3, byte count, data, CRC
+    low byte first), built from the Modbus RTU definition, not from the bridge's encoder."""
+    body = bytes([slave, 3, len(data)]) + data
+    crc = _bitwise_crc(body)
+    return body + bytes([crc & 0xFF, crc >> 8])
+
+
+# The identification bytes as REFERENCE.md §7 describes them (ros-industrial/robotiq
+# rq_sensor_com.cpp): registers are big endian (high byte first on the wire); 500–502 hold
+# three characters then three numbers; 510 two characters, the high byte of 511 a third (its
+# low byte unused), 512 the number's low word, 513 its high word.
+IDENTIFICATION = [
+    # (first register, bytes on the wire, as the ROS driver prints them)
+    (500, b"FTS" + bytes([3, 0, 2]), "FTS-3.0.2"),
+    (500, b"FTS" + bytes([255, 10, 0]), "FTS-255.10.0"),
+    (510, b"DB" + b"L\x00" + (4242).to_bytes(2, "big") + (0).to_bytes(2, "big"), "DBL-4242"),
+    (510, b"DB" + b"L\x7f" + (42).to_bytes(2, "big") + (0).to_bytes(2, "big"), "DBL-0042"),
+    # 0x0001_E240 = 123456: 512 the low word (0xE240), 513 the high word (0x0001).
+    (510, b"ABC\x00" + bytes.fromhex("E240") + bytes.fromhex("0001"), "ABC-123456"),
+    (510, b"DBL\x00" + bytes(4), "UNKNOWN"),
+]
+
+
+@pytest.mark.parametrize(("register", "data", "printed"), IDENTIFICATION,
+                         ids=[e[2] for e in IDENTIFICATION])
+def test_identification_is_decoded_as_the_makers_driver_prints_it(register, data, printed):
+    n = len(data) // 2
+    registers = rtu.parse_read_reply(_fc03_reply(data), 9, n)
+    decode = decode_firmware if register == 500 else decode_serial
+    assert decode(registers) == printed
+
+
+def test_identification_with_unprintable_characters_stays_one_printable_line():
+    assert decode_firmware([0x4600, 0x0A03, 0x0002]) == "F\\x00\\x0a-3.0.2"
+    assert decode_serial([0x0044, 0x4C41, 7, 0]) == "\\x00DL-0007"
+    with pytest.raises(ValueError, match="expected 3 registers"):
+        decode_firmware([0x4654, 0x5303])
 
 
 def test_modbus_reply_parsing_checks_everything():
     reply = rtu.read_reply(9, [0x4654, 0x5333, 0x0001])
     assert rtu.parse_read_reply(reply, 9, 3) == [0x4654, 0x5333, 0x0001]
-    assert decode_firmware([0x4654, 0x5333, 0x0001]) == "FTS3\\x00\\x01"
-    assert decode_serial([0x4654, 0x3132, 0x3334, 0x3500]) == "FT12345"
-    assert decode_serial([0x0000, 0x0001, 0xE240, 0x0000]) == "00000001e2400000"
     bad = bytearray(reply)
     bad[4] ^= 1
     with pytest.raises(rtu.ModbusError, match="bad CRC"):
