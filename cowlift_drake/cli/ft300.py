@@ -38,19 +38,30 @@ def cmd_ft300_bridge(args: argparse.Namespace) -> int:
     from cowlift_drake.hardware.config import hardware_config
     from cowlift_drake.hardware.ft300_bridge import (
         Ft300Bridge,
+        PortMissing,
+        check_port,
         install_stop_handlers,
         write_report,
     )
 
     extra = [f"hardware.lcm_url={json.dumps(args.lcm_url)}"] if args.lcm_url else []
     cfg = hardware_config(load_scenario_arg(args, extra))
-    bridge = Ft300Bridge(cfg, port=args.port)
+    port = args.port or cfg.ft300.port
+    # Refused before anything is set up or printed: the error is the one line of the output.
+    waiting = ""
+    try:
+        check_port(port)
+    except PortMissing:
+        if not args.wait_for_port:
+            raise
+        waiting = " (waiting for the port to appear)"
+    bridge = Ft300Bridge(cfg, port=port)
     install_stop_handlers(bridge)
     if not args.quiet:
         print(f"ft300-bridge: {bridge.port} ({cfg.ft300.baud} bit/s, slave "
               f"{cfg.ft300.slave_id}) → {cfg.ft_channel!r} on {cfg.resolved_url()}, mounting "
-              f"rpy {cfg.ft300.mounting_rpy_deg} deg", file=sys.stderr, flush=True)
-    report = bridge.run(args.duration)
+              f"rpy {cfg.ft300.mounting_rpy_deg} deg{waiting}", file=sys.stderr, flush=True)
+    report = bridge.run(args.duration, wait_for_port=args.wait_for_port)
     if args.report:
         write_report(args.report, report)
     if not args.quiet:
@@ -89,7 +100,8 @@ def cmd_fake_ft300(args: argparse.Namespace) -> int:
         source = ConstantWrench(args.constant or [0.0] * 6)
     faults = Ft300Faults(crc_error_every=args.crc_error_every, split_every=args.split_every,
                          burst_ms=args.burst_ms, stalls=args.stall, hangups=args.hangup,
-                         saturate=args.saturate, garbage_every=args.garbage_every)
+                         saturate=args.saturate, saturate_negative=args.saturate_negative,
+                         garbage_every=args.garbage_every)
     if args.link.exists() and not args.link.is_symlink():
         raise CowliftError(f"--link {args.link}: exists and is not a symbolic link")
     sim = Ft300Sim(source, faults, link=args.link, mounting_rpy_deg=args.mounting_rpy_deg,
@@ -128,11 +140,16 @@ def add_ft300_commands(subparsers, handlers: dict) -> None:
         description="Open the FT 300's serial port, stop a stream left running, read the "
         "firmware and serial number, start the stream and publish every frame on the FT "
         "channel, rotated into the model's sensor frame (hardware.ft300.mounting_rpy_deg). "
-        "Restarts the stream after 50 ms without a valid frame; reopens the port with back-off. "
-        "Ctrl-C / SIGTERM stop it (the report is still written).",
+        "A port that cannot be opened at start (missing, not a terminal) is refused (exit 2). "
+        "Restarts the stream after 50 ms without a valid frame; reopens a port lost after the "
+        "start with back-off. Ctrl-C / SIGTERM stop it (the report is still written).",
     )
     add_scenario_arguments(p, "scenario YAML (its hardware section)")
     p.add_argument("--port", help="serial device (default hardware.ft300.port, /dev/ttyUSB0)")
+    p.add_argument("--wait-for-port", action="store_true",
+                   help="if the port does not exist yet (a /dev/serial/by-id/ link before the "
+                   "adapter is plugged in), wait for it, checking again with back-off; a path "
+                   "that is not a terminal is still refused at once")
     p.add_argument("--lcm-url", help="override hardware.lcm_url")
     p.add_argument("--duration", type=float, help="stop after this many seconds")
     p.add_argument("--report", type=Path, help="write the JSON report here at exit")
@@ -166,7 +183,10 @@ def add_ft300_commands(subparsers, handlers: dict) -> None:
     g.add_argument("--burst-ms", type=float, default=0.0,
                    help="release output every this many ms (16 = a default latency timer)")
     g.add_argument("--stall", type=_window, action="append", default=[], metavar="AT:FOR")
-    g.add_argument("--saturate", type=_window, action="append", default=[], metavar="AT:FOR")
+    g.add_argument("--saturate", type=_window, action="append", default=[], metavar="AT:FOR",
+                   help="Fx at +32767 counts (the range limit)")
+    g.add_argument("--saturate-negative", type=_window, action="append", default=[],
+                   metavar="AT:FOR", help="Fx at -32767 counts")
     g.add_argument("--hangup", type=float, action="append", default=[], metavar="AT")
     p.add_argument("--realtime-priority", type=int, default=0, metavar="P",
                    help="serve at SCHED_FIFO priority P (0 = off, default)")

@@ -17,11 +17,21 @@ Session (facts: :mod:`~cowlift_drake.hardware.ft300`, REFERENCE.md §7)::
   to a CRC error leaves its 10 ms slot empty (the controller counts it missing).
 - **Rotation**: the sensor's reading ``w_S`` (force and torque) reaches the controller as
   ``R(rpy) · w_S``, rpy = ``hardware.ft300.mounting_rpy_deg`` (Drake's roll-pitch-yaw).
-- **Supervision**: no valid frame for ``frame_timeout_s`` (50 ms) is a *gap*: nothing is
+- **Start** (:func:`check_port`): a port that cannot be opened at start is refused with one
+  :class:`PortError` naming it and what was expected (the CLI: one line, exit status 2): a
+  missing path (or a link to nothing), a path that is not a terminal (a regular file, a
+  directory, ``/dev/null``), one that cannot be opened (permissions) or configured as a serial
+  port. With ``wait_for_port`` only a *missing* path is waited for, checked again after
+  ``backoff_initial_s`` doubling up to ``backoff_max_s`` (a ``/dev/serial/by-id/`` link comes
+  back when the adapter is plugged in); a path that exists but is not a terminal is refused at
+  once, waiting or not.
+- **Supervision** (after a good start, i.e. once the port opened): no valid frame for
+  ``frame_timeout_s`` (50 ms) is a *gap*: nothing is
   published (the controller's FT watchdog holds the robot once its own ``ft_timeout_s``
   passes), the stream is stopped and started again; after ``restart_attempts`` failed restarts
-  (or a read error, a hang-up, a Modbus error), the port is closed and reopened after a back-off
-  of ``backoff_initial_s`` doubling up to ``backoff_max_s`` (reset by a stream that delivers).
+  (or a read error, a hang-up, a Modbus error, a port gone after a replug), the port is closed
+  and reopened after a back-off of ``backoff_initial_s`` doubling up to ``backoff_max_s`` (reset
+  by a stream that delivers).
 - **Latency timer**: a USB-serial adapter (FTDI) holds received bytes up to its latency timer
   (16 ms by default), which delivers the 100 Hz frames in bursts. The bridge tries to set
   ``/sys/bus/usb-serial/devices/<tty>/latency_timer`` to ``latency_timer_ms``, else
@@ -29,7 +39,7 @@ Session (facts: :mod:`~cowlift_drake.hardware.ft300`, REFERENCE.md §7)::
   ``set_low_latency_mode``), and reports what worked (on a pty neither does).
 - **Report** (:class:`BridgeReport`, JSON through ``--report``): frames published, parser
   counts (CRC errors, resyncs, skipped bytes, saturations), gaps, stream restarts, reopens,
-  re-anchors, the longest interval between frames, the device's firmware and serial number,
+  the time waited for the port at start, re-anchors, the longest interval between frames, the device's firmware and serial number,
   the latency-timer outcome and the errors met.
 - Runs as the controller's loop does (:func:`~cowlift_drake.hardware.realtime.realtime_loop`:
   no garbage-collector pauses, ``SCHED_FIFO`` at ``hardware.realtime_priority`` if > 0).
@@ -39,17 +49,20 @@ from __future__ import annotations
 
 import collections
 import contextlib
+import errno
 import logging
 import math
 import os
 import select
 import signal
+import stat
 import time
 from dataclasses import asdict, dataclass, field
 from pathlib import Path
 
 from drake import lcmt_force_torque
 
+from cowlift_drake.errors import CowliftError
 from cowlift_drake.fileio import write_json_atomic
 from cowlift_drake.hardware import modbus_rtu as rtu
 from cowlift_drake.hardware.config import HardwareConfig
@@ -73,8 +86,8 @@ from cowlift_drake.hardware.realtime import realtime_loop
 
 LOGGER = logging.getLogger("cowlift_drake.hardware.ft300_bridge")
 
-__all__ = ["BridgeReport", "Ft300Bridge", "SampleClock", "install_stop_handlers",
-           "set_latency_timer"]
+__all__ = ["BridgeReport", "Ft300Bridge", "PortError", "PortMissing", "SampleClock",
+           "check_port", "install_stop_handlers", "set_latency_timer"]
 
 #: Errors of the link that make the bridge close and reopen the port.
 try:
@@ -86,6 +99,62 @@ except ImportError:   # pragma: no cover - the hardware extra is missing; open_p
 
 class _Restart(Exception):
     """The stream stopped delivering (a gap): restart it."""
+
+
+class PortError(CowliftError):
+    """The serial port cannot be used at start (module docstring): the message names the port
+    and what was expected, in one line."""
+
+
+class PortMissing(PortError):
+    """The port's path does not exist (yet): the one start failure ``wait_for_port`` waits
+    out."""
+
+
+#: What a port must be (the end of every :class:`PortError`).
+EXPECTED_PORT = ("expected the FT 300's serial port, a terminal device such as /dev/ttyUSB0 or "
+                 "a /dev/serial/by-id/ link")
+
+
+def _file_kind(mode: int) -> str:
+    for test, name in ((stat.S_ISREG, "a regular file"), (stat.S_ISDIR, "a directory"),
+                       (stat.S_ISFIFO, "a named pipe"), (stat.S_ISSOCK, "a socket"),
+                       (stat.S_ISBLK, "a block device")):
+        if test(mode):
+            return name
+    return "not a character device"
+
+
+def check_port(port: str) -> None:
+    """Raise :class:`PortMissing` if ``port`` does not exist (a link to nothing included),
+    :class:`PortError` if it is not a terminal device (``os.isatty`` of the opened path: a
+    regular file, a directory, ``/dev/null`` are not) or cannot be opened for reading and
+    writing; return if pyserial can be given it. The check opens the path once
+    (``O_NOCTTY | O_NONBLOCK``, so it neither becomes the controlling terminal nor waits for a
+    carrier) and closes it."""
+    try:
+        mode = os.stat(port).st_mode
+    except FileNotFoundError:
+        what = "is a link to nothing" if os.path.islink(port) else "does not exist"
+        raise PortMissing(f"{port}: {what} (--wait-for-port waits for it); "
+                          f"{EXPECTED_PORT}") from None
+    except OSError as exc:
+        raise PortError(f"{port}: {exc.strerror or exc}; {EXPECTED_PORT}") from None
+    if not stat.S_ISCHR(mode):
+        raise PortError(f"{port}: is {_file_kind(mode)}, not a terminal; {EXPECTED_PORT}")
+    try:
+        fd = os.open(port, os.O_RDWR | os.O_NOCTTY | os.O_NONBLOCK)
+    except OSError as exc:
+        hint = (" (the user needs the dialout group)"
+                if exc.errno in (errno.EACCES, errno.EPERM) else "")
+        raise PortError(f"{port}: cannot be opened: {exc.strerror or exc}{hint}; "
+                        f"{EXPECTED_PORT}") from None
+    try:
+        is_tty = os.isatty(fd)
+    finally:
+        os.close(fd)
+    if not is_tty:
+        raise PortError(f"{port}: is a character device but not a terminal; {EXPECTED_PORT}")
 
 
 class SampleClock:
@@ -195,6 +264,10 @@ class BridgeReport:
     stream_starts: int = 0
     stream_restarts: int = 0
     reopens: int = 0
+    #: With ``wait_for_port``: how long the port was waited for at start (s) and how many
+    #: times it was checked in vain.
+    port_wait_s: float = 0.0
+    port_checks: int = 0
     reanchors: int = 0
     #: The longest time between two reads that returned frames, within a stream (s).
     max_frame_interval_s: float = 0.0
@@ -383,25 +456,70 @@ class Ft300Bridge:
         del r.errors[:-self.MAX_ERRORS]
         LOGGER.warning("ft300-bridge: %s", text)
 
-    def run(self, duration_s: float | None = None) -> BridgeReport:
-        """Serve until :attr:`stop_requested` (a signal) or ``duration_s``; return the report."""
-        with realtime_loop(self.config.realtime_priority):
-            return self._run(duration_s)
+    def run(self, duration_s: float | None = None, wait_for_port: bool = False
+            ) -> BridgeReport:
+        """Serve until :attr:`stop_requested` (a signal) or ``duration_s``; return the report.
 
-    def _run(self, duration_s: float | None) -> BridgeReport:
+        Raises :class:`PortError` if the port cannot be opened at start; with
+        ``wait_for_port`` a missing port is waited for instead (module docstring)."""
+        with realtime_loop(self.config.realtime_priority):
+            return self._run(duration_s, wait_for_port)
+
+    def _await_port(self, wait_for_port: bool, until: float) -> bool:
+        """:func:`check_port` until the port is there (``wait_for_port``: a missing one is
+        checked again with back-off); ``False`` if stopped or out of time meanwhile."""
+        r = self.report
+        backoff = self.ft.backoff_initial_s
+        t_start = time.monotonic()
+        try:
+            while True:
+                try:
+                    check_port(self.port)
+                except PortMissing:
+                    if not wait_for_port:
+                        raise
+                    if r.port_checks == 0:
+                        LOGGER.warning("ft300-bridge: %s: not there; waiting for it to appear "
+                                       "(--wait-for-port)", self.port)
+                    r.port_checks += 1
+                    self._sleep(backoff, until)
+                    if self.stop_requested or time.monotonic() >= until:
+                        return False
+                    backoff = min(2 * backoff, self.ft.backoff_max_s)
+                    continue
+                if r.port_checks:
+                    LOGGER.warning("ft300-bridge: %s appeared after %.1f s", self.port,
+                                   time.monotonic() - t_start)
+                return True
+        finally:
+            if r.port_checks:
+                r.port_wait_s += time.monotonic() - t_start
+
+    def _run(self, duration_s: float | None, wait_for_port: bool = False) -> BridgeReport:
         self._t0 = time.monotonic()
         until = self._t0 + (duration_s if duration_s is not None else math.inf)
         self._backoff = self.ft.backoff_initial_s
         self._restarts_in_row = 0
-        first_open = True
+        started = False        # the port opened once: from then on, failures reopen it
         r = self.report
         try:
             while not self.stop_requested and time.monotonic() < until:
+                if not started and not self._await_port(wait_for_port, until):
+                    break
                 try:
-                    if not first_open:
+                    if started:
                         r.reopens += 1
-                    first_open = False
-                    self._open()
+                    try:
+                        self._open()
+                    except LINK_ERRORS as exc:
+                        if started:
+                            raise
+                        self._close()
+                        if wait_for_port and not os.path.exists(self.port):
+                            continue        # gone again between the check and the open
+                        raise PortError(f"{self.port}: cannot be opened as a serial port "
+                                        f"({exc}); {EXPECTED_PORT}") from None
+                    started = True
                     self._stop_stream()
                     self._identify()
                     while not self.stop_requested and time.monotonic() < until:

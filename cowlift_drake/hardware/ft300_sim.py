@@ -6,26 +6,52 @@ the slave by its name (``os.ttyname``) with pyserial, exactly as it opens ``/dev
 ``link`` the double also keeps a symbolic link to the current slave (as udev's
 ``/dev/serial/by-id/...``), which a hang-up replaces with a new pty, as a replugged adapter.
 
-Behaviour (:mod:`~cowlift_drake.hardware.ft300`, :mod:`~cowlift_drake.hardware.modbus_rtu`):
+Every behaviour below comes from a public source about the sensor, never from what the bridge
+does; each says which. [R] is REFERENCE.md §7 "Robotiq FT 300" (its sources: ros-industrial/
+robotiq ``robotiq_ft_sensor/src/rq_sensor_com.cpp``, the FT 300 manual); [D] is that ROS
+driver's ``rq_sensor_com.cpp`` itself (function names given); [M] is the Modbus RTU framing
+every Modbus device follows (not FT 300-specific: Modbus over Serial Line, V1.02).
 
-- **Modbus mode** (at start, and after the stream is stopped), slave ``slave_id`` (9): FC03
-  reads of 180–185 (the current wrench as counts), 500–502 (firmware ``"FTS3..."``) and 510–513
-  (serial number); FC16 writes 0x0200 to 410 starts the stream (reply first). Other
-  addresses get exception 2; requests to another slave get no answer; a request with a bad
-  CRC is dropped.
-- **Stream mode**: a frame every ``period_s`` (10 ms, scaled by ``clock_ppm``: the sensor's
-  clock error) on an absolute schedule, from the wrench source sampled at that instant. A 0xFF
-  byte received stops it (the client's burst); the rest of the burst is discarded.
+- **Modbus mode** at start and after the stream is stopped, slave ``slave_id`` (9) [R]:
+  FC03 reads of 180–185 (the current wrench as int16 counts, F·100 and M·1000) [R];
+  500–502, the firmware version, and 510–513, the serial number (:class:`Ft300Identity`:
+  three characters then three numbers; two characters in 510, a third in the high byte of
+  511, the number's low word in 512 and high word in 513; each register high byte first) [R],
+  [D] ``rq_sensor_com_read_info_high_lvl``, ``rq_com_send_fc_03``.
+  FC16 writing 0x0200 to 410 starts the stream [R]; the double first sends the write's echo,
+  which [D] ``rq_com_start_stream`` waits for (``rq_com_wait_for_fc_16_echo``).
+- Not documented for the FT 300, so the double follows Modbus [M]: a request for another slave
+  gets no answer; a request with a bad CRC is dropped; a read of a register outside the blocks
+  above gets exception 2 (illegal data address) and another function exception 1. (The real
+  sensor has more registers: [D] also reads 514, the production year, which the double does not
+  serve.)
+- **Stream mode**: a 16-byte frame (0x20 0x4E, six little-endian int16, CRC-16/Modbus low byte
+  first) every ``period_s`` (10 ms: 100 Hz) [R] on an absolute schedule, from the wrench
+  source sampled at that instant. Counts are rounded and clipped to int16; a source beyond the
+  range therefore reads 32767 or −32768, and one at exactly −327.67 N reads −32767 ([R]: the
+  negative limit the sensor sends is not documented, so the double can send either).
+- **Stopping**: a 0xFF byte received while streaming stops the stream; the rest of the burst is
+  discarded, and the double answers Modbus again [R] (a burst of about 50 0xFF, then silence;
+  [D] ``rq_com_send_jam_signal`` sends 50, ``rq_com_stop_stream_after_boot`` repeats it while
+  bytes still come). How many 0xFF the sensor needs is not documented; the double needs one.
 - **Wrench source**: a callable ``t_s → [τ; f]`` (N·m, N) in the *model's* sensor frame (see
-  :class:`ConstantWrench`, :class:`ScriptedWrench`, :class:`LcmWrench`), converted to the
-  physical sensor's frame with the mounting rotation: ``w_S = Rᵀ(rpy) · w_model``, so a bridge
-  applying ``R(rpy)`` recovers it.
+  :class:`ConstantWrench`, :class:`ScriptedWrench`, :class:`LcmWrench`), turned into the
+  physical sensor's frame as ``w_S = Rᵀ(rpy) · w_model``: the definition of
+  ``hardware.ft300.mounting_rpy_deg`` (the physical frame's rotation in the model's), i.e. how
+  the sensor is mounted, not something the sensor does.
 - **Faults** (:class:`Ft300Faults`; times in seconds since the first start of the stream, so
-  they do not depend on how long the client took to start): corrupted CRC
-  every n-th frame, frames split in two writes 3 ms apart, output held and released every
-  ``burst_ms`` (a USB adapter's latency timer: 16 ms delivers one or two frames per read),
-  stalls (no frames, stream mode kept), hang-ups (the pty closes; a new one appears behind
-  ``link``), saturated counts (Fx at int16's 32767) and garbage bytes.
+  they do not depend on how long the client took to start) are the link's and the device's
+  failures a client must survive, each from a documented failure: frames whose CRC fails and
+  noise bytes between frames ([R]: the frame CRC; [D] ``rq_com_listen_stream`` searches its
+  buffer for the header and drops frames whose CRC fails); frames split over reads and output
+  held and released every ``burst_ms`` ([R]: a USB adapter's 16 ms latency timer delivers the
+  frames in bursts); stalls, the stream stopping while the sensor stays in stream mode ([D]:
+  80 ms without bytes means stopped, 160 ms without a valid frame a failing link); hang-ups, the
+  pty closed and a new one behind ``link`` (an unplugged and replugged USB adapter, whose
+  ``/dev/serial/by-id/`` link udev removes and creates again); saturated counts, Fx at 32767 or
+  −32767 ([R]: the range limit on either side). ``clock_ppm`` (a sensor clock off its nominal
+  10 ms) has no FT 300 source: the stream's rate is only documented as 100 Hz, and the double
+  uses it to exercise a client's time stamps against a clock error.
 
 The master is non-blocking: when the client does not read, output that does not fit the pty's
 buffer is dropped and counted (``tx_dropped``), as a UART overruns.
@@ -53,7 +79,7 @@ from cowlift_drake.hardware.ft300 import (
     FIRMWARE_REGISTER,
     FIRMWARE_REGISTERS,
     FRAME_PERIOD_S,
-    INT16_MAX,
+    SATURATION_COUNT,
     SERIAL_REGISTER,
     SERIAL_REGISTERS,
     STREAM_REGISTER,
@@ -70,9 +96,49 @@ LOGGER = logging.getLogger("cowlift_drake.hardware.ft300_sim")
 Window = tuple[float, float]
 WrenchSource = Callable[[float], np.ndarray]
 
-#: What the double answers at 500–502 and 510–513.
-SIM_FIRMWARE = b"FTS3\x01\x02"
-SIM_SERIAL = b"SIM00042"
+
+
+@dataclass(frozen=True)
+class Ft300Identity:
+    """What the double holds in its identification registers, laid out as the real sensor holds
+    them (module docstring: REFERENCE.md §7, the ROS driver's
+    ``rq_sensor_com_read_info_high_lvl``), every register high byte first on the wire:
+
+    - 500–502: ``firmware_chars`` (three bytes) then the three ``firmware_version`` numbers
+      (0–255): ``('F','T'), ('S', 3), (0, 2)`` for ``FTS`` 3.0.2, which the driver prints
+      ``FTS-3.0.2``;
+    - 510–513: ``serial_chars``' first two bytes in 510, the third in the high byte of 511
+      (its low byte, unused by the driver and undocumented, is 0), then ``serial_number``
+      (32 bit) with its low word in 512 and its high word in 513: ``DBL`` 4242 is printed
+      ``DBL-4242``, a number of 0 ``UNKNOWN``.
+
+    The defaults are REFERENCE.md's examples.
+    """
+
+    firmware_chars: bytes = b"FTS"
+    firmware_version: tuple[int, int, int] = (3, 0, 2)
+    serial_chars: bytes = b"DBL"
+    serial_number: int = 4242
+
+    def __post_init__(self):
+        if len(self.firmware_chars) != 3 or len(self.serial_chars) != 3:
+            raise CowliftError("Ft300Identity: expected three characters for the firmware "
+                               "and for the serial number")
+        if len(self.firmware_version) != 3 or not all(
+                0 <= int(v) <= 255 for v in self.firmware_version):
+            raise CowliftError("Ft300Identity: expected three firmware numbers in 0..255")
+        if not 0 <= int(self.serial_number) < 2 ** 32:
+            raise CowliftError("Ft300Identity: expected a 32-bit serial number")
+
+    def firmware_registers(self) -> list[int]:
+        """Registers 500–502."""
+        c, v = self.firmware_chars, [int(x) for x in self.firmware_version]
+        return [c[0] << 8 | c[1], c[2] << 8 | v[0], v[1] << 8 | v[2]]
+
+    def serial_registers(self) -> list[int]:
+        """Registers 510–513."""
+        c, n = self.serial_chars, int(self.serial_number)
+        return [c[0] << 8 | c[1], c[2] << 8, n & 0xFFFF, n >> 16 & 0xFFFF]
 
 
 @dataclass
@@ -87,7 +153,9 @@ class Ft300Faults:
     - ``stalls``: no frames inside these windows (the sensor stays in stream mode).
     - ``hangups``: at these times the pty closes; a new one replaces it behind ``link``
       after ``hangup_s``.
-    - ``saturate``: windows in which Fx reads 32767 counts (the int16 limit).
+    - ``saturate``: windows in which Fx reads 32767 counts (the range limit, REFERENCE.md §7);
+      ``saturate_negative``: windows in which it reads −32767 (the limit's mirror: the sensor's
+      negative limit is not documented, and a client must count it too).
     - ``garbage_every`` (0): every n-th frame is preceded by 5 noise bytes.
     """
 
@@ -98,6 +166,7 @@ class Ft300Faults:
     hangups: list[float] = field(default_factory=list)
     hangup_s: float = 0.3
     saturate: list[Window] = field(default_factory=list)
+    saturate_negative: list[Window] = field(default_factory=list)
     garbage_every: int = 0
 
     @staticmethod
@@ -205,13 +274,15 @@ class Ft300Sim:
     :meth:`run` in the calling thread (``cowlift fake-ft300``); :meth:`stop` ends either.
 
     ``port_name`` is the slave side's name; ``link`` (optional) a symbolic link kept pointing
-    at it.
+    at it; ``identity`` what registers 500–502 and 510–513 hold (:class:`Ft300Identity`).
     """
 
     def __init__(self, source: WrenchSource, faults: Ft300Faults | None = None,
                  link: Path | None = None, mounting_rpy_deg=(0.0, 0.0, 0.0),
-                 period_s: float = FRAME_PERIOD_S, clock_ppm: float = 0.0, slave_id: int = 9):
+                 period_s: float = FRAME_PERIOD_S, clock_ppm: float = 0.0, slave_id: int = 9,
+                 identity: Ft300Identity | None = None):
         self.source = source
+        self.identity = identity or Ft300Identity()
         self.faults = faults or Ft300Faults()
         if self.faults.hangups and link is None:
             raise CowliftError("fake-ft300: hang-ups need a --link path for the client to reopen")
@@ -394,9 +465,8 @@ class Ft300Sim:
     def _registers(self, start: int, count: int) -> list[int] | None:
         blocks = {   # (first register, count, contents); the wrench sampled only if asked
             WRENCH_REGISTER: (6, lambda: [c & 0xFFFF for c in self._counts(self.now())]),
-            FIRMWARE_REGISTER: (FIRMWARE_REGISTERS,
-                                lambda: _words(SIM_FIRMWARE, FIRMWARE_REGISTERS)),
-            SERIAL_REGISTER: (SERIAL_REGISTERS, lambda: _words(SIM_SERIAL, SERIAL_REGISTERS)),
+            FIRMWARE_REGISTER: (FIRMWARE_REGISTERS, self.identity.firmware_registers),
+            SERIAL_REGISTER: (SERIAL_REGISTERS, self.identity.serial_registers),
         }
         for base, (n, contents) in blocks.items():
             if base <= start and start + count <= base + n:
@@ -409,7 +479,10 @@ class Ft300Sim:
         counts = list(wrench_to_counts(force, torque))
         tf = self.fault_time(t)
         if tf is not None and Ft300Faults.active(self.faults.saturate, tf):
-            counts[0] = INT16_MAX
+            counts[0] = SATURATION_COUNT
+            self.counts.saturated_injected += 1
+        elif tf is not None and Ft300Faults.active(self.faults.saturate_negative, tf):
+            counts[0] = -SATURATION_COUNT
             self.counts.saturated_injected += 1
         return counts
 
@@ -449,8 +522,3 @@ class Ft300Sim:
         self._close_pty()
         time.sleep(self.faults.hangup_s)
         self._open_pty()
-
-
-def _words(raw: bytes, n: int) -> list[int]:
-    raw = raw.ljust(2 * n, b"\x00")[:2 * n]
-    return [raw[2 * i] << 8 | raw[2 * i + 1] for i in range(n)]

@@ -6,6 +6,7 @@ master side; a socket receiver takes every message the bridge publishes, with it
 
 import threading
 import time
+from pathlib import Path
 
 import numpy as np
 import pytest
@@ -14,8 +15,14 @@ from pydrake.lcm import DrakeLcm
 
 from cowlift_drake.errors import ScenarioError
 from cowlift_drake.hardware.config import Ft300Config, HardwareConfig, validate_hardware_config
-from cowlift_drake.hardware.ft300_bridge import Ft300Bridge, SampleClock
-from cowlift_drake.hardware.ft300_sim import ConstantWrench, Ft300Faults, Ft300Sim
+from cowlift_drake.hardware.ft300_bridge import (
+    Ft300Bridge,
+    PortError,
+    PortMissing,
+    SampleClock,
+    check_port,
+)
+from cowlift_drake.hardware.ft300_sim import ConstantWrench, Ft300Faults, Ft300Identity, Ft300Sim
 from cowlift_drake.hardware.protocol import decode_ft, encode_status
 from cowlift_drake.hardware.streams import UdpmReceiver
 from tests.hardware.procs import REALTIME_PRIORITY, unique_url
@@ -27,7 +34,8 @@ W = np.array([0.5, -0.25, 0.125, 10.0, -20.0, 30.0])   # [τ; f], N·m and N
 class Run:
     """A bridge on the double's port for ``duration_s``, every published message received."""
 
-    def __init__(self, sim: Ft300Sim, duration_s: float, port=None, **ft300):
+    def __init__(self, sim: Ft300Sim, duration_s: float, port=None, wait_for_port=False,
+                 **ft300):
         self.url = unique_url()
         # The bridge loop at SCHED_FIFO as on a control PC (the double's thread too: the whole
         # process; refused → normal priority), so that this shared VM's load disturbs it less.
@@ -37,7 +45,7 @@ class Run:
         self.rx = UdpmReceiver(self.url, ["COWLIFT_FT"])
         self.rx.start()
         self.bridge = Ft300Bridge(self.cfg, port=port or sim.port_name, lcm=DrakeLcm(self.url))
-        self.report = self.bridge.run(duration_s)
+        self.report = self.bridge.run(duration_s, wait_for_port=wait_for_port)
         time.sleep(0.05)
         got = self.rx.drain("COWLIFT_FT")
         self.rx.close()
@@ -65,7 +73,7 @@ def test_bursts_and_split_frames_lose_no_frame():
     # The 16 ms latency timer delivered them in bursts: some reads carried two frames.
     assert np.any(np.diff(run.arrival) < 0.002)
     assert r.parser["crc_errors"] == r.parser["resyncs"] == 0
-    assert r.firmware.startswith("F") and r.firmware_ok and r.serial_number == "SIM00042"
+    assert r.firmware == "FTS-3.0.2" and r.firmware_ok and r.serial_number == "DBL-4242"
     assert r.latency_timer["set"] is False and "latency_timer" in r.latency_timer["detail"]
     assert r.gaps >= 1          # the final stall
 
@@ -177,27 +185,97 @@ def test_ft300_fields_are_validated():
         validate_hardware_config(HardwareConfig(ft300=Ft300Config(port=" ")))
 
 
-def test_missing_port_reopens_until_the_end_and_reports_it(tmp_path):
+def test_wait_for_port_checks_a_missing_port_with_back_off_until_the_end(tmp_path):
+    """``wait_for_port``: a port that is not there at start is checked again with back-off
+    (doubling from backoff_initial_s to backoff_max_s) until a signal; nothing is refused."""
     url = unique_url()
     cfg = HardwareConfig(lcm_url=url, ft300=Ft300Config(backoff_initial_s=0.05,
                                                         backoff_max_s=0.2))
     bridge = Ft300Bridge(cfg, port=str(tmp_path / "nothing"), lcm=DrakeLcm(url))
 
-    def stop_after_three_reopens():
+    def stop_after_three_checks():
         # Watches the bridge rather than the clock: on a loaded machine the run may start late.
         deadline = time.monotonic() + 20.0
-        while bridge.report.reopens < 3 and time.monotonic() < deadline:
+        while bridge.report.port_checks < 3 and time.monotonic() < deadline:
             time.sleep(0.01)
         bridge.stop_requested = True
 
-    watcher = threading.Thread(target=stop_after_three_reopens)
+    watcher = threading.Thread(target=stop_after_three_checks)
     watcher.start()
-    report = bridge.run(30.0)
+    report = bridge.run(30.0, wait_for_port=True)
     watcher.join()
     assert report.stop_reason == "signal" and report.frames_published == 0
-    assert report.reopens >= 3 and "nothing" in report.errors[0]["error"]
-    # The back-off is honoured: no more reopens than one per initial back-off interval.
-    assert report.reopens <= 1 + report.wall_time_s / 0.05, (report.reopens, report.wall_time_s)
+    assert report.port_checks >= 3 and report.reopens == 0
+    # The back-off is honoured: 0.05 + 0.1 s before the third check at the earliest.
+    assert report.port_wait_s >= 0.15 - 0.01, report.port_wait_s
+    assert report.port_checks <= 1 + report.port_wait_s / 0.05, (report.port_checks,
+                                                                 report.port_wait_s)
+
+
+def test_wait_for_port_connects_when_the_link_appears(tmp_path):
+    """The by-id case: the link to the sensor's tty appears 0.4 s after the start (as after a
+    replug); the bridge, waiting, opens it and streams."""
+    link = tmp_path / "usb-Robotiq_FT300-if00-port0"
+    with Ft300Sim(ConstantWrench(W)) as sim:
+        timer = threading.Timer(0.4, lambda: link.symlink_to(sim.port_name))
+        timer.start()
+        try:
+            run = Run(sim, 1.6, port=str(link), wait_for_port=True, backoff_initial_s=0.05,
+                      backoff_max_s=0.1)
+        finally:
+            timer.cancel()
+    r = run.report
+    assert r.port_checks >= 2 and 0.3 <= r.port_wait_s <= 1.2, (r.port_checks, r.port_wait_s)
+    assert r.frames_published > 30 and r.reopens == 0 and r.firmware == "FTS-3.0.2"
+
+
+def test_a_port_that_cannot_be_opened_at_start_is_refused(tmp_path):
+    """Missing (without wait_for_port), a regular file, /dev/null, a directory: one
+    PortError naming the port and what was expected; a path that exists but is not a terminal
+    is refused at once even with wait_for_port."""
+    url = unique_url()
+    cfg = HardwareConfig(lcm_url=url)
+    regular = tmp_path / "ttyUSB0"
+    regular.write_text("")
+    dangling = tmp_path / "by-id-link"
+    dangling.symlink_to(tmp_path / "gone")
+    cases = [(tmp_path / "nothing", False, PortMissing, "does not exist"),
+             (dangling, False, PortMissing, "link to nothing"),
+             (regular, True, PortError, "is a regular file, not a terminal"),
+             (Path("/dev/null"), True, PortError, "a character device but not a terminal"),
+             (tmp_path, True, PortError, "is a directory")]
+    for port, wait, error, what in cases:
+        bridge = Ft300Bridge(cfg, port=str(port), lcm=DrakeLcm(url))
+        t0 = time.monotonic()
+        with pytest.raises(error) as info:
+            bridge.run(10.0, wait_for_port=wait)
+        message = str(info.value)
+        assert message.startswith(f"{port}: ") and what in message, message
+        assert "expected the FT 300's serial port" in message and "\n" not in message
+        assert time.monotonic() - t0 < 2.0 and bridge.report.port_checks == 0
+    with pytest.raises(PortMissing):
+        check_port(str(tmp_path / "nothing"))
+    with Ft300Sim(ConstantWrench(W)) as sim:
+        check_port(sim.port_name)                       # a pty is a terminal
+
+
+def test_saturation_on_both_sides_and_an_unknown_serial_number_through_the_bridge():
+    """Fx through +400 N, −327.67 N and −400 N (counts 32767, −32767, −32768: the double
+    rounds and clips to int16) between in-range values: every frame at the range limit is
+    counted, and passed on as read; a serial number of 0 is reported ``UNKNOWN``."""
+    levels = [400.0, 10.0, -327.67, 10.0, -400.0, 10.0]
+
+    def steps(t):
+        return np.array([0.0, 0.0, 0.0, levels[int(t / 0.1) % len(levels)], 0.0, 0.0])
+
+    with Ft300Sim(steps, Ft300Faults(stalls=[(1.3, 100.0)]),
+                  identity=Ft300Identity(serial_number=0)) as sim:
+        run = Run(sim, 1.6)
+    r = run.report
+    fx = np.round(run.wrench[:, 3] * 100).astype(int)
+    assert {32767, -32767, -32768, 1000} == set(fx), set(fx)
+    assert r.parser["saturated"] == np.sum(np.abs(fx) >= 32767) > 30
+    assert r.serial_number == "UNKNOWN" and r.firmware == "FTS-3.0.2"
 
 
 def test_a_drifting_sensor_clock_is_followed_without_faking_gaps():

@@ -12,6 +12,7 @@ from cowlift_drake.hardware.ft300 import StreamParser, mounting_rotation
 from cowlift_drake.hardware.ft300_sim import (
     ConstantWrench,
     Ft300Faults,
+    Ft300Identity,
     Ft300Sim,
     ScriptedWrench,
 )
@@ -46,8 +47,12 @@ def test_modbus_registers_stream_start_and_stop():
         r_t = mounting_rotation([0, 0, 90]).T
         expected = np.concatenate([r_t @ W[3:] * 100, r_t @ W[:3] * 1000])
         np.testing.assert_allclose(counts, expected, atol=0.51)
-        fw = rtu.parse_read_reply(_transact(ser, rtu.read_request(9, 500, 3), 11), 9, 3)
-        assert fw[0] >> 8 == ord("F")
+        # Identification as REFERENCE.md §7 lays it out (registers high byte first): 500–502
+        # 'F' 'T' 'S' 3 0 2; 510 'D' 'B', 511 'L' (low byte unused), 512–513 4242 low word first.
+        fw = _transact(ser, rtu.read_request(9, 500, 3), 11)
+        assert fw[3:9] == b"FTS" + bytes([3, 0, 2])
+        sn = _transact(ser, rtu.read_request(9, 510, 4), 13)
+        assert sn[3:6] == b"DBL" and sn[7:11] == (4242).to_bytes(2, "big") + bytes(2)
         # Another slave does not answer; an unknown register is an exception.
         assert _transact(ser, rtu.read_request(8, 180, 6), 17, timeout_s=0.3) == b""
         with pytest.raises(rtu.ModbusError, match="exception 2"):
@@ -62,6 +67,18 @@ def test_modbus_registers_stream_start_and_stop():
         # Modbus again after the stop.
         assert len(rtu.parse_read_reply(_transact(ser, rtu.read_request(9, 510, 4), 13),
                                         9, 4)) == 4
+
+
+def test_identity_registers_and_their_checks():
+    ident = Ft300Identity(firmware_chars=b"FTS", firmware_version=(3, 1, 20),
+                          serial_chars=b"ABC", serial_number=0x0001_E240)
+    assert ident.firmware_registers() == [0x4654, 0x5303, 0x0114]
+    assert ident.serial_registers() == [0x4142, 0x4300, 0xE240, 0x0001]
+    assert Ft300Identity(serial_number=0).serial_registers()[2:] == [0, 0]
+    with pytest.raises(CowliftError, match="three characters"):
+        Ft300Identity(serial_chars=b"DB")
+    with pytest.raises(CowliftError, match=r"0\.\.255"):
+        Ft300Identity(firmware_version=(3, 0, 256))
 
 
 def test_faults_are_injected_as_configured():
