@@ -58,7 +58,8 @@ class Ft300Config:
     - ``restart_attempts`` (2): stream restarts on the open port before the port is closed and
       reopened.
     - ``backoff_initial_s`` (0.1 s) doubling up to ``backoff_max_s`` (2 s): the wait before each
-      reopen of the port after a failure (a hang-up, an unplugged adapter).
+      reopen of the port after a failure (a hang-up, an unplugged adapter), and between the
+      checks for a port missing at start with ``--wait-for-port``.
     - ``latency_timer_ms`` (1 ms; 0 = leave it): the USB adapter's latency timer the bridge
       tries to set. Its usual default of 16 ms delivers the 100 Hz frames in bursts.
     - ``reanchor_threshold_s`` (0.025 s): a frame's sample-clock stamp (a fixed 10 ms per frame
