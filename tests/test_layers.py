@@ -7,7 +7,9 @@ imports point down the layers of DESIGN.md only. These tests check what it does 
   *module*, ``from cowlift_drake.systems import _noise``, is the Drake convention and allowed);
 - the contract names every module of the package (a new module must be given its layer);
 - import-linter itself sees imports inside functions (a probe package), so the contract is not
-  blind to the in-function imports that used to hide two import circles.
+  blind to the in-function imports that used to hide two import circles;
+- no import circle anywhere in the package, in-function imports counted (a layers contract
+  allows circles between siblings of one layer, e.g. two ``cli`` modules).
 """
 
 from __future__ import annotations
@@ -99,3 +101,20 @@ def test_the_package_keeps_its_layers():
     assert exe, "lint-imports is not installed beside this Python"
     proc = subprocess.run([exe], cwd=ROOT, capture_output=True, text=True)
     assert proc.returncode == 0, proc.stdout[-4000:] + proc.stderr[-2000:]
+
+
+def test_no_import_circle_in_the_package():
+    """No module imports, directly or through others, a module that imports it back, counting
+    imports inside functions (grimp's graph, the one import-linter checks): e.g. the former
+    ``cli.run`` → ``cli.hardware`` → ``cli.run`` and ``cli`` → ``cli.analyze`` → ``cli``. What two
+    modules share lives in a module both import (``cli/_common.py``, ``cli/_policy.py``)."""
+    import grimp
+
+    graph = grimp.build_graph("cowlift_drake")
+    circles = set()
+    for importer in sorted(graph.modules):
+        for imported in graph.find_modules_directly_imported_by(importer):
+            back = graph.find_shortest_chain(importer=imported, imported=importer)
+            if back:
+                circles.add(" -> ".join((importer, *back)))
+    assert not circles, "import circles:\n" + "\n".join(sorted(circles))

@@ -25,7 +25,7 @@ Sub-commands (each documented by ``cowlift <cmd> --help``), one module each:
 Every command that reads a scenario takes ``--set key.path=value`` (repeatable; see
 :func:`cowlift_drake.scenario.load_scenario`).
 
-One error policy for every command (:func:`run_command`): a user error (:class:`CowliftError`:
+One error policy for every command (:func:`run_command`, :mod:`._policy`): a user error (:class:`CowliftError`:
 bad files, out-of-limit plans, colliding paths; or an ``OSError`` such as an unwritable output
 folder) prints one line ``cowlift <cmd>: error: ...`` naming the file and field at fault and
 exits with status 2, with no traceback unless ``--debug`` is given; Ctrl-C exits with 130.
@@ -36,22 +36,21 @@ Other exit statuses: 0 ok, 1 not completed, 3 protective stop
 from __future__ import annotations
 
 import argparse
-import logging
-import sys
-from collections.abc import Callable, Sequence
+from collections.abc import Sequence
 
-from cowlift_drake.errors import CowliftError
-
-Handler = Callable[[argparse.Namespace], int]
-
-#: Exit status of a refused input (a :class:`CowliftError` or ``OSError``).
-EXIT_USER_ERROR = 2
-#: Exit status after Ctrl-C.
-EXIT_INTERRUPTED = 130
+from cowlift_drake.cli._policy import (
+    EXIT_INTERRUPTED,
+    EXIT_USER_ERROR,
+    Handler,
+    quiet_libraries,
+    run_handler,
+)
 
 
 def build_parser() -> tuple[argparse.ArgumentParser, dict[str, Handler]]:
     """The ``cowlift`` parser and the handler of each sub-command."""
+    # Imported here, not at the top: importing one sub-command's module (a test of
+    # ``cowlift_drake.cli.analyze``, say) loads this package first, and need not load the others.
     from cowlift_drake.cli import (
         analyze,
         calibrate,
@@ -89,11 +88,6 @@ def build_parser() -> tuple[argparse.ArgumentParser, dict[str, Handler]]:
     return parser, handlers
 
 
-def quiet_libraries() -> None:
-    """Drake's INFO lines (Meshcat URL, context allocation) are noise for users; keep warnings."""
-    logging.getLogger("drake").setLevel(logging.WARNING)
-
-
 def main(argv: Sequence[str] | None = None) -> int:
     """``cowlift [--debug] <command> ...``; returns the exit status."""
     parser, handlers = build_parser()
@@ -108,28 +102,5 @@ def run_command(parser: argparse.ArgumentParser, handlers: dict[str, Handler],
     return run_handler(args.command, handlers[args.command], args)
 
 
-def run_handler(command: str, handler: Handler, args: argparse.Namespace) -> int:
-    """Run ``handler(args)``: a :class:`CowliftError` or ``OSError`` prints one line
-    ``cowlift <command>: error: ...`` and returns 2 (re-raised with ``args.debug``); Ctrl-C
-    prints ``cowlift <command>: interrupted`` and returns 130."""
-    debug = bool(getattr(args, "debug", False))
-    if not debug:
-        quiet_libraries()
-    try:
-        return handler(args)
-    except (CowliftError, OSError) as exc:
-        if debug:
-            raise
-        print(f"cowlift {command}: error: {_one_line(exc)}", file=sys.stderr)
-        return EXIT_USER_ERROR
-    except KeyboardInterrupt:
-        print(f"cowlift {command}: interrupted", file=sys.stderr)
-        return EXIT_INTERRUPTED
-
-
-def _one_line(exc: BaseException) -> str:
-    return " ".join(str(exc).split("\n"))
-
-
 __all__ = ["EXIT_INTERRUPTED", "EXIT_USER_ERROR", "Handler", "build_parser", "main",
-           "run_command", "run_handler"]
+           "quiet_libraries", "run_command", "run_handler"]

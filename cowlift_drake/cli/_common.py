@@ -1,4 +1,5 @@
-"""What several sub-commands share: the scenario arguments, ``--transport``, progress bars."""
+"""What several sub-commands share: the scenario arguments, ``--transport``, progress bars, the
+summary lines of a transport (``cowlift run`` and ``cowlift run --hardware``)."""
 
 from __future__ import annotations
 
@@ -53,6 +54,24 @@ def require_writable_file(path: Path) -> Path:
     if not path.parent.is_dir():
         raise CowliftError(f"{path}: folder {path.parent} does not exist")
     return path
+
+
+def print_summary(s: dict) -> None:
+    """The one or two lines ``cowlift run`` (simulated or ``--hardware``) prints per
+    transport."""
+    print(f"{s['transport']} [{s['mode']}]: {'done' if s['completed'] else 'NOT DONE'} in "
+          f"{s['duration_s']:.2f} s (planned {s['planned_duration_s']:.2f} s, "
+          f"×{s['duration_ratio']:.2f}); mean TCP height {s['mean_tcp_height_m']:.3f} m; "
+          f"max TCP speed {s['max_tcp_speed_m_s']:.3f} m/s (limit {s['tcp_speed_limit_m_s']:.2f}); "
+          f"σ mean {s['sigma_mean']:.2f}, min {s['sigma_min']:.2f}; "
+          f"max tracking error {s['max_tracking_error_rad'] * 1e3:.2f} mrad; "
+          f"real-time factor {s['real_time_factor']:.1f}")
+    trip = s.get("protective_stop")
+    if trip:
+        unit = "rad" if trip["cause"] == "tracking_error" else "m/s"
+        print(f"{s['transport']} [{s['mode']}]: PROTECTIVE STOP at t = {trip['t_s']:.3f} s: "
+              f"{trip['cause']} ({trip['value']:.4g} {unit} > {trip['threshold']:.4g} {unit}); "
+              f"stopped from the measured state in {trip['stop_duration_s']:.2f} s")
 
 
 class TransportProgress:

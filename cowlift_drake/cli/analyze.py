@@ -3,7 +3,7 @@
 ``physio``: INPUTS are study folders (``recordings.csv`` + ``phases.csv``); ``questionnaire``:
 INPUTS are questionnaire CSV files. Both write CSV tables, PNG figures and ``report.md`` into
 ``--out``. User errors print one line ``cowlift analyze: error: ...`` to stderr and return 2
-(:func:`cowlift_drake.cli.run_handler`, the policy of every command).
+(:func:`cowlift_drake.cli._policy.run_handler`, the policy of every command).
 """
 
 from __future__ import annotations
@@ -11,6 +11,7 @@ from __future__ import annotations
 from pathlib import Path
 
 from cowlift_drake.analysis.options import INDEX_CHANNELS, SIGNALS, WELCH_OVERLAP, WELCH_WINDOW_S
+from cowlift_drake.cli._policy import run_handler
 from cowlift_drake.errors import CowliftError
 
 TEST_CHOICES = ("paper", "mannwhitney", "wilcoxon")
@@ -67,7 +68,7 @@ def add_analyze_parser(subparsers, handlers: dict | None = None) -> None:
 
 
 def cmd_analyze(args) -> int:
-    """Run the parsed ``analyze`` command; 0 on success (errors: :func:`cowlift_drake.cli.run_handler`)."""
+    """Run the parsed ``analyze`` command; 0 on success (errors: :func:`cowlift_drake.cli._policy.run_handler`)."""
     # imported here, not at the top: they load scipy, which every other command's start-up
     # (and ``cowlift --help``) would pay for
     from cowlift_drake.analysis.physio import PhysioConfig, analyze_physio, load_study
@@ -111,6 +112,4 @@ def cmd_analyze(args) -> int:
 def run_analyze(args) -> int:
     """:func:`cmd_analyze` under the ``cowlift`` error policy (0 on success, 2 on a user error
     with one line on stderr)."""
-    from cowlift_drake.cli import run_handler
-
     return run_handler("analyze", cmd_analyze, args)

@@ -1,6 +1,6 @@
 """``cowlift driver-sim``, ``cowlift record-demo`` (see :func:`add_hardware_commands`) and
 ``cowlift run SCENARIO --hardware`` (:func:`cmd_run_hardware`, the controller side, reached
-through ``cowlift run``)."""
+through ``cowlift run``: :mod:`.run` imports this module, never the other way round)."""
 
 from __future__ import annotations
 
@@ -16,6 +16,7 @@ from cowlift_drake.cli._common import (
     TransportProgress,
     add_scenario_arguments,
     load_scenario_arg,
+    print_summary,
     transport_indices,
 )
 from cowlift_drake.errors import CowliftError
@@ -254,7 +255,8 @@ def cmd_run_hardware(args: argparse.Namespace) -> int:
     """``cowlift run SCENARIO --hardware`` (args: scenario, overrides, mode, transport, seed, out,
     quiet, no_html). Without ``--transport`` only the first transport runs: each transport
     starts from its own pick pose, where the robot (and the partner) must be."""
-    from cowlift_drake.cli.run import print_summary
+    # Imported here, not at the top: the controller's modules load Drake's systems, which
+    # ``cowlift --help`` and the other commands' start-up would pay for.
     from cowlift_drake.commands import write_csv_atomic, write_json_atomic
     from cowlift_drake.execution import EXIT_PROTECTIVE_STOP
     from cowlift_drake.hardware.config import hardware_config

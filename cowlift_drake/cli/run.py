@@ -1,5 +1,6 @@
 """``cowlift run SCENARIO``: simulated collaborative transports (``--hardware``: against an LCM
-robot bridge, :mod:`cowlift_drake.cli.hardware`).
+robot bridge, :func:`cowlift_drake.cli.hardware.cmd_run_hardware`; the summary lines of both:
+:func:`cowlift_drake.cli._common.print_summary`).
 
 Exit status: 0 every transport completed, 1 one did not, 2 refused input, 3 a protective stop
 tripped (:data:`~cowlift_drake.execution.EXIT_PROTECTIVE_STOP`). ``--graphviz FILE`` writes the
@@ -18,14 +19,19 @@ from cowlift_drake.cli._common import (
     TransportProgress,
     add_scenario_arguments,
     load_scenario_arg,
+    print_summary,
     require_writable_file,
     transport_indices,
 )
+from cowlift_drake.cli.hardware import cmd_run_hardware
+from cowlift_drake.errors import CowliftError
 from cowlift_drake.fileio import write_text_atomic
 from cowlift_drake.modes import MODE_NAMES, parse_mode
 
 
 def cmd_run(args: argparse.Namespace) -> int:
+    # Imported here, not at the top: the simulation's modules load Drake's systems, which
+    # ``cowlift --help`` and the other commands' start-up would pay for.
     from cowlift_drake.commands import write_csv_atomic, write_json_atomic
     from cowlift_drake.execution import EXIT_PROTECTIVE_STOP, run_transport
     from cowlift_drake.planning.transport import TransportPlanner
@@ -35,13 +41,9 @@ def cmd_run(args: argparse.Namespace) -> int:
     if args.graphviz is not None:
         return write_graphviz(args)
     if args.gripper and not args.hardware:
-        from cowlift_drake.errors import CowliftError
-
         raise CowliftError("--gripper needs --hardware (in simulation, --set "
                            "station.grasp=constraint grasps and releases the part)")
     if args.hardware:
-        from cowlift_drake.cli.hardware import cmd_run_hardware
-
         return cmd_run_hardware(args)
     scenario = load_scenario_arg(args)
     planner_name, _ = parse_mode(args.mode)
@@ -98,23 +100,6 @@ def write_graphviz(args: argparse.Namespace) -> int:
     print(f"diagram: {target} ({planned.query.name}, {args.mode}"
           f"{', hardware' if args.hardware else ''})")
     return 0
-
-
-def print_summary(s: dict) -> None:
-    """The one or two lines ``cowlift run`` prints per transport."""
-    print(f"{s['transport']} [{s['mode']}]: {'done' if s['completed'] else 'NOT DONE'} in "
-          f"{s['duration_s']:.2f} s (planned {s['planned_duration_s']:.2f} s, "
-          f"×{s['duration_ratio']:.2f}); mean TCP height {s['mean_tcp_height_m']:.3f} m; "
-          f"max TCP speed {s['max_tcp_speed_m_s']:.3f} m/s (limit {s['tcp_speed_limit_m_s']:.2f}); "
-          f"σ mean {s['sigma_mean']:.2f}, min {s['sigma_min']:.2f}; "
-          f"max tracking error {s['max_tracking_error_rad'] * 1e3:.2f} mrad; "
-          f"real-time factor {s['real_time_factor']:.1f}")
-    trip = s.get("protective_stop")
-    if trip:
-        unit = "rad" if trip["cause"] == "tracking_error" else "m/s"
-        print(f"{s['transport']} [{s['mode']}]: PROTECTIVE STOP at t = {trip['t_s']:.3f} s: "
-              f"{trip['cause']} ({trip['value']:.4g} {unit} > {trip['threshold']:.4g} {unit}); "
-              f"stopped from the measured state in {trip['stop_duration_s']:.2f} s")
 
 
 def add_run_parser(sub, handlers: dict) -> None:
