@@ -6,7 +6,9 @@ and it cannot read dataclasses whose module uses ``from __future__ import annota
 module walks the raw YAML against the dataclass schema and reports the first problem as
 ``<file>: <field.path[2].name>: <what was expected>``, then builds the dataclasses itself (fields
 not given keep their defaults) and hands the Drake structs it meets (model directives) to
-``yaml_load_typed``.
+``yaml_load_typed``. An unknown key is one short line: the key and at most a hint
+(:func:`unknown_key_hint`: the closest field, ``did you mean 'pace'?``), never the list of every
+allowed key.
 
 The YAML layer is :class:`ScenarioLoader`, PyYAML's ``SafeLoader`` with three changes: a key
 given twice in one mapping is an error (file, line and key path), not a silent overwrite;
@@ -25,6 +27,7 @@ the program, not by the file, and is refused as an unknown key.
 from __future__ import annotations
 
 import dataclasses
+import difflib
 import math
 import re
 import types
@@ -270,6 +273,22 @@ def yaml_fields(schema: Any) -> list[dataclasses.Field]:
     return [f for f in dataclasses.fields(schema) if f.metadata.get("yaml", True)]
 
 
+def unknown_key_hint(key: Any, schema: Any) -> str:
+    """The short hint after "unknown key 'k'" for a key that is not a YAML field of the
+    dataclass ``schema``: why, if the program sets that field itself (``metadata["why"]``);
+    else the closest field name (``difflib.get_close_matches``, ratio ≥ 0.6) as
+    ``did you mean 'x'?``; else ``not a field of <Class>``. Never the list of every field (a
+    scenario section has up to 40: the message would no longer read as one line)."""
+    program = next((f for f in dataclasses.fields(schema) if f.name == key), None)
+    if program is not None and "why" in program.metadata:
+        return f"({program.metadata['why']})"
+    names = [f.name for f in yaml_fields(schema)]
+    close = difflib.get_close_matches(str(key), names, n=1, cutoff=0.6)
+    if close:
+        return f"(did you mean {close[0]!r}?)"
+    return f"(not a field of {schema.__name__})"
+
+
 # ---- overrides (``--set key.path=value``) ---------------------------------------------------
 
 #: Overrides of YAML fields: ``"key.path=value"`` strings (value parsed as YAML), or a mapping
@@ -351,7 +370,8 @@ def _set_field(node: Any, parts: list[str | int], value: Any, schema: Any) -> No
                 names = [f.name for f in yaml_fields(tp)]
                 if part not in names:
                     section = f" in {done}" if done else ""
-                    raise ValueError(f"unknown field {part!r}{section}; fields are {names}")
+                    raise ValueError(f"unknown field {part!r}{section} "
+                                     f"{unknown_key_hint(part, tp)}")
                 tp = typing.get_type_hints(tp)[part]
             elif tp is not None and typing.get_origin(tp) in (dict, typing.Dict):  # noqa: UP006
                 args = typing.get_args(tp)
@@ -442,12 +462,7 @@ def check_against_schema(value: Any, schema: Any, path: str) -> None:
             key = unknown[0]
             if not isinstance(key, str):
                 raise ValueError(f"{where}: expected string keys, got the key {key!r}")
-            program = next((f for f in dataclasses.fields(schema) if f.name == key), None)
-            note = f" ({program.metadata['why']})" if program and "why" in program.metadata \
-                else ""
-            raise ValueError(
-                f"{where}: unknown key {key!r}{note}; allowed keys are {sorted(names)}"
-            )
+            raise ValueError(f"{where}: unknown key {key!r} {unknown_key_hint(key, schema)}")
         for f in allowed:
             sub = f"{path}.{f.name}" if path else f.name
             if f.name in value:

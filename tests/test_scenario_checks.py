@@ -318,6 +318,34 @@ def test_source_is_not_a_yaml_key(capsys, tmp_path):
     assert load_scenario(DEFAULT_SCENARIO).source == str(DEFAULT_SCENARIO.resolve())
 
 
+def test_an_unknown_key_is_one_short_line_naming_file_path_key_and_a_hint(tmp_path, capsys):
+    """File, field path, the key, and at most a short hint (the closest field, or the section's
+    class): never the list of every allowed key (it used to run to ~460 characters)."""
+    path = _write(tmp_path, _default_text() + "human:\n  paec: 1.2\n", "typo.yaml")
+    with pytest.raises(ScenarioError) as info:
+        load_scenario(path)
+    assert str(info.value) == f"{path.resolve()}: human: unknown key 'paec' (did you mean 'pace'?)"
+    shipped = Path(__file__).parent / "data" / "scenarios" / "unknown_key.yaml"
+    with pytest.raises(ScenarioError) as info:
+        load_scenario(shipped)
+    message = str(info.value)
+    assert message == (f"{shipped.resolve()}: <top level>: unknown key 'bogus_key' "
+                       "(not a field of Scenario)")
+    # The same hint for a --set override of a field that does not exist.
+    with pytest.raises(ScenarioError) as info:
+        load_scenario(DEFAULT_SCENARIO, overrides=["limits.tcp_sped_m_s=0.1"])
+    override = str(info.value)
+    assert override.endswith(": --set limits.tcp_sped_m_s=0.1: unknown field 'tcp_sped_m_s' "
+                             "in limits (did you mean 'tcp_speed_m_s'?)"), override
+    for text, file in ((message, shipped), (override, DEFAULT_SCENARIO)):
+        assert len(text) - len(str(file.resolve())) <= 110, text   # besides the file's path
+        assert "allowed keys" not in text and "fields are" not in text and "\n" not in text
+    assert len(message) <= 160 and len(override) <= 160
+    # Through the CLI: the one line of the error.
+    _refused(capsys, tmp_path, ["plan", str(path)], "typo.yaml: human: unknown key 'paec'",
+             "did you mean 'pace'?")
+
+
 def test_a_partial_section_keeps_the_scenario_defaults(tmp_path):
     path = _write(tmp_path, _default_text() + "velocity_scaling:\n  slope_per_N: 0.3\n")
     vs = load_scenario(path).velocity_scaling
