@@ -105,7 +105,7 @@ def cmd_fake_ft300(args: argparse.Namespace) -> int:
     if args.link.exists() and not args.link.is_symlink():
         raise CowliftError(f"--link {args.link}: exists and is not a symbolic link")
     sim = Ft300Sim(source, faults, link=args.link, mounting_rpy_deg=args.mounting_rpy_deg,
-                   clock_ppm=args.clock_ppm)
+                   clock_ppm=args.clock_ppm, streaming_at_start=args.streaming_at_start)
 
     def handler(_signum, _frame):
         sim.stop()
@@ -174,6 +174,8 @@ def add_ft300_commands(subparsers, handlers: dict) -> None:
     src.add_argument("--lcm-url", help="the LCM URL of --wrench-channel (udpm://)")
     p.add_argument("--mounting-rpy-deg", type=_numbers(3), default=[0.0, 0.0, 0.0],
                    metavar="R,P,Y", help="the sensor's mounting: frames carry Rᵀ·w (0,0,0)")
+    p.add_argument("--streaming-at-start", action="store_true",
+                   help="stream from the start, before any request (a sensor left streaming)")
     p.add_argument("--clock-ppm", type=float, default=0.0,
                    help="the sensor clock's error (ppm; positive = slow)")
     g = p.add_argument_group("faults (times: s since the first start of the stream)")

@@ -12,7 +12,12 @@ robotiq ``robotiq_ft_sensor/src/rq_sensor_com.cpp``, the FT 300 manual); [D] is 
 driver's ``rq_sensor_com.cpp`` itself (function names given); [M] is the Modbus RTU framing
 every Modbus device follows (not FT 300-specific: Modbus over Serial Line, V1.02).
 
-- **Modbus mode** at start and after the stream is stopped, slave ``slave_id`` (9) [R]:
+- **At start** the double answers Modbus, or with ``streaming_at_start`` it streams (a sensor
+  left streaming by a previous client, or streaming after its boot): [D]
+  ``rq_com_tentative_connexion`` listens for a stream before anything else and stops it
+  (``rq_com_stop_stream_after_boot``), so a client must expect either; which one a powered-up
+  FT 300 does is not stated.
+- **Modbus mode** (at start, and after the stream is stopped), slave ``slave_id`` (9) [R]:
   FC03 reads of 180–185 (the current wrench as int16 counts, F·100 and M·1000) [R];
   500–502, the firmware version, and 510–513, the serial number (:class:`Ft300Identity`:
   three characters then three numbers; two characters in 510, a third in the high byte of
@@ -274,13 +279,15 @@ class Ft300Sim:
     :meth:`run` in the calling thread (``cowlift fake-ft300``); :meth:`stop` ends either.
 
     ``port_name`` is the slave side's name; ``link`` (optional) a symbolic link kept pointing
-    at it; ``identity`` what registers 500–502 and 510–513 hold (:class:`Ft300Identity`).
+    at it; ``identity`` what registers 500–502 and 510–513 hold (:class:`Ft300Identity`);
+    ``streaming_at_start``: the double streams from the start, before any request (module
+    docstring).
     """
 
     def __init__(self, source: WrenchSource, faults: Ft300Faults | None = None,
                  link: Path | None = None, mounting_rpy_deg=(0.0, 0.0, 0.0),
                  period_s: float = FRAME_PERIOD_S, clock_ppm: float = 0.0, slave_id: int = 9,
-                 identity: Ft300Identity | None = None):
+                 identity: Ft300Identity | None = None, streaming_at_start: bool = False):
         self.source = source
         self.identity = identity or Ft300Identity()
         self.faults = faults or Ft300Faults()
@@ -301,6 +308,8 @@ class Ft300Sim:
         self.port_name = ""
         self._t0 = time.monotonic()
         self._open_pty()
+        if streaming_at_start:
+            self._start_streaming()
 
     # -- the pty ------------------------------------------------------------------------
     def _open_pty(self) -> None:
@@ -453,14 +462,17 @@ class Ft300Sim:
             return rtu.read_reply(slave, regs)
         if function == rtu.FC_WRITE_MULTIPLE:
             if start == STREAM_REGISTER and arg == [STREAM_START_VALUE]:
-                self.streaming = True
-                self._stream_t0, self._k = self.now() + self.period_s, 0
-                self.counts.stream_starts += 1
-                if self._t_first_stream is None:
-                    self._t_first_stream = self._stream_t0
+                self._start_streaming()
                 return rtu.write_reply(slave, start, len(arg))
             return rtu.exception_reply(slave, function, 2)
         return rtu.exception_reply(slave, function, 1)
+
+    def _start_streaming(self) -> None:
+        self.streaming = True
+        self._stream_t0, self._k = self.now() + self.period_s, 0
+        self.counts.stream_starts += 1
+        if self._t_first_stream is None:
+            self._t_first_stream = self._stream_t0
 
     def _registers(self, start: int, count: int) -> list[int] | None:
         blocks = {   # (first register, count, contents); the wrench sampled only if asked

@@ -104,6 +104,21 @@ def test_crc_errors_garbage_saturation_and_the_mounting_rotation():
     assert set(steps) <= {10_000, 20_000}
 
 
+def test_a_sensor_already_streaming_is_stopped_before_it_is_identified():
+    """The double streams before any request (left streaming, as the ROS driver expects at
+    connection): the bridge's 0xFF burst stops it, the identification reads the real
+    registers, and the stream it starts delivers every frame."""
+    with Ft300Sim(ConstantWrench(W), streaming_at_start=True) as sim:
+        time.sleep(0.2)                      # frames already queued on the port
+        run = Run(sim, 1.2)
+    r = run.report
+    # Its own stream, stopped by the burst, then the one the bridge started.
+    assert sim.counts.stream_stops >= 1 and sim.counts.stream_starts == 2
+    assert r.firmware == "FTS-3.0.2" and r.serial_number == "DBL-4242" and r.stream_starts == 1
+    assert r.frames_published > 50 and r.gaps == 0 and r.reopens == 0
+    np.testing.assert_allclose(run.wrench, np.tile(W, (len(run.wrench), 1)), atol=0.01)
+
+
 def test_stall_holds_the_controller_and_the_stream_resumes():
     """A 300 ms stall: the bridge publishes nothing, restarts the stream, frames flow again;
     the controller's watchdog, fed the messages as they arrived, holds and releases."""
