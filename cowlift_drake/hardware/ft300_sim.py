@@ -6,8 +6,8 @@ the slave by its name (``os.ttyname``) with pyserial, exactly as it opens ``/dev
 ``link`` the double also keeps a symbolic link to the current slave (as udev's
 ``/dev/serial/by-id/...``), which a hang-up replaces with a new pty, as a replugged adapter.
 
-Every behaviour below comes from a public source about the sensor, never from what the bridge
-does; each says which. [R] is REFERENCE.md §7 "Robotiq FT 300" (its sources: ros-industrial/
+Every behaviour below comes from a public source, never from what the bridge does; each says
+which, and says so where the FT 300's sources are silent. [R] is REFERENCE.md §7 "Robotiq FT 300" (its sources: ros-industrial/
 robotiq ``robotiq_ft_sensor/src/rq_sensor_com.cpp``, the FT 300 manual); [D] is that ROS
 driver's ``rq_sensor_com.cpp`` itself (function names given); [M] is the Modbus RTU framing
 every Modbus device follows (not FT 300-specific: Modbus over Serial Line, V1.02).
@@ -46,14 +46,15 @@ every Modbus device follows (not FT 300-specific: Modbus over Serial Line, V1.02
   the sensor is mounted, not something the sensor does.
 - **Faults** (:class:`Ft300Faults`; times in seconds since the first start of the stream, so
   they do not depend on how long the client took to start) are the link's and the device's
-  failures a client must survive, each from a documented failure: frames whose CRC fails and
+  failures a client must survive, each after a documented one: frames whose CRC fails and
   noise bytes between frames ([R]: the frame CRC; [D] ``rq_com_listen_stream`` searches its
   buffer for the header and drops frames whose CRC fails); frames split over reads and output
   held and released every ``burst_ms`` ([R]: a USB adapter's 16 ms latency timer delivers the
   frames in bursts); stalls, the stream stopping while the sensor stays in stream mode ([D]:
   80 ms without bytes means stopped, 160 ms without a valid frame a failing link); hang-ups, the
-  pty closed and a new one behind ``link`` (an unplugged and replugged USB adapter, whose
-  ``/dev/serial/by-id/`` link udev removes and creates again); saturated counts, Fx at 32767 or
+  pty closed and a new one behind ``link`` (an unplugged and replugged USB adapter: not an FT
+  300 fact but Linux's, whose udev removes the ``/dev/serial/by-id/`` link and creates it
+  again); saturated counts, Fx at 32767 or
   −32767 ([R]: the range limit on either side). ``clock_ppm`` (a sensor clock off its nominal
   10 ms) has no FT 300 source: the stream's rate is only documented as 100 Hz, and the double
   uses it to exercise a client's time stamps against a clock error.
