@@ -62,7 +62,8 @@ def cmd_fake_fanuc(args: argparse.Namespace) -> int:
                           limit_mode=args.limit_mode, version1_only=args.version1_only,
                           version4=args.version4, coast_s=args.coast, estop=args.estop,
                           contact_stop=args.contact_stop, table_scale=args.table_scale,
-                          rmi_next_sequence_id=args.rmi_next_sequence_id)
+                          rmi_next_sequence_id=args.rmi_next_sequence_id,
+                          drop_frc_call=args.drop_frc_call)
     if args.start_offset:
         q_start = q_start + np.r_[args.start_offset, np.zeros(len(q_start) - 1)]
     hand_guide = None
@@ -179,6 +180,9 @@ def add_fanuc_commands(subparsers, handlers: dict) -> None:
     p.add_argument("--rmi-next-sequence-id", type=int, default=1, metavar="N",
                    help="the RMI SequenceID the controller expects first (1); it persists "
                    "across RMI sessions, an instruction with another one is dropped")
+    p.add_argument("--drop-frc-call", action="store_true",
+                   help="drop every FRC_Call without a reply (the program never runs; fault "
+                   "injection)")
     p.add_argument("--wrench-channel", metavar="CHANNEL",
                    help="publish the simulated wrist wrench (lcmt_force_torque) on this LCM "
                    "channel, e.g. for cowlift fake-ft300 --wrench-channel")

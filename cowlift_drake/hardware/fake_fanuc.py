@@ -154,6 +154,9 @@ class FakeOptions:
     #: The RMI SequenceID the controller expects next when the fake starts; it persists across
     #: RMI sessions (airo-fanuc's measurement, REFERENCE §7 "RMI sequence ids").
     rmi_next_sequence_id: int = 1
+    #: Fault injection: every FRC_Call is dropped without a reply, as REFERENCE §7 says of one
+    #: with a stale SequenceID (the program never runs; statuses flow, ready never comes).
+    drop_frc_call: bool = False
 
     @property
     def available_version(self) -> int:
@@ -328,6 +331,9 @@ class RmiResponder:
         elif req.get("Instruction") == "FRC_Call":
             name = "FRC_Call"
             seq = req.get("SequenceID")
+            if c.options.drop_frc_call:
+                self._count("FRC_Call dropped")
+                return
             if seq != self.next_sequence_id:
                 # Not the controller's next id: dropped without a reply (module docstring).
                 c.deviation("stale_sequence_id", f"FRC_Call with SequenceID {seq!r}, the "

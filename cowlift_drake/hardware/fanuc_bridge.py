@@ -245,6 +245,7 @@ class FanucBridge:
         #: Why the session ends, for the robot-state channel (a value of BRIDGE_END, or "").
         self._end_reason = ""
         self._last: sm.Status | None = None
+        self._end_utime = 0
 
     # ---- small helpers --------------------------------------------------------------------
     def _event(self, t: float, cause: str, detail: str) -> None:
@@ -797,16 +798,17 @@ class FanucBridge:
                 self.report.statuses += 1
                 self.tick(st)
 
-    #: The session's end is announced on the robot-state channel this many times (LCM is
-    #: UDP), one status period apart.
-    END_ANNOUNCEMENTS = 3
-
-    def _announce_end(self) -> None:
-        """Tell the controller side why the session ends: robot-state messages with
-        ``bridge_end`` = the reason's code and motion not possible (module docstring)."""
+    def _announce_end(self, st: sm.Status | None = None) -> None:
+        """Tell the controller side why the session ends: a robot-state message with
+        ``bridge_end`` = the reason's code and motion not possible (module docstring), stamped
+        as status ``st`` (default: the last one, plus one period). Sent once when the session
+        ends and again with every status the shutdown reads (LCM is UDP, and a subscriber may
+        keep one message between its reads)."""
         if not self._end_reason or self.seq_last is None:
             return
-        st = self._last
+        st = st if st is not None else self._last
+        seq = st.sequence_no if st is not None and st.sequence_no > self.seq_last else (
+            self.seq_last + 1)
         flags = {"e_stop": float(bool(st and st.e_stopped)),
                  "in_error": float(bool(st and st.in_error)), "motion_possible": 0.0,
                  "contact_stop": float(st.contact_stop if st else 0),
@@ -814,11 +816,9 @@ class FanucBridge:
                  "sequence_gaps": float(self.report.sequence_gaps),
                  "ready": float(bool(st and st.ready)),
                  "bridge_end": float(bridge_end_code(self._end_reason))}
-        channel = robot_state_publish_channel(self.config)
-        for k in range(1, self.END_ANNOUNCEMENTS + 1):
-            utime = utime_us(self.T * (self.seq_last + k))
-            self.lcm.Publish(channel, encode_robot_state(utime, flags).encode())
-            time.sleep(self.T)
+        self._end_utime = max(self._end_utime + 1, utime_us(self.T * seq))
+        self.lcm.Publish(robot_state_publish_channel(self.config),
+                         encode_robot_state(self._end_utime, flags).encode())
         self.report.shutdown["announced"] = self._end_reason
 
     def _next_status(self, deadline: float) -> sm.Status | None:
@@ -829,6 +829,7 @@ class FanucBridge:
                 return None
             st = self._newest_status(data)
             if st is not None:
+                self._announce_end(st)
                 return st
         return None
 

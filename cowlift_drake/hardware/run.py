@@ -186,11 +186,16 @@ def run_hardware_transport(
     # policy) and is closed with the loop.
     with realtime_loop(cfg.realtime_priority), closing(get_receiver(loop.station).queues):
         if not wait_for_bridge(loop.station, cfg.connect_timeout_s):
+            queues = get_receiver(loop.station).queues
+            missing = [f"{what} on {channel!r}" for what, channel in
+                       (("status", cfg.status_channel), ("FT", cfg.ft_channel))
+                       if not queues.pending(channel)]
             raise BridgeError(
-                f"no message from the robot bridge within hardware.connect_timeout_s = "
-                f"{cfg.connect_timeout_s:g} s on {cfg.resolved_url()}; is it (e.g. "
-                "'cowlift driver-sim') running?"
-            )
+                f"no {' and no '.join(missing)} from the robot bridge within "
+                f"hardware.connect_timeout_s = {cfg.connect_timeout_s:g} s on "
+                f"{cfg.resolved_url()}; is it (e.g. 'cowlift driver-sim') running"
+                + (", and the FT stream (a v4 FANUC session or cowlift ft300-bridge)?"
+                   if missing == [f"FT on {cfg.ft_channel!r}"] else "?"))
         if cfg.robot_state_channel:
             # The plan's clock starts when the robot can move (not while the bridge's ready
             # hold runs: the first motion would then lag the plan by that wait).

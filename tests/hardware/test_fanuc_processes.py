@@ -5,8 +5,10 @@ The reference is the in-process simulation of the same transport (``run_transpor
 executed TCP paths are compared as curves (≤ 2 mm) and the durations within 5 %.
 """
 
+import contextlib
 import itertools
 import json
+import math
 import subprocess
 import time
 from contextlib import contextmanager
@@ -32,6 +34,7 @@ from tests.hardware.procs import (
     spawned,
     unique_url,
     wait,
+    wait_for_file,
     wait_for_status,
 )
 
@@ -448,3 +451,251 @@ def fake_tables_jerk_j6(scenario) -> float:
              if scenario.limits.joint_acceleration_rad_s2 is not None
              else DEFAULT_JOINT_ACCELERATION_RAD_S2)
     return float(default_thresholds(plant.GetVelocityUpperLimits()[:6], accel)["jerk"][5])
+
+
+# ---- bring-up and shutdown as FANUC's controller does them (REFERENCE §7) ----------------------
+def test_frc_call_carries_the_next_sequence_id_and_a_stale_one_is_dropped(scenario):
+    """The fake's RMI (in this process, real TCP): FRC_GetStatus reports NextSequenceID (it
+    persists: 57 here); an FRC_Call with another id gets no reply and the program does not
+    run; the bridge's client reads the id first, and its call starts the program."""
+    import socket
+
+    from cowlift_drake.hardware.fake_fanuc import FakeFanuc, FakeOptions
+    from cowlift_drake.hardware.rmi import RmiClient, encode_line
+
+    q0 = TransportPlanner(scenario).query(0).q_start
+    fake = FakeFanuc(scenario, None, FakeOptions(rmi_next_sequence_id=57), partner=False,
+                     q_start=q0)
+    try:
+        client = RmiClient("127.0.0.1", fake.rmi.port, timeout_s=1.0)
+        client.connect()
+        assert client.get_status()["NextSequenceID"] == 57
+        client._send({"Instruction": "FRC_Call", "SequenceID": 3, "ProgramName": "STREAM_MOTN"})
+        with socket.create_connection(("127.0.0.1", fake.rmi.port)) as other:   # a 2nd look
+            other.sendall(encode_line({"Communication": "FRC_Connect"}))
+        time.sleep(0.3)
+        assert not fake.program_running
+        assert fake.report.deviations == {"stale_sequence_id": 1}
+        assert client.call_program("STREAM_MOTN") == 57
+        deadline = time.monotonic() + 2.0
+        while not fake.program_running and time.monotonic() < deadline:
+            time.sleep(0.01)
+        assert fake.program_running
+        assert client.get_status()["NextSequenceID"] == 58
+        client.close()
+    finally:
+        fake.rmi.close()
+        fake.sock.close()
+
+
+def test_a_dropped_frc_call_ends_the_bridge_and_the_controller_side_with_what_was_seen(
+        tmp_path):
+    """STREAM_MOTN never runs (every FRC_Call dropped): statuses flow, ready never comes. The
+    bridge gives up after hardware.fanuc.ready_timeout_s with exit 1 and one line naming the
+    program status, the bits, E-stop and contact stop; the controller side (``cowlift run
+    --hardware``, robot-state channel) ends too, with that reason, and nothing moved."""
+    url = unique_url()
+    scenario_path = relaxed_scenario_file(tmp_path, url, robot_state_channel="COWLIFT_ROBOT_STATE")
+    fake_cmd, fake_report, ports_file = _start_fake(tmp_path, "--human", "none",
+                                                    "--drop-frc-call")
+    fake_log, bridge_log = tmp_path / "fake.log", tmp_path / "bridge.log"
+    with spawned(fake_cmd, fake_log) as fake:
+        ports = fake_fanuc_ports(ports_file, fake_log)
+        bridge_cmd, bridge_report = _bridge(url, ports, tmp_path, "--set",
+                                            "hardware.fanuc.ready_timeout_s=2.0")
+        with spawned(bridge_cmd, bridge_log) as bridge:
+            wait_for_status(url, bridge_log)
+            t0 = time.monotonic()
+            rc = cowlift_main(["run", str(scenario_path), "--hardware", "--mode", "dmp",
+                               "--transport", "1", "--out", str(tmp_path / "out"), "--quiet",
+                               "--no-html"])
+            controller_s = time.monotonic() - t0
+            assert wait(bridge, bridge_log, 30) == 1, bridge_log.read_text()[-3000:]
+        assert wait(fake, fake_log, 30) == 0, fake_log.read_text()[-3000:]
+    assert rc == 2 and controller_s < 15.0, (rc, controller_s)
+    errors = [x for x in bridge_log.read_text().splitlines() if "error:" in x]
+    assert len(errors) == 1, bridge_log.read_text()[-3000:]
+    line = errors[0]
+    for what in ("no ready within hardware.fanuc.ready_timeout_s = 2 s", "ready never set",
+                 "ready 0", "SYSRDY 1", "E-stop 0", "contact stop 0", "ProgramStatus 0"):
+        assert what in line, (what, line)
+    bridge = read_json(bridge_report)
+    assert bridge["stop_reason"] == "ready_timeout" and bridge["motion_commands"] == 0
+    assert bridge["shutdown"]["announced"] == "ready_timeout"
+    fake = read_json(fake_report)
+    assert fake["rmi"]["FRC_Call dropped"] == 1 and fake["sim_time_s"] == 0.0
+    assert fake["last_commands"] == 1 and fake["deviations"] == {}, fake["deviations"]
+
+
+def test_a_controller_streaming_at_another_period_than_it_reports_is_refused_before_motion(
+        tmp_path):
+    """GetCapability says 4 ms, the stream comes every 8 ms (arrival and time_stamp): refused
+    (exit 2, one line naming both measurements) before any motion command."""
+    fake_cmd, fake_report, ports_file = _start_fake(tmp_path, "--human", "none",
+                                                    "--stream-ms", "8")
+    fake_log, bridge_log = tmp_path / "fake.log", tmp_path / "bridge.log"
+    with spawned(fake_cmd, fake_log) as fake:
+        ports = fake_fanuc_ports(ports_file, fake_log)
+        bridge_cmd, bridge_report = _bridge(unique_url(), ports, tmp_path, "--duration", "5")
+        with spawned(bridge_cmd, bridge_log) as bridge:
+            rc = wait(bridge, bridge_log, 90)
+        assert wait(fake, fake_log, 30) == 0, fake_log.read_text()[-3000:]
+    assert rc == 2, bridge_log.read_text()[-3000:]
+    line = next(x for x in bridge_log.read_text().splitlines() if "error:" in x)
+    assert "another period than it reports" in line and "GetCapability says 4 ms" in line, line
+    check = read_json(bridge_report)["period_check"]
+    assert check["arrival_ms"] == pytest.approx(8.0, rel=0.15)
+    assert check["time_stamp_ms"] == 8.0
+    fake = read_json(fake_report)
+    assert fake["commands"].get("accepted", 0) == 0 and fake["sim_time_s"] == 0.0
+    assert fake["last_commands"] == 1 and fake["deviations"] == {}, fake["deviations"]
+
+
+def test_stop_exactly_once_while_the_robot_is_moving(scenario, tmp_path):
+    """The bridge is stopped (--duration) while J6 moves at 0.5 rad/s: it brakes within the
+    tables (the fake in "alarm" mode raises none), sends one is_last_command and nothing after
+    it, waits for "in motion" to clear, then FRC_Abort and Stop."""
+    from pydrake.lcm import DrakeLcm
+
+    q0 = TransportPlanner(scenario).query(0).q_start
+    url = unique_url()
+    lcm = DrakeLcm(url)
+    states = _robot_states(lcm)
+    with _fake_and_bridge(tmp_path, url, ["--human", "none", "--limit-mode", "alarm"],
+                          ["--duration", "1.8"]) as peers:
+        ramp = itertools.accumulate(0.004 * 0.5 * min(k * 0.004 / 0.5, 1.0)
+                                    for k in itertools.count())
+        _command_j6(lcm, q0, lambda k: next(ramp), peers.bridge, seconds=6.0, states=states)
+    bridge = read_json(peers.bridge_report)
+    fake = read_json(peers.fake_report)
+    shutdown = bridge["shutdown"]
+    assert bridge["stop_reason"] == "duration" and shutdown["braked_periods"] > 10, shutdown
+    assert shutdown["last_command_sent"] and shutdown["in_motion_cleared"], shutdown
+    assert shutdown["aborted"] and shutdown["stop_sent"]
+    assert fake["alarms"] == [] and fake["deviations"] == {}, (fake["alarms"],
+                                                                fake["deviations"])
+    assert fake["last_commands"] == 1
+    assert fake["max_joint_speed_deg_s"][5] > 0.8 * np.degrees(0.5)   # it was moving
+    kinds = [e["kind"] for e in fake["events"]]
+    assert kinds.index("last_command") < kinds.index("stop")
+    assert states[-1] is not None and states[-1]["bridge_end"] == 5.0  # "bridge_stopped"
+
+
+def test_a_lost_status_stream_ends_the_controller_side_with_status_lost(tmp_path):
+    """The controller (fake-fanuc) stops streaming in the middle of a transport (3 s into the
+    motion, its --duration): the bridge reports status_lost on the robot-state channel and the
+    controller side ends its run with ``status_lost``, not with a tracking-error protective
+    stop."""
+    url = unique_url()
+    scenario_path = relaxed_scenario_file(tmp_path, url, robot_state_channel="COWLIFT_ROBOT_STATE")
+    out = tmp_path / "out"
+    fake_cmd, _, ports_file = _start_fake(tmp_path, "--mode", "dmp", "--duration", "3",
+                                          "--version4")
+    fake_log, bridge_log = tmp_path / "fake.log", tmp_path / "bridge.log"
+    with spawned(fake_cmd, fake_log) as fake:
+        ports = fake_fanuc_ports(ports_file, fake_log)
+        bridge_cmd, bridge_report = _bridge(url, ports, tmp_path)
+        with spawned(bridge_cmd, bridge_log) as bridge:
+            wait_for_status(url, bridge_log)
+            rc = cowlift_main(["run", str(scenario_path), "--hardware", "--mode", "dmp",
+                               "--transport", "1", "--out", str(out), "--quiet", "--no-html"])
+            assert fake.poll() is not None, rc      # it stopped mid-transport
+            wait(bridge, bridge_log, 30)
+    assert rc == 1
+    summary, _ = read_run(out / "section_1_dmp_hardware")
+    assert not summary["completed"]
+    assert summary["hardware"]["end_reason"] == "status_lost", summary["hardware"]
+    assert summary["protective_stops"] == 0, summary.get("protective_stop")
+    bridge = read_json(bridge_report)
+    assert bridge["stop_reason"] == "status_lost"
+    assert bridge["shutdown"]["announced"] == "status_lost"
+
+
+def _lag_s(hw_log, sim_log, until_s: float) -> float:
+    """The time shift τ (s, 0–0.6 in 4 ms steps) that best aligns the executed TCP path with the
+    in-process run's over ``[0, until_s]``: argmin_τ RMS |p_hw(t) − p_sim(t − τ)|."""
+    t = hw_log["t_s"][hw_log["t_s"] <= until_s]
+    p_hw = np.stack([np.interp(t, hw_log["t_s"], hw_log[f"tcp_{a}_m"]) for a in "xyz"])
+    best, best_rms = 0.0, math.inf
+    for tau in np.arange(0.0, 0.6, 0.004):
+        p_sim = np.stack([np.interp(t - tau, sim_log["t_s"], sim_log[f"tcp_{a}_m"])
+                          for a in "xyz"])
+        rms = float(np.sqrt(np.mean(np.sum((p_hw - p_sim) ** 2, axis=0))))
+        if rms < best_rms:
+            best, best_rms = float(tau), rms
+    return best
+
+
+def _ft_stream(tmp_path, url, link_name="ttyFT300"):
+    """The FT 300 path as on a cell, for a v3 session (whose status has no force): the fake's
+    simulated wrist wrench on ``COWLIFT_FT_SIM`` → ``cowlift fake-ft300`` on a pty →
+    ``cowlift ft300-bridge`` → ``COWLIFT_FT``. Returns the two command lines and the link."""
+    link = tmp_path / link_name
+    scenario_path = relaxed_scenario_file(tmp_path / "ft", url, ft300="{frame_timeout_s: 0.15}")
+    double = hardware_cli("fake-ft300", "--link", str(link), "--wrench-channel",
+                          "COWLIFT_FT_SIM", "--lcm-url", url, "--realtime-priority",
+                          str(REALTIME_PRIORITY))
+    bridge = hardware_cli("ft300-bridge", str(scenario_path), "--port", str(link))
+    return double, bridge, link
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize(("period_ms", "version"), [(4, 3), (4, 4), (8, 3), (8, 4)])
+def test_transport_1_in_mode_dmp_through_fake_fanuc_in_fanucs_frames(
+        scenario, period_ms, version, tmp_path):
+    """Four processes as on a cell: fake-fanuc (poses in FANUC's frames; version 3 or 4
+    offered; streaming every 4 or 8 ms), fanuc-bridge, ``cowlift run --hardware`` (this
+    process, robot-state channel on) and the FT stream (v4: the status's force through the
+    bridge; v3: fake-ft300 + ft300-bridge). Transport 1 in mode dmp completes with no protocol
+    deviation the fake can detect, its TCP path within 2 mm of the in-process simulation, and
+    on the plan's timing from the first period (no late replay at the first motion)."""
+    (tmp_path / "ft").mkdir()
+    url = unique_url()
+    scenario_path = relaxed_scenario_file(tmp_path, url, robot_state_channel="COWLIFT_ROBOT_STATE",
+                                          status_period_s=period_ms / 1000)
+    out = tmp_path / "out"
+    fake_extra = ["--mode", "dmp", "--limit-mode", "smooth", "--sampling-ms", str(period_ms),
+                  "--set", f"hardware.status_period_s={period_ms / 1000}"]
+    bridge_extra = ["--exit-after-idle", "1.0", "--status-period", str(period_ms / 1000)]
+    logs = {n: tmp_path / f"{n}.log" for n in ("ft_double", "ft_bridge")}
+    if version == 4:
+        fake_extra.append("--version4")
+    else:
+        fake_extra += ["--wrench-channel", "COWLIFT_FT_SIM", "--lcm-url", url]
+        bridge_extra += ["--set", "hardware.fanuc.max_version=3"]
+    with contextlib.ExitStack() as stack:
+        if version == 3:
+            double, ft_bridge, link = _ft_stream(tmp_path, url)
+            stack.enter_context(spawned(double, logs["ft_double"]))
+            wait_for_file(link, logs["ft_double"])
+            stack.enter_context(spawned(ft_bridge, logs["ft_bridge"]))
+        peers = stack.enter_context(_fake_and_bridge(tmp_path, url, fake_extra, bridge_extra))
+        rc = cowlift_main(["run", str(scenario_path), "--hardware", "--mode", "dmp",
+                           "--transport", "1", "--out", str(out), "--quiet", "--no-html"])
+    assert rc == 0
+    summary, hw_log = read_run(out / "section_1_dmp_hardware")
+    planned = TransportPlanner(scenario).plan(0, "dmp")
+    sim = run_transport(scenario, planned, "dmp")
+    assert summary["completed"] and summary["protective_stops"] == 0
+    assert path_distance(hw_log, sim.log) <= PATH_TOLERANCE_M
+    # The plan's timing from the first period: σ ≡ 1, so the duration is the plan's, and the
+    # executed TCP follows the in-process run's with no more than the link's own lag (command
+    # buffer, lockstep, servo: tens of ms) through the first two seconds — not the 0.36–0.54 s
+    # a replay of the wait for ready would add.
+    assert abs(summary["duration_s"] - sim.summary["duration_s"]) <= 0.02, (
+        summary["duration_s"], sim.summary["duration_s"])
+    lag = _lag_s(hw_log, sim.log, until_s=2.0)
+    assert lag <= 0.08, lag
+    bridge = read_json(peers.bridge_report)
+    assert bridge["version"] == version and bridge["sampling_rate_ms"] == period_ms
+    assert bridge["period_check"]["time_stamp_ms"] == period_ms
+    assert bridge["refused_packets"] == {} and bridge["sequence_errors"] == 0
+    shutdown = bridge["shutdown"]
+    assert shutdown["last_command_sent"] and shutdown["in_motion_cleared"]
+    assert shutdown["aborted"] and shutdown["stop_sent"]
+    fake = read_json(peers.fake_report)
+    assert fake["alarms"] == [] and fake["deviations"] == {}, (fake["alarms"],
+                                                                fake["deviations"])
+    assert fake["last_commands"] == 1 and fake["sessions"] == 1
+    assert fake["rmi"]["FRC_Call"] == 1 and fake["rmi"]["FRC_Abort"] == 1
+    assert summary["hardware"]["messages"]["ft_accepted"] > 500
