@@ -116,7 +116,8 @@ class MarkedPhase:
 
 
 def pair_phases(markers: list[Marker], where: str = "markers",
-                interrupted: list[MarkedPhase] | None = None) -> list[MarkedPhase]:
+                interrupted: list[MarkedPhase] | None = None,
+                unfinished: list[MarkedPhase] | None = None) -> list[MarkedPhase]:
     """The rest and transport phases of a marker sequence (time order).
 
     A ``transport_start`` must be followed by the ``transport_end`` of the same ``mode`` and
@@ -125,7 +126,9 @@ def pair_phases(markers: list[Marker], where: str = "markers",
     resumed after an interruption) drops a phase left open; with ``interrupted`` (a list), each
     dropped phase is appended to it, its ``end_s`` the time of that ``session_start``. A later
     repetition of the same phase (a step repeated on purpose, or run again after the
-    interruption) replaces the earlier one.
+    interruption) replaces the earlier one. With ``unfinished`` (a list), a phase still open
+    after the last marker (the recording stopped during it: a file cut, or a session continued
+    in the next file) is appended to it, its ``end_s`` NaN, instead of being an error.
 
     Raises:
         MarkerError: a start without its end, an end without its start (``where`` names the
@@ -171,9 +174,15 @@ def pair_phases(markers: list[Marker], where: str = "markers",
                                           "trial=INTEGER") from None
                 phases[(participant, kind, mode, trial)] = MarkedPhase(
                     kind, mode, trial, start.time_s, m.time_s, participant)
-    for start in open_.values():
-        raise MarkerError(f"{where}: {start.text()!r} at {start.time_s:.6f} s has no "
-                          f"{start.kind.replace('_start', '_end')}")
+    for start in sorted(open_.values(), key=lambda o: o.time_s):
+        if unfinished is None:
+            raise MarkerError(f"{where}: {start.text()!r} at {start.time_s:.6f} s has no "
+                              f"{start.kind.replace('_start', '_end')}")
+        trial = start.fields.get("trial", "1")
+        unfinished.append(MarkedPhase(start.kind.removesuffix("_start"),
+                                      start.fields.get("mode", "rest"),
+                                      int(trial) if trial.isdigit() else 0, start.time_s,
+                                      float("nan"), participant))
     return sorted(phases.values(), key=lambda p: p.start_s)
 
 

@@ -147,8 +147,14 @@ class Recording:
         return slice(i0, i1)
 
 
-def sampling_rate_from_time(path: Path, time_s: np.ndarray) -> float:
+def sampling_rate_from_time(path: Path, time_s: np.ndarray, snap_rel: float = 1e-4) -> float:
     """Sampling rate f_s = (n − 1)/(t_{n−1} − t_0) of a uniform time column [Hz].
+
+    A rate within ``snap_rel`` (relative) of an integer is that integer: 1e-4 for a CSV time
+    column printed with few digits; XDF stamps (synchronised and dejittered: an amplifier's
+    effective rate, e.g. 500.05 Hz for a 500 Hz one running 100 ppm fast) pass 1e-9, which only
+    removes the float rounding of pyxdf's fit (2e-3 samples an hour at 500 Hz), so that a
+    stream stamped at exactly 32 Hz is 32 Hz, not 31.999999999999986 Hz.
 
     Raises:
         AnalysisError: fewer than two samples, non-increasing or non-uniform time stamps (the
@@ -174,7 +180,7 @@ def sampling_rate_from_time(path: Path, time_s: np.ndarray) -> float:
         )
     rate = 1.0 / mean_step
     nearest = round(rate)
-    if nearest > 0 and abs(rate - nearest) < 1e-4 * rate:
+    if nearest > 0 and abs(rate - nearest) < snap_rel * rate:
         rate = float(nearest)
     return float(rate)
 
