@@ -10,7 +10,8 @@ when it closes the file (LabRecorder, ``cowlift record-lsl``). A file is **cut**
 - a stream whose StreamHeader was written has no StreamFooter (the recorder never closed the
   file: a file cut between two chunks looks complete chunk by chunk), or
 - its last chunk ends past the end of the file (cut in the middle of a chunk), or a chunk's
-  length field is not one of 1, 4, 8 bytes or too short for its tag (damaged from there on).
+  length field is not one of 1, 4, 8 bytes or too short for its tag, or the first chunk is not
+  the (only) FileHeader (damaged from there on).
 
 pyxdf reads such a file without raising: it logs "likely XDF file corruption" for a Samples chunk
 it cannot read and returns what came before (a file cut after its last marker: not even a log
@@ -139,6 +140,10 @@ def read_layout(path: Path | str) -> XdfLayout:
                 damage = (f"the {TAG_NAMES.get(tag, 'chunk')} chunk at byte {pos} is {length} "
                           "bytes long, too short for its content: damaged from there on")
                 break
+            if (tag == 1) != (pos == 4):
+                damage = (f"the chunk at byte {pos} is a {TAG_NAMES.get(tag, 'chunk')}: "
+                          "expected the FileHeader first, once")
+                break
             if tag in _WITH_STREAM_ID:
                 sid = struct.unpack("<I", f.read(4))[0]
                 if tag == 2:
@@ -147,6 +152,8 @@ def read_layout(path: Path | str) -> XdfLayout:
                     footers.add(sid)
             f.seek(end)
             pos = end
+        if pos == 4 and not damage:
+            damage = "no FileHeader chunk after the magic 'XDF:'"
     return XdfLayout(path, size, pos, streams, frozenset(footers), damage)
 
 

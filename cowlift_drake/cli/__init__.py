@@ -29,6 +29,10 @@ One error policy for every command (:func:`run_command`): a user error (:class:`
 bad files, out-of-limit plans, colliding paths; or an ``OSError`` such as an unwritable output
 folder) prints one line ``cowlift <cmd>: error: ...`` naming the file and field at fault and
 exits with status 2, with no traceback unless ``--debug`` is given; Ctrl-C exits with 130.
+Libraries' log records (pyxdf's "likely XDF file corruption", "Segments and clock-segments
+differ", Drake's, ...) and Python warnings raised outside the package stay off the console
+unless ``--debug`` is given (:func:`library_output`); the package's own log lines
+(``cowlift_drake.*``, WARNING and above) reach stderr as before.
 Other exit statuses: 0 ok, 1 not completed, 3 protective stop
 (:data:`cowlift_drake.execution.EXIT_PROTECTIVE_STOP`).
 """
@@ -38,7 +42,9 @@ from __future__ import annotations
 import argparse
 import logging
 import sys
-from collections.abc import Callable, Sequence
+import warnings
+from collections.abc import Callable, Iterator, Sequence
+from contextlib import contextmanager
 
 from cowlift_drake.errors import CowliftError
 
@@ -90,8 +96,49 @@ def build_parser() -> tuple[argparse.ArgumentParser, dict[str, Handler]]:
 
 
 def quiet_libraries() -> None:
-    """Drake's INFO lines (Meshcat URL, context allocation) are noise for users; keep warnings."""
+    """Drake's INFO lines (Meshcat URL, context allocation) are noise for users."""
     logging.getLogger("drake").setLevel(logging.WARNING)
+
+
+#: The package's loggers (``cowlift_drake`` and below): the only records shown without --debug.
+PACKAGE_LOGGER = "cowlift_drake"
+
+
+class _PackageRecordsToStderr(logging.Handler):
+    """Python's last-resort output (WARNING and above, the message only, on the current
+    ``sys.stderr``) for the package's own records; every other record is dropped."""
+
+    def __init__(self):
+        super().__init__(logging.WARNING)
+        self.addFilter(lambda r: r.name == PACKAGE_LOGGER
+                       or r.name.startswith(PACKAGE_LOGGER + "."))
+
+    def emit(self, record: logging.LogRecord) -> None:
+        try:
+            sys.stderr.write(self.format(record) + "\n")
+        except Exception:   # as logging's own handlers: never raise from a log call
+            self.handleError(record)
+
+
+@contextmanager
+def library_output(debug: bool) -> Iterator[None]:
+    """While a command runs without ``debug``: log records of libraries (loggers outside
+    ``cowlift_drake`` that have no handler of their own) and warnings raised outside the package
+    are not printed, so a command's stderr is its own lines (an error is one line). With
+    ``debug`` nothing changes (Python's defaults print them)."""
+    if debug:
+        yield
+        return
+    handler = _PackageRecordsToStderr()
+    root = logging.getLogger()
+    root.addHandler(handler)
+    try:
+        with warnings.catch_warnings():
+            warnings.filterwarnings("ignore")
+            warnings.filterwarnings("default", module=PACKAGE_LOGGER)
+            yield
+    finally:
+        root.removeHandler(handler)
 
 
 def main(argv: Sequence[str] | None = None) -> int:
@@ -116,7 +163,8 @@ def run_handler(command: str, handler: Handler, args: argparse.Namespace) -> int
     if not debug:
         quiet_libraries()
     try:
-        return handler(args)
+        with library_output(debug):
+            return handler(args)
     except (CowliftError, OSError) as exc:
         if debug:
             raise
@@ -131,5 +179,5 @@ def _one_line(exc: BaseException) -> str:
     return " ".join(str(exc).split("\n"))
 
 
-__all__ = ["EXIT_INTERRUPTED", "EXIT_USER_ERROR", "Handler", "build_parser", "main",
-           "run_command", "run_handler"]
+__all__ = ["EXIT_INTERRUPTED", "EXIT_USER_ERROR", "Handler", "build_parser", "library_output",
+           "main", "run_command", "run_handler"]

@@ -1,6 +1,8 @@
 """``cowlift analyze physio|questionnaire INPUTS --out DIR``.
 
-``physio``: INPUTS are study folders (``recordings.csv`` + ``phases.csv``); ``questionnaire``:
+``physio``: INPUTS are study folders (``recordings.csv`` + ``phases.csv``), or ``--xdf FILE...``
+(XDF recordings with the session's markers; ``--allow-truncated`` analyses a cut file as far as
+it goes); ``questionnaire``:
 INPUTS are questionnaire CSV files. Both write CSV tables, PNG figures and ``report.md`` into
 ``--out``. User errors print one line ``cowlift analyze: error: ...`` to stderr and return 2
 (:func:`cowlift_drake.cli.run_handler`, the policy of every command).
@@ -31,7 +33,9 @@ def add_analyze_parser(subparsers, handlers: dict | None = None) -> None:
                                       "recordings with the session markers, docs/session.md).")
     phys.add_argument("inputs", nargs="*", type=Path, metavar="INPUTS")
     phys.add_argument("--xdf", nargs="+", type=Path, metavar="FILE",
-                      help="XDF recordings (one participant each): EEG, EDA and the markers")
+                      help="XDF recordings: EEG, EDA and the markers (the files of one "
+                           "participant are the segments of one session, e.g. run-001, "
+                           "run-002)")
     phys.add_argument("--eeg-stream", default=None,
                       help="XDF: the EEG stream's name (default: the stream of type EEG)")
     phys.add_argument("--eda-stream", default=None,
@@ -43,6 +47,10 @@ def add_analyze_parser(subparsers, handlers: dict | None = None) -> None:
                       help="XDF: do not apply the recorded clock offsets (pyxdf)")
     phys.add_argument("--no-dejitter", action="store_true",
                       help="XDF: keep the recorded time stamps (no pyxdf dejittering)")
+    phys.add_argument("--allow-truncated", action="store_true",
+                      help="XDF: analyse a file that was cut before its end (no StreamFooter, "
+                           "a last chunk cut mid-way) as far as it goes, said in report.md "
+                           "(default: refused)")
     phys.add_argument("--out", type=Path, required=True, metavar="DIR")
     phys.add_argument("--test", choices=TEST_CHOICES, default="paper", help=test_help)
     phys.add_argument("--signals", default=",".join(SIGNALS),
@@ -93,7 +101,8 @@ def cmd_analyze(args) -> int:
                 eeg_stream=args.eeg_stream, eda_stream=args.eda_stream,
                 marker_stream=args.marker_stream or None,
                 synchronize_clocks=not args.no_clock_sync,
-                dejitter_timestamps=not args.no_dejitter), config.signals)
+                dejitter_timestamps=not args.no_dejitter,
+                allow_truncated=args.allow_truncated), config.signals)
         else:
             study = load_study(args.inputs)
         results = analyze_physio(study, config)

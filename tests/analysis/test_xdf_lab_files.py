@@ -5,28 +5,43 @@ pyxdf's log lines kept off the console."""
 
 from __future__ import annotations
 
+import logging
 import math
+import subprocess
+import sys
 from pathlib import Path
 
 import numpy as np
 import pytest
 
-from cowlift_drake.analysis.physio import recording_for
-from cowlift_drake.analysis.xdf import load_xdf_study
+from cowlift_drake.analysis.physio import analyze_physio, recording_for
+from cowlift_drake.analysis.xdf import XdfStreams, load_xdf_study
+from cowlift_drake.analysis.xdf_chunks import read_layout
+from cowlift_drake.cli import main
+from cowlift_drake.errors import AnalysisError
 
-from .xdf_spec_writer import Clock, Stream, build_xdf, marker_stream, regular_times
+from .xdf_spec_writer import (
+    SAMPLES,
+    Clock,
+    Stream,
+    build_xdf,
+    marker_stream,
+    regular_times,
+)
 
 ROOT = Path(__file__).resolve().parents[2]
 MODE_NAMES = ("dmp", "bitrrt", "dmp_v", "bitrrt_v")
 
 
-def _session_markers(participant: str, phases, restart_at: float | None = None):
+ORDER = "dmp,bitrrt,dmp_v,bitrrt_v"
+
+
+def _session_markers(participant: str, phases, run: int = 1, order: str = ORDER):
     """Markers (recorder time, text) of a session: ``session_start`` 1 s before the first
     phase, ``rest``/``transport`` start and end markers per phase ``(kind, mode, trial, t0,
     t1)``."""
     first = min(p[3] for p in phases)
-    out = [(first - 1.0 if restart_at is None else restart_at,
-            f"session_start participant={participant} order=dmp,bitrrt,dmp_v,bitrrt_v run=1")]
+    out = [(first - 1.0, f"session_start participant={participant} order={order} run={run}")]
     for kind, mode, trial, t0, t1 in phases:
         if kind == "rest":
             out += [(t0, "rest_start"), (t1, "rest_end")]
@@ -103,3 +118,217 @@ def test_an_hour_at_100_ppm_keeps_every_phase_boundary_within_one_sample(driftin
         worst[channel] = max(abs(e) for e in errors)
     print(f"worst boundary error [samples]: {worst}")
     assert worst["eeg_k"] <= 1 and worst["eda_k"] <= 1, worst
+
+
+# -- a lab session's streams --------------------------------------------------------------------
+
+EEG_CHANNELS = ("F3", "F4", "P3", "P4")
+LEVEL = {"rest": 2.0, "dmp": 6.0, "bitrrt": 4.0, "dmp_v": 5.0, "bitrrt_v": 3.0}
+
+
+def _signals(t_eeg: np.ndarray, t_eda: np.ndarray, phases, seed: int):
+    """EEG (θ at F3/F4, α at P3/P4, µV) and EDA (a tonic level per phase, µS) at the samples'
+    true times."""
+    rng = np.random.default_rng(seed)
+    theta, alpha = np.sin(2 * np.pi * 6.0 * t_eeg), np.sin(2 * np.pi * 10.0 * t_eeg)
+    eeg = np.column_stack([8 * theta + 2 * alpha, 7 * theta + 2 * alpha, 2 * theta + 9 * alpha,
+                           3 * theta + 8 * alpha]) + rng.normal(0, 1.5, (t_eeg.size, 4))
+    level = np.full(t_eda.size, 1.0)
+    for _, mode, _, t0, t1 in phases:
+        level[(t_eda >= t0) & (t_eda < t1)] = LEVEL[mode]
+    return eeg, (level + rng.normal(0, 0.01, t_eda.size))[:, None]
+
+
+#: The EEG's, the EDA's and the markers' host clocks against the recorder's (constant offsets:
+#: the reference of :func:`_reference` is at the nominal rates; item 9's test drifts).
+LAB_CLOCKS = (Clock(300.0), Clock(-50.0), Clock(12.0))
+
+
+def _lab_streams(t0: float, t1: float, phases, *, seed: int = 1, markers=None,
+                 clocks=LAB_CLOCKS, keep=None):
+    """EEG at 256 Hz, EDA at 32 Hz from ``t0`` to ``t1`` (recorder time; ``keep``: a mask
+    function of the times, False = no sample: a gap), and the session's markers."""
+    eeg_clock, eda_clock, marker_clock = clocks
+    t_eeg, t_eda = regular_times(t0, t1 - t0, 256.0), regular_times(t0, t1 - t0, 32.0)
+    eeg, eda = _signals(t_eeg, t_eda, phases, seed)
+    if keep is not None:
+        k1, k2 = keep(t_eeg), keep(t_eda)
+        t_eeg, eeg, t_eda, eda = t_eeg[k1], eeg[k1], t_eda[k2], eda[k2]
+    return [Stream("bio-eeg", "EEG", list(EEG_CHANNELS), ["microvolts"] * 4, 256.0, "float32",
+                   t_eeg, eeg, eeg_clock),
+            Stream("bio-eda", "EDA", ["EDA"], ["microsiemens"], 32.0, "float32", t_eda, eda,
+                   eda_clock),
+            marker_stream(markers if markers is not None else
+                          _session_markers("P01", phases), clock=marker_clock)]
+
+
+def _phases(t0: float, modes, trial: int = 1, rest: bool = True):
+    """A 10 s rest (if ``rest``) then a 5 s transport per mode every 8 s, from ``t0`` (+ 13.7
+    ms: no boundary on a sample, where clock synchronisation's µs decide the side)."""
+    t0 += 0.0137
+    out = [("rest", "rest", 1, t0, t0 + 10.0)] if rest else []
+    for i, mode in enumerate(modes):
+        s = t0 + (12.0 if rest else 0.0) + 8.0 * i
+        out.append(("transport", mode, trial, s, s + 5.0))
+    return out
+
+
+def _reference(streams_by_file, phases_by_file):
+    """The analysis of the same signals (as the float32 the files hold) and phases handed over
+    directly (recordings at their true rate and start, phases at their true times): what the
+    files must give."""
+    from cowlift_drake.analysis.phases import Phase
+    from cowlift_drake.analysis.physio import PhysioStudy, analyze_physio
+    from cowlift_drake.analysis.recording import Recording
+
+    label = {"rest": "rest", "dmp": "DMP", "bitrrt": "BiTRRT", "dmp_v": "DMP_V",
+             "bitrrt_v": "BiTRRT_V"}
+    recs, phases = [], []
+    for streams, file_phases in zip(streams_by_file, phases_by_file, strict=True):
+        for s in streams[:2]:
+            rate = s.nominal_srate
+            recs.append(Recording(Path(s.name), rate, float(s.times[0]),
+                                  {c: np.asarray(s.values, np.float32).astype(float)[:, j]
+                                   for j, c in enumerate(s.labels)},
+                                  dict(zip(s.labels, s.units, strict=True))))
+        phases += [Phase("P01", label[m], trial, t0, t1) for _, m, trial, t0, t1 in file_phases]
+    return {(r.phase.mode, r.phase.trial): r
+            for r in analyze_physio(PhysioStudy({"P01": recs}, phases)).phases}
+
+
+def _assert_same(results, reference, rtol=1e-9):
+    got = {(r.phase.mode, r.phase.trial): r for r in results.phases}
+    assert set(got) == set(reference)
+    for key, r in got.items():
+        np.testing.assert_allclose([r.scl_uS, r.index], [reference[key].scl_uS,
+                                                         reference[key].index], rtol=rtol,
+                                   err_msg=str(key))
+
+
+def _by_key(results):
+    return {(r.phase.mode, r.phase.trial): r for r in results.phases}
+
+
+def _cli(*args, debug: bool = False):
+    """``cowlift [--debug] analyze physio ARGS`` in a process of its own (its real stderr)."""
+    argv = [sys.executable, "-m", "cowlift_drake.cli", *(["--debug"] if debug else []),
+            "analyze", "physio", *map(str, args)]
+    return subprocess.run(argv, capture_output=True, text=True, cwd=ROOT, timeout=300)
+
+
+# -- 10. truncated files --------------------------------------------------------------------
+
+def _session_file(drift: bool = True):
+    """P01: rest 20–30 s, then dmp, bitrrt, dmp_v, bitrrt_v transports of 5 s every 8 s from
+    32 s; EEG and EDA from 15 to 70 s; with ``drift`` the hosts' clocks drift (+20, −15, +5
+    ppm; offsets measured with 10 µs of noise), else :data:`LAB_CLOCKS`."""
+    phases = _phases(20.0, MODE_NAMES)
+    clocks = (Clock(300.0, 20.0), Clock(-50.0, -15.0), Clock(12.0, 5.0)) if drift \
+        else LAB_CLOCKS
+    streams = _lab_streams(15.0, 70.0, phases, clocks=clocks)
+    return phases, streams, build_xdf(streams, offset_noise_s=1e-5 if drift else 0.0)
+
+
+def test_a_file_cut_after_its_last_marker_is_refused_unless_allowed(tmp_path, capsys, caplog):
+    """No StreamFooter (the recorder died after the last marker; every chunk whole): pyxdf
+    reads it without a word; the command says it was cut (exit 2, one line, nothing written);
+    ``--allow-truncated`` analyses it — the values of the whole file — and says so."""
+    _, _, xdf = _session_file()
+    whole = xdf.write(tmp_path / "whole.xdf")
+    cut = xdf.without_footers().write(tmp_path / "sub-P01_run-001.xdf")
+    import pyxdf
+
+    with caplog.at_level(logging.WARNING, logger="pyxdf"):
+        pyxdf.load_xdf(str(cut))
+    assert not caplog.records          # the premise: pyxdf says nothing
+    out = tmp_path / "r"
+    assert main(["analyze", "physio", "--xdf", str(cut), "--out", str(out)]) == 2
+    err = capsys.readouterr().err
+    assert err.startswith("cowlift analyze: error: ") and err.count("\n") == 1
+    assert f"{cut}: the file was cut before its end: no StreamFooter for streams 'bio-eeg', " \
+           "'bio-eda', 'cowlift-markers'" in err and "--allow-truncated" in err
+    assert not out.exists()
+    assert main(["analyze", "physio", "--xdf", str(cut), "--out", str(out),
+                 "--allow-truncated"]) == 0
+    report = (out / "report.md").read_text(encoding="utf-8")
+    assert f"{cut}: the file was cut before its end" in report
+    assert "analysed what it holds (--allow-truncated)" in report
+    got = analyze_physio(load_xdf_study([cut], XdfStreams(allow_truncated=True)))
+    assert len(got.phases) == 5
+    _assert_same(got, _by_key(analyze_physio(load_xdf_study([whole]))))
+
+
+def test_a_file_cut_in_the_middle_of_a_chunk_during_a_transport(tmp_path, capsys, caplog):
+    """Cut in the middle of the EEG's Samples chunk at 50 s (during dmp_v, 48–53 s): pyxdf logs
+    "likely XDF file corruption" and returns; the command refuses it in one line; allowed, the
+    phases before the cut give the values of the signals up to the cut, dmp_v (cut during it)
+    is left out and said so, bitrrt_v was never recorded."""
+    phases, streams, xdf = _session_file(drift=False)
+    chunk = xdf.first_after(SAMPLES, 1, 50.0)
+    cut = xdf.write(tmp_path / "cut.xdf", (chunk.start + chunk.end) // 2)
+    import pyxdf
+
+    with caplog.at_level(logging.ERROR, logger="pyxdf"):
+        pyxdf.load_xdf(str(cut))
+    assert any("likely XDF file corruption" in r.getMessage() for r in caplog.records)
+    layout = read_layout(cut)
+    assert layout.complete_end == chunk.start and "cut in the middle of it" in layout.cut
+    assert "Samples of stream 'bio-eeg'" in layout.cut
+    out = tmp_path / "r"
+    assert main(["analyze", "physio", "--xdf", str(cut), "--out", str(out)]) == 2
+    err = capsys.readouterr().err
+    assert err.count("\n") == 1 and str(cut) in err and "cut in the middle" in err
+    assert not out.exists()
+    study = load_xdf_study([cut], XdfStreams(allow_truncated=True))
+    got = analyze_physio(study)
+    assert sorted(_by_key(got)) == [("BiTRRT", 1), ("DMP", 1), ("rest", 1)]
+    left = [n for n in study.notes if "transport dmp_v trial 1" in n]
+    assert len(left) == 1 and "left out (the file was cut during it)" in left[0]
+    # the reference: the same signals, as far as the file holds them
+    held = {r.path.name.split("stream ")[1].rstrip(")"): r.n_samples
+            for r in study.recordings["P01"]}
+    short = [Stream(s.name, s.type, s.labels, s.units, s.nominal_srate, s.channel_format,
+                    s.times[:held[s.name]], s.values[:held[s.name]]) for s in streams[:2]]
+    assert max(s.times[-1] for s in short) < 50.0
+    _assert_same(got, _reference([short], [phases[:3]]))
+    assert main(["analyze", "physio", "--xdf", str(cut), "--out", str(out),
+                 "--allow-truncated"]) == 0
+    report = (out / "report.md").read_text(encoding="utf-8")
+    assert left[0] in report and "cut in the middle of it" in report
+
+
+def test_every_cut_point_is_found(tmp_path):
+    """A small file (Samples chunks with 8-byte length fields, the others 1 or 4) cut at every
+    chunk boundary and inside every chunk: the layout says where its complete chunks end and
+    that it was cut; loading it is an AnalysisError of one line naming the file (allowed: that,
+    or a study), never another exception."""
+    phases = [("rest", "rest", 1, 1.0, 3.0), ("transport", "dmp", 1, 3.5, 6.0)]
+    xdf = build_xdf(_lab_streams(0.5, 7.0, phases), samples_length_width=8)
+    assert {xdf.data[c.start] for c in xdf.chunks} == {1, 4, 8}
+    whole = xdf.write(tmp_path / "whole.xdf")
+    assert read_layout(whole).cut == "" and read_layout(whole).complete_end == len(xdf.data)
+    starts = [c.start for c in xdf.chunks]
+    points = sorted({n for c in xdf.chunks for n in (c.start, c.start + 1, c.start + 2,
+                                                       c.start + 5, (c.start + c.end) // 2,
+                                                       c.end - 1)} - {len(xdf.data)})
+    loaded = refused = 0
+    for n in points:
+        path = xdf.write(tmp_path / f"cut{n}.xdf", n)
+        if n < 4:
+            with pytest.raises(AnalysisError, match="not an XDF file"):
+                read_layout(path)
+            continue
+        layout = read_layout(path)
+        assert layout.cut or not layout.streams, n      # no stream yet: nothing to analyse
+        assert layout.complete_end == max(s for s in [*starts, len(xdf.data)] if s <= n), n
+        if n % 7 and n not in starts:
+            continue    # load a sample of them (pyxdf takes ~0.1 s a file)
+        for allow in (False, True):
+            try:
+                load_xdf_study([path], XdfStreams(allow_truncated=allow))
+                assert allow, n
+                loaded += 1
+            except AnalysisError as exc:
+                assert "\n" not in str(exc) and str(path) in str(exc), (n, exc)
+                refused += allow
+    assert loaded and refused

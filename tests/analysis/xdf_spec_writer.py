@@ -128,12 +128,14 @@ def regular_times(t0_s: float, duration_s: float, nominal_hz: float,
 
 @dataclass(frozen=True)
 class ChunkInfo:
-    """Where one chunk is in the file: tag, stream id (0: none), byte range [start, end)."""
+    """Where one chunk is in the file: tag, stream id (0: none), byte range [start, end), and
+    the recorder time it was written at (s)."""
 
     tag: int
     stream_id: int
     start: int
     end: int
+    t_s: float = float("nan")
 
 
 @dataclass
@@ -156,13 +158,23 @@ class XdfBytes:
         data = MAGIC + b"".join(self.data[c.start:c.end] for c in keep)
         out, pos = [], len(MAGIC)
         for c in keep:
-            out.append(ChunkInfo(c.tag, c.stream_id, pos, pos + c.end - c.start))
+            out.append(ChunkInfo(c.tag, c.stream_id, pos, pos + c.end - c.start, c.t_s))
             pos += c.end - c.start
         return XdfBytes(data, out)
 
     def last(self, tag: int) -> ChunkInfo:
         """The last chunk with ``tag``."""
         return [c for c in self.chunks if c.tag == tag][-1]
+
+    def first_after(self, tag: int, stream_id: int, t_s: float) -> ChunkInfo:
+        """The first chunk with ``tag`` of stream ``stream_id`` written at or after ``t_s``."""
+        return next(c for c in self.chunks
+                    if c.tag == tag and c.stream_id == stream_id and c.t_s >= t_s)
+
+    def patched(self, offset: int, raw: bytes) -> XdfBytes:
+        """The file with ``raw`` written over the bytes at ``offset`` (damage)."""
+        data = self.data[:offset] + raw + self.data[offset + len(raw):]
+        return XdfBytes(data, self.chunks)
 
 
 class _Builder:
@@ -172,11 +184,11 @@ class _Builder:
         self.chunks: list[ChunkInfo] = []
 
     def chunk(self, tag: int, content: bytes, stream_id: int = 0,
-              length_width: int | None = None) -> None:
+              length_width: int | None = None, t_s: float = float("nan")) -> None:
         """``[NumLengthBytes][Length = 2 + len(content)][Tag][Content]``."""
         raw = varlen(2 + len(content), length_width) + struct.pack("<H", tag) + content
         self.parts.append(raw)
-        self.chunks.append(ChunkInfo(tag, stream_id, self.pos, self.pos + len(raw)))
+        self.chunks.append(ChunkInfo(tag, stream_id, self.pos, self.pos + len(raw), t_s))
         self.pos += len(raw)
 
 
@@ -208,12 +220,14 @@ def _samples_content(stream_id: int, s: Stream, stamps: np.ndarray, values,
 
 def build_xdf(streams: list[Stream], *, chunk_s: float = 0.5, offset_every_s: float = 5.0,
               boundary_every_s: float = 10.0, offset_noise_s: float = 0.0, seed: int = 0,
-              count_width: int | None = 4, file_header: str | None = None) -> XdfBytes:
+              count_width: int | None = 4, samples_length_width: int | None = None,
+              file_header: str | None = None) -> XdfBytes:
     """The bytes of a complete XDF file of ``streams`` (ids 1, 2, …), in LabRecorder's order:
     FileHeader, StreamHeaders, then every ``chunk_s`` of recorder time the new samples of each
     stream, a ClockOffset per stream every ``offset_every_s`` (from the start), a Boundary every
     ``boundary_every_s``, and at the end the StreamFooters. ``count_width``: NumSamples' width
-    (LabRecorder: 4; ``None``: the smallest)."""
+    (LabRecorder: 4; ``None``: the smallest); ``samples_length_width``: the width of the Samples
+    chunks' length field (``None``: the smallest; 8 exercises the 8-byte form)."""
     rng = np.random.default_rng(seed)
     b = _Builder()
     b.chunk(FILE_HEADER, (file_header or '<?xml version="1.0"?><info><version>1.0</version>'
@@ -243,7 +257,7 @@ def build_xdf(streams: list[Stream], *, chunk_s: float = 0.5, offset_every_s: fl
                 value = next_offset - ts + (rng.normal(0.0, offset_noise_s)
                                             if offset_noise_s else 0.0)
                 offsets[sid - 1].append((ts, value))
-                b.chunk(CLOCK_OFFSET, struct.pack("<Idd", sid, ts, value), sid)
+                b.chunk(CLOCK_OFFSET, struct.pack("<Idd", sid, ts, value), sid, t_s=t)
             next_offset += offset_every_s
         for sid, s in enumerate(streams, 1):
             i0 = cursor[sid - 1]
@@ -251,10 +265,10 @@ def build_xdf(streams: list[Stream], *, chunk_s: float = 0.5, offset_every_s: fl
             if i1 > i0:
                 values = s.values[i0:i1]
                 b.chunk(SAMPLES, _samples_content(sid, s, stamps[sid - 1][i0:i1], values,
-                                                  count_width), sid)
+                                                  count_width), sid, samples_length_width, t)
                 cursor[sid - 1] = i1
         if next_boundary <= t:
-            b.chunk(BOUNDARY, BOUNDARY_UUID)
+            b.chunk(BOUNDARY, BOUNDARY_UUID, t_s=t)
             next_boundary += boundary_every_s
         if t > t_end and all(c == len(x) for c, x in zip(cursor, times, strict=True)):
             break
