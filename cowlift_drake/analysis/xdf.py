@@ -74,8 +74,9 @@ from cowlift_drake.errors import AnalysisError
 from cowlift_drake.markers import MarkedPhase, MarkerError, pair_phases, parse_marker
 from cowlift_drake.modes import MODE_NAMES, mode_label
 
-#: pyxdf's logger (its records are captured while a file loads: corruption it found).
-PYXDF_LOGGER = "pyxdf"
+#: pyxdf's loggers (its ERROR records are noted while a file loads: corruption it found; a
+#: filter, not a handler, so that they still go wherever the application sends them).
+PYXDF_LOGGERS = ("pyxdf", "pyxdf.pyxdf")
 #: A segment's rate within this (relative) of an integer is that integer: the float rounding
 #: of the stamps' fit, not the nominal rate (:func:`sampling_rate_from_time`).
 XDF_RATE_SNAP = 1e-9
@@ -100,15 +101,18 @@ class XdfStreams:
     allow_truncated: bool = False
 
 
-class _Records(logging.Handler):
-    """Keeps the records of ERROR and above (pyxdf's "likely XDF file corruption")."""
+class _Records(logging.Filter):
+    """Notes the records of ERROR and above (pyxdf's "likely XDF file corruption"), letting
+    every record through."""
 
     def __init__(self):
-        super().__init__(logging.ERROR)
+        super().__init__()
         self.records: list[logging.LogRecord] = []
 
-    def emit(self, record: logging.LogRecord) -> None:
-        self.records.append(record)
+    def filter(self, record: logging.LogRecord) -> bool:
+        if record.levelno >= logging.ERROR:
+            self.records.append(record)
+        return True
 
 
 def _one_line(text: str) -> str:
@@ -132,8 +136,8 @@ def _load(path: Path, options: XdfStreams) -> tuple[list[dict], str]:
                             "disk, a pulled cable?): analyse what it holds with "
                             "--allow-truncated")
     records = _Records()
-    logger = logging.getLogger(PYXDF_LOGGER)
-    logger.addHandler(records)
+    for name in PYXDF_LOGGERS:
+        logging.getLogger(name).addFilter(records)
     try:
         streams, _ = pyxdf.load_xdf(
             complete_chunks(layout) if cut else str(path),
@@ -144,7 +148,8 @@ def _load(path: Path, options: XdfStreams) -> tuple[list[dict], str]:
     except Exception as exc:   # pyxdf raises plain Exceptions for unreadable files
         raise AnalysisError(f"{path}: not a readable XDF file ({_one_line(exc)})") from None
     finally:
-        logger.removeHandler(records)
+        for name in PYXDF_LOGGERS:
+            logging.getLogger(name).removeFilter(records)
     if records.records:
         damage = (f"pyxdf could not read all of it ({_one_line(records.records[0].getMessage())}"
                   f"{f'; and {len(records.records) - 1} more' if len(records.records) > 1 else ''})")
@@ -444,6 +449,11 @@ def load_xdf_study(files: Sequence[Path | str], options: XdfStreams | None = Non
             together (a phase in two files, files that overlap in time, another mode order).
     """
     options = options or XdfStreams()
+    given: dict[Path, Path] = {}
+    for f in map(Path, files):
+        if f.resolve() in given:
+            raise AnalysisError(f"{f}: given twice (also as {given[f.resolve()]})")
+        given[f.resolve()] = f
     loaded = [_read_file(Path(f), options, signals) for f in files]
     by_subject: dict[str, list[_File]] = {}
     for f in loaded:

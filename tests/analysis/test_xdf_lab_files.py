@@ -332,3 +332,125 @@ def test_every_cut_point_is_found(tmp_path):
                 assert "\n" not in str(exc) and str(path) in str(exc), (n, exc)
                 refused += allow
     assert loaded and refused
+
+
+# -- 11. one session over several files ------------------------------------------------------
+
+def _transport_markers(phases):
+    return [m for m in _session_markers("P01", phases) if not m[1].startswith("session_start")]
+
+
+def _two_runs(tmp_path, run2_modes=("dmp_v", "bitrrt_v"), order2: str = ORDER):
+    """run-001: P01's rest, dmp, bitrrt, then dmp_v started at 48 s — the session was killed
+    and LabRecorder stopped (the file is closed); run-002, 50 s later: the session restarted
+    (``session_start ... run=2``) and ran ``run2_modes`` from 100 s. The devices ran on (the
+    same clocks)."""
+    p1 = _phases(20.0, ("dmp", "bitrrt"))
+    m1 = [*_session_markers("P01", p1), (48.0, "transport_start mode=dmp_v trial=1")]
+    s1 = _lab_streams(15.0, 50.0, p1, markers=m1, seed=1)
+    p2 = _phases(100.0, run2_modes, rest=False)
+    m2 = [(98.0, f"session_start participant=P01 order={order2} run=2"),
+          *_transport_markers(p2)]
+    s2 = _lab_streams(95.0, 118.0, p2, markers=m2, seed=2)
+    tmp_path.mkdir(parents=True, exist_ok=True)
+    f1 = build_xdf(s1).write(tmp_path / "sub-P01_run-001.xdf")
+    f2 = build_xdf(s2).write(tmp_path / "sub-P01_run-002.xdf")
+    return (f1, s1, p1), (f2, s2, p2)
+
+
+def test_one_session_over_two_files(tmp_path, capsys):
+    """``--xdf run-002 run-001`` (any order): one participant, the phases of both files each
+    analysed in its own file — the values of the signals and phases handed over directly —,
+    the transport interrupted at the end of run-001 left out (it ran again in run-002), and
+    both said in report.md. A second participant's file stays a subject of its own."""
+    (f1, s1, p1), (f2, s2, p2) = _two_runs(tmp_path)
+    other = build_xdf(_lab_streams(15.0, 50.0, _phases(20.0, ("bitrrt",)), seed=3, markers=[
+        (m[0], m[1].replace("P01", "P02")) for m in _session_markers(
+            "P02", _phases(20.0, ("bitrrt",)))])).write(tmp_path / "sub-P02_run-001.xdf")
+    study = load_xdf_study([f2, f1])
+    assert study.subjects == ["P01"]
+    _assert_same(analyze_physio(study), _reference([s1, s2], [p1, p2]))
+    interrupted = [n for n in study.notes if "was interrupted" in n]
+    assert len(interrupted) == 1 and interrupted[0].startswith(str(f1))
+    assert "transport dmp_v trial 1 started at 48.000 s" in interrupted[0]
+    assert f"the session restarted in {f2} at 98.000 s): left out; its run in {f2}" \
+           in interrupted[0]
+    session = [n for n in study.notes if "one session over 2 files" in n]
+    assert len(session) == 1 and session[0].index(str(f1)) < session[0].index(str(f2))
+    out = tmp_path / "r"
+    assert main(["analyze", "physio", "--xdf", str(f2), str(other), str(f1), "--out",
+                 str(out)]) == 0
+    rows = (out / "physio_phases.csv").read_text().splitlines()[1:]
+    assert sorted(r.split(",")[0] for r in rows) == ["P01"] * 5 + ["P02"] * 2
+    report = (out / "report.md").read_text(encoding="utf-8")
+    assert interrupted[0] in report and session[0] in report
+
+
+def _refused(args, *parts, capsys):
+    assert main(["analyze", "physio", "--xdf", *map(str, args), "--out",
+                 str(args[0].parent / "r")]) == 2
+    err = capsys.readouterr().err
+    assert err.startswith("cowlift analyze: error: ") and err.count("\n") == 1, err
+    for part in parts:
+        assert str(part) in err, err
+    assert not (args[0].parent / "r").exists()
+    return err
+
+
+def test_files_that_do_not_belong_together_are_refused(tmp_path, capsys):
+    """A phase in both files, the same file twice (or a copy of it: they overlap in time),
+    another mode order, and the first file alone (a transport left open and no file that
+    restarts the session): one line each, naming the files."""
+    (f1, _, _), (f2, _, _) = _two_runs(tmp_path / "twice", run2_modes=("bitrrt", "dmp_v"))
+    _refused([f1, f2], f1, f2, "BiTRRT trial 1", "a phase recorded twice", capsys=capsys)
+    (f1, _, _), (f2, _, _) = _two_runs(tmp_path / "order", order2="bitrrt,dmp,dmp_v,bitrrt_v")
+    _refused([f2, f1], f1, f2, "mode order", "not one session", capsys=capsys)
+    _refused([f1, f1], f1, "given twice", capsys=capsys)
+    g = f2.with_name("copy-of-run-001.xdf")
+    g.write_bytes(f1.read_bytes())
+    _refused([f1, g], f1, g, "overlap in time", capsys=capsys)
+    _refused([f1], f1, "transport dmp_v trial 1 started at 48.000000 s has no transport_end",
+             capsys=capsys)
+
+
+# -- 12. library logging ---------------------------------------------------------------------
+
+def test_pyxdf_log_lines_stay_off_the_console_outside_debug(tmp_path):
+    """Through the real command (its own process, its real stderr): a file whose streams have
+    a gap (pyxdf warns "Segments and clock-segments differ"), a cut file and a file with a
+    damaged Samples chunk (pyxdf logs "likely XDF file corruption") give no pyxdf line on stderr
+    — nothing at all on success, one line on error —, and ``--debug`` shows pyxdf's lines."""
+    phases = _phases(20.0, MODE_NAMES)
+    gappy = build_xdf(_lab_streams(15.0, 70.0, phases, keep=lambda t: (t < 30.5) | (t > 31.7))
+                      ).write(tmp_path / "gap.xdf")
+    run = _cli("--xdf", gappy, "--out", tmp_path / "r1")
+    assert run.returncode == 0 and run.stderr == "", run.stderr
+    assert "no samples for" in run.stdout            # the gap is the command's own note
+    run = _cli("--xdf", gappy, "--out", tmp_path / "r2", debug=True)
+    assert run.returncode == 0 and "Segments and clock-segments differ" in run.stderr
+
+    _, _, xdf = _session_file()
+    chunk = xdf.first_after(SAMPLES, 1, 50.0)
+    cut = xdf.write(tmp_path / "cut.xdf", (chunk.start + chunk.end) // 2)
+    run = _cli("--xdf", cut, "--out", tmp_path / "r3")
+    assert run.returncode == 2 and run.stderr.count("\n") == 1
+    assert run.stderr.startswith(f"cowlift analyze: error: {cut}: the file was cut")
+    run = _cli("--xdf", cut, "--out", tmp_path / "r4", "--allow-truncated")
+    assert run.returncode == 0 and run.stderr == "", run.stderr
+
+    # a damaged NumSamples field in the Samples chunk of the EEG at 63 s (after every phase):
+    # pyxdf skips to the next Boundary chunk and logs it
+    chunk = xdf.first_after(SAMPLES, 1, 63.0)
+    count_at = chunk.start + 1 + xdf.data[chunk.start] + 2 + 4
+    damaged = xdf.patched(count_at, b"\x02").write(tmp_path / "damaged.xdf")
+    assert read_layout(damaged).cut == ""            # every chunk's frame is whole
+    run = _cli("--xdf", damaged, "--out", tmp_path / "r5")
+    assert run.returncode == 2 and run.stderr.count("\n") == 1, run.stderr
+    assert f"{damaged}: the file is damaged: pyxdf could not read all of it" in run.stderr
+    assert not (tmp_path / "r5").exists()
+    run = _cli("--xdf", damaged, "--out", tmp_path / "r6", "--allow-truncated")
+    assert run.returncode == 0 and run.stderr == "", run.stderr
+    assert "pyxdf could not read all of it" in (tmp_path / "r6" / "report.md").read_text(
+        encoding="utf-8")
+    run = _cli("--xdf", damaged, "--out", tmp_path / "r7", "--allow-truncated", debug=True)
+    assert run.returncode == 0 and "likely XDF file corruption" in run.stderr
