@@ -454,3 +454,20 @@ def test_pyxdf_log_lines_stay_off_the_console_outside_debug(tmp_path):
         encoding="utf-8")
     run = _cli("--xdf", damaged, "--out", tmp_path / "r7", "--allow-truncated", debug=True)
     assert run.returncode == 0 and "likely XDF file corruption" in run.stderr
+
+
+def test_library_output_keeps_the_packages_own_lines(capsys):
+    """Outside --debug a library's log record and warning are dropped, the package's own
+    warning line is printed as before (the bridges' status lines)."""
+    import warnings
+
+    from cowlift_drake.cli import library_output
+
+    with library_output(debug=False):
+        logging.getLogger("pyxdf.pyxdf").warning("Stream 1: Segments and clock-segments differ")
+        logging.getLogger("cowlift_drake.hardware").warning("bridge: link lost")
+        warnings.warn_explicit("a library warning", UserWarning, "lib.py", 1, module="lib")
+    err = capsys.readouterr().err
+    assert err == "bridge: link lost\n"
+    assert not [h for h in logging.getLogger().handlers
+                if type(h).__name__ == "_PackageRecordsToStderr"]
