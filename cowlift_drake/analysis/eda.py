@@ -5,7 +5,9 @@ Cleaning, as in the paper (and as BioSPPy / neurokit2 ``eda_clean(method="biospp
 1. Low-pass Butterworth of order 4, cutoff ``f_c = 5 Hz`` (the −3 dB point of one pass), applied
    forward and backward (zero phase): ``|H_zp(f)| = |H(f)|² = 1 / (1 + (f/f_c)^8)``, so −6 dB at
    ``f_c``. Edges are padded by odd extension of 15 samples with steady-state initial conditions.
-2. Convolution smoothing with ``N = int(0.75 s · f_s)`` samples: a boxcar moving average (edges
+2. Convolution smoothing with ``N = int(0.75 s · f_s)`` samples (counted with a relative
+   tolerance of 1e-6: an XDF stream's effective rate up to 1 ppm below 32 Hz — the noise of a
+   clock fit on one computer — gives 24 samples as 32 Hz does, not 23): a boxcar moving average (edges
    extended with the end values), then a normalised periodic Parzen window of ``N`` samples (edges extended
    with ``N`` copies of the end values). Both kernels have unit DC gain, so a constant level passes
    unchanged.
@@ -27,6 +29,8 @@ EDA_LOWPASS_ORDER = 4
 EDA_LOWPASS_HZ = 5.0
 #: Length of the smoothing kernels [s].
 EDA_SMOOTHING_S = 0.75
+#: Relative tolerance of the smoothing window's sample count ``int(window_s · f_s)``.
+SIZE_TOLERANCE = 1e-6
 
 
 def _check_signal(x: np.ndarray, what: str) -> np.ndarray:
@@ -66,9 +70,10 @@ def eda_lowpass(
 def eda_smooth(
     eda_uS: np.ndarray, sampling_rate_hz: float, window_s: float = EDA_SMOOTHING_S
 ) -> np.ndarray:
-    """Boxcar then Parzen smoothing, each ``N = int(window_s · f_s)`` samples long (unit DC gain)."""
+    """Boxcar then Parzen smoothing, each ``N = int(window_s · f_s)`` samples long (unit DC gain;
+    ``window_s · f_s`` within 1e-6, relative, below an integer counts as that integer)."""
     x = _check_signal(eda_uS, "EDA")
-    size = int(window_s * sampling_rate_hz)
+    size = int(window_s * sampling_rate_hz * (1.0 + SIZE_TOLERANCE))
     if size < 1 or size > len(x):
         raise AnalysisError(
             f"EDA: smoothing window of {size} samples does not fit a signal of {len(x)} samples"

@@ -471,3 +471,14 @@ def test_library_output_keeps_the_packages_own_lines(capsys):
     assert err == "bridge: link lost\n"
     assert not [h for h in logging.getLogger().handlers
                 if type(h).__name__ == "_PackageRecordsToStderr"]
+
+
+def test_an_effective_rate_a_hair_below_32_hz_smooths_as_32_hz():
+    """The EDA's 0.75 s smoothing at an effective rate 0.1 ppm below 32 Hz (a clock fit's noise)
+    is 24 samples, as at 32 Hz (``int(23.9999976)`` would be 23); 100 ppm below it is 23."""
+    from cowlift_drake.analysis import eda
+
+    x = np.random.default_rng(0).normal(5.0, 0.1, 2000)
+    np.testing.assert_allclose(eda.eda_smooth(x, 32.0 * (1 - 1e-7)), eda.eda_smooth(x, 32.0),
+                               rtol=1e-15)
+    assert not np.allclose(eda.eda_smooth(x, 32.0 * (1 - 1e-4)), eda.eda_smooth(x, 32.0))

@@ -112,7 +112,9 @@ def test_dry_run_two_participants_xdf_equals_csv_pipeline(tmp_path):
             study = load_xdf_study([xdf], XdfStreams(marker_stream=None,
                                                      synchronize_clocks=sync))
             eeg = next(r for r in study.recordings[participant] if r.has("F3"))
-            assert eeg.sampling_rate_hz == EEG_RATE_HZ
+            # the stamps' effective rate (no rounding to the nominal one): on loopback the
+            # clock fit's noise is far below a ppm
+            assert eeg.sampling_rate_hz == pytest.approx(EEG_RATE_HZ, rel=1e-6)
             offsets = 0.0
             if sync:   # the recorded offsets differ between streams by some µs on loopback
                 offsets = 2e-4
