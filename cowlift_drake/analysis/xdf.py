@@ -461,7 +461,7 @@ def load_xdf_study(files: Sequence[Path | str], options: XdfStreams | None = Non
             by_subject.setdefault(subject, []).append(f)
     sessions = {s: _session_order(s, fs) for s, fs in by_subject.items()}
     notes: list[str] = []
-    for f in loaded:
+    for f in sorted(loaded, key=lambda f: f.span[0]):
         notes += f.notes
         for subject, p in f.markers.unfinished:
             later = sessions[subject][sessions[subject].index(f) + 1:]
