@@ -42,6 +42,7 @@ from cowlift_drake.cli._policy import (
     EXIT_INTERRUPTED,
     EXIT_USER_ERROR,
     Handler,
+    library_output,
     quiet_libraries,
     run_handler,
 )
@@ -102,5 +103,5 @@ def run_command(parser: argparse.ArgumentParser, handlers: dict[str, Handler],
     return run_handler(args.command, handlers[args.command], args)
 
 
-__all__ = ["EXIT_INTERRUPTED", "EXIT_USER_ERROR", "Handler", "build_parser", "main",
-           "quiet_libraries", "run_command", "run_handler"]
+__all__ = ["EXIT_INTERRUPTED", "EXIT_USER_ERROR", "Handler", "build_parser", "library_output",
+           "main", "quiet_libraries", "run_command", "run_handler"]

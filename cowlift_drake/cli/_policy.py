@@ -8,7 +8,9 @@ from __future__ import annotations
 import argparse
 import logging
 import sys
-from collections.abc import Callable
+import warnings
+from collections.abc import Callable, Iterator
+from contextlib import contextmanager
 
 from cowlift_drake.errors import CowliftError
 
@@ -25,6 +27,47 @@ def quiet_libraries() -> None:
     logging.getLogger("drake").setLevel(logging.WARNING)
 
 
+#: The package's loggers (``cowlift_drake`` and below): the only records shown without --debug.
+PACKAGE_LOGGER = "cowlift_drake"
+
+
+class _PackageRecordsToStderr(logging.Handler):
+    """Python's last-resort output (WARNING and above, the message only, on the current
+    ``sys.stderr``) for the package's own records; every other record is dropped."""
+
+    def __init__(self):
+        super().__init__(logging.WARNING)
+        self.addFilter(lambda r: r.name == PACKAGE_LOGGER
+                       or r.name.startswith(PACKAGE_LOGGER + "."))
+
+    def emit(self, record: logging.LogRecord) -> None:
+        try:
+            sys.stderr.write(self.format(record) + "\n")
+        except Exception:   # as logging's own handlers: never raise from a log call
+            self.handleError(record)
+
+
+@contextmanager
+def library_output(debug: bool) -> Iterator[None]:
+    """While a command runs without ``debug``: log records of libraries (loggers outside
+    ``cowlift_drake`` that have no handler of their own) and warnings raised outside the package
+    are not printed, so a command's stderr is its own lines (an error is one line). With
+    ``debug`` nothing changes (Python's defaults print them)."""
+    root = logging.getLogger()
+    if debug or any(isinstance(h, _PackageRecordsToStderr) for h in root.handlers):
+        yield                      # --debug, or already inside one (a nested handler run)
+        return
+    handler = _PackageRecordsToStderr()
+    root.addHandler(handler)
+    try:
+        with warnings.catch_warnings():
+            warnings.filterwarnings("ignore")
+            warnings.filterwarnings("default", module=PACKAGE_LOGGER)
+            yield
+    finally:
+        root.removeHandler(handler)
+
+
 def run_handler(command: str, handler: Handler, args: argparse.Namespace) -> int:
     """Run ``handler(args)``: a :class:`CowliftError` or ``OSError`` prints one line
     ``cowlift <command>: error: ...`` and returns 2 (re-raised with ``args.debug``); Ctrl-C
@@ -33,7 +76,8 @@ def run_handler(command: str, handler: Handler, args: argparse.Namespace) -> int
     if not debug:
         quiet_libraries()
     try:
-        return handler(args)
+        with library_output(debug):
+            return handler(args)
     except (CowliftError, OSError) as exc:
         if debug:
             raise
@@ -48,4 +92,5 @@ def _one_line(exc: BaseException) -> str:
     return " ".join(str(exc).split("\n"))
 
 
-__all__ = ["EXIT_INTERRUPTED", "EXIT_USER_ERROR", "Handler", "quiet_libraries", "run_handler"]
+__all__ = ["EXIT_INTERRUPTED", "EXIT_USER_ERROR", "PACKAGE_LOGGER", "Handler", "library_output",
+           "quiet_libraries", "run_handler"]
