@@ -382,6 +382,8 @@ class FakeFanuc:
         #: simulated wrist sensor's reading ``[τ; f]`` (the physical world's wrench, for an FT
         #: sensor's double such as ``cowlift fake-ft300 --wrench-channel``); None: not published.
         self.wrench_out = wrench_out
+        self._wrench_period_s = (scenario.hardware.ft_period_s if scenario.hardware else 0.01)
+        self._wrench_slot: int | None = None
         builder = DiagramBuilder()
         self.station = station = builder.AddNamedSystem(
             "station", MakeStation(with_welded_part(scenario)))
@@ -414,6 +416,10 @@ class FakeFanuc:
         self._cmd_port.FixValue(self.context, self.q0)
         #: Periods simulated since the first motion command (the simulation's clock).
         self.periods = 0
+        #: Plant steps per period (the servo's interpolation, :meth:`_close_period`).
+        plant_dt = scenario.plant.time_step
+        self._substeps = max(1, round(self.T / plant_dt)) if plant_dt > 0 else 1
+        self._q_cmd_last_period: np.ndarray | None = None
         self.simulator = Simulator(self.diagram, self.context)
         self.simulator.Initialize()
 
@@ -449,6 +455,7 @@ class FakeFanuc:
         #: Statuses sent since the process started (the ``time_stamp`` clock, module docstring).
         self._clock_periods = 0
         self._q_prev_meas: np.ndarray | None = None
+        self._ended_at: float | None = None
         self._measured_speed = 0.0
         self._coasted = False
         self._smoother: JerkShaper | None = None
@@ -608,6 +615,7 @@ class FakeFanuc:
             return
         self.peer, self.version = addr, version
         self.streaming = True
+        self._ended_at = None
         # Without STREAM_MOTN running (e.g. its FRC_Call was dropped) statuses flow but ready
         # never comes (REFERENCE §7 "RMI sequence ids").
         self.ready = self.program_running and not self.in_error
@@ -795,16 +803,25 @@ class FakeFanuc:
                 self._event("contact_clear", "contact stop cleared: ready")
             self.ready = True
         if self.moving_started:
-            self._cmd_port.FixValue(self.context, self.q_cmd)
             t_step = time.perf_counter()
             self.periods += 1
-            # To just short of the period's end, from a period count: every plant update of
-            # this period runs with this period's command, and none of the next. (Advancing to
+            # The servo runs at the plant's step inside the period: with a period of m plant
+            # steps (8 ms on a 4 ms plant: m = 2) the command is interpolated linearly from the
+            # last period's to this one's over them, as a controller interpolates a stream
+            # slower than its servo loop (m = 1: the command itself). Each sub-step advances to
+            # just short of its end, from a period count: every plant update of this period
+            # runs with this period's command, and none of the next. (Advancing to
             # ``get_time() + T`` drifts by rounding: after 1005 periods of 4 ms the target fell
             # 1 ulp short of the plant's update time, which then ran a period late — a period
             # without motion, then one with two updates: a jolt the FT read as 180 N and the
             # controller side as 0.30 m/s.)
-            self.simulator.AdvanceTo((self.periods - PERIOD_EDGE_FRACTION) * self.T)
+            m = self._substeps
+            q_from = self._q_cmd_last_period if self._q_cmd_last_period is not None else self.q_cmd
+            for j in range(1, m + 1):
+                self._cmd_port.FixValue(self.context, q_from + (j / m) * (self.q_cmd - q_from))
+                self.simulator.AdvanceTo((self.periods - 1 + (j - PERIOD_EDGE_FRACTION) / m)
+                                         * self.T)
+            self._q_cmd_last_period = self.q_cmd.copy()
             self._timing["step"].append(time.perf_counter() - t_step)
             q = self._measured_unlocked()
             if self._q_prev_meas is not None:
@@ -812,11 +829,16 @@ class FakeFanuc:
             self._q_prev_meas = q
             if len(self.path) == 0 or self.sim_time() - self.path[-1][0] >= 0.02 - 1e-9:
                 self.path.append([self.sim_time(), *[float(x) for x in q]])
-        # In motion: commanded to move, or (after the last command too) the robot still moving
-        # faster than IN_MOTION_RAD_S.
+        # In motion: commanded to move, or after the last command the robot still settling
+        # (faster than IN_MOTION_RAD_S) for at most coast_s, the controller's stopping time
+        # (REFERENCE §7: it stops 70–120 ms after the commands stop).
+        if self.ended and self._ended_at is None:
+            self._ended_at = self.sim_time()
+        settling = (self.ended and self._ended_at is not None
+                    and self.sim_time() - self._ended_at < self.options.coast_s
+                    and self._measured_speed > IN_MOTION_RAD_S)
         self.in_motion = self.moving_started and (
-            (not self.ended and bool(np.any(np.abs(self.v_cmd) > 1e-9)))
-            or self._measured_speed > IN_MOTION_RAD_S)
+            (not self.ended and bool(np.any(np.abs(self.v_cmd) > 1e-9))) or settling)
         self._measurement = self._measure()
 
     def _open_period(self) -> None:
@@ -841,10 +863,15 @@ class FakeFanuc:
         pose = self.status_pose.xyzwpr(q)
         joints = list(np.degrees(j3_to_wire(q, self.options.j3_convention)))
         force = None
-        if self.options.version4 or self.wrench_out is not None:
+        slot = None
+        if self.wrench_out is not None and self.streaming:
+            slot = math.floor(self._clock_periods * self.T / self._wrench_period_s + 1e-9)
+            slot = slot if slot != self._wrench_slot else None
+        if (self.options.version4 and self.version >= 4) or slot is not None:
             w = self.diagram.GetOutputPort("wrench").Eval(self.context)
             force = [float(x) for x in (*w[3:], *w[:3])]
-            if self.wrench_out is not None and self.streaming:
+            if slot is not None:   # at the FT sensor's rate (hardware.ft_period_s)
+                self._wrench_slot = slot
                 self.wrench_out(round(self._clock_periods * self.T * 1e6), np.asarray(w, float))
         return pose, joints, force
 
