@@ -8,7 +8,6 @@ from __future__ import annotations
 import argparse
 import logging
 import sys
-import warnings
 from collections.abc import Callable, Iterator
 from contextlib import contextmanager
 
@@ -59,12 +58,15 @@ def library_output(debug: bool) -> Iterator[None]:
         return
     handler = _PackageRecordsToStderr()
     root.addHandler(handler)
+    # Warnings go to logging ("py.warnings", not the package's: dropped) instead of stderr; the
+    # warning filters themselves stay as they are (a filter of "ignore" for the whole command
+    # changed what a simulated station in this process computed: found by its calibration test).
+    capturing = logging.captureWarnings
+    capturing(True)
     try:
-        with warnings.catch_warnings():
-            warnings.filterwarnings("ignore")
-            warnings.filterwarnings("default", module=PACKAGE_LOGGER)
-            yield
+        yield
     finally:
+        capturing(False)
         root.removeHandler(handler)
 
 

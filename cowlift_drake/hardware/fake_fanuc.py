@@ -7,12 +7,25 @@ simulated station (plant, joint driver, partner), as in ``cowlift driver-sim``.
 
 Session (one peer; the first Start fixes it, a Start from anyone else is refused and counted)::
 
-    RMI FRC_Connect → PortNumber; FRC_Initialize; FRC_Call STREAM_MOTN (reply when it ends)
-    UDP Stop (ignored while idle) · GetCapability → sampling rate, available version
-        · threshold requests → the fake's tables · Start → one status per period
+    RMI FRC_Connect → PortNumber; FRC_Initialize; FRC_GetStatus → NextSequenceID
+        · FRC_Call STREAM_MOTN with that id (reply when it ends; another id: dropped, no reply)
+    UDP Stop (ignored while idle) · GetCapability → sampling rate, available version (1, 3, 4)
+        · threshold requests → the fake's tables · Start (version ≤ available, else MOTN-607)
+        → one status per period (type 204 with the wrench only to a version-4 session)
     status k (sequence_no k) ─► exactly one command with sequence_no k before status k + 1
     is_last_command → motion ends, "in motion" clears; Stop → streaming ends;
     FRC_Abort → the program ends (its FRC_Call reply is sent then)
+
+The facts (REFERENCE.md §7, from FANUC's driver, airo-fanuc and the J519 dissector): the
+version negotiation and the v4 status only after a Start at 4 (``stream.cpp``); the RMI
+sequence ids (FRC_GetStatus's ``NextSequenceID``; a stale one dropped silently; persisting
+across sessions, airo-fanuc); a Start while STREAM_MOTN is not running streams statuses but
+ready never comes; ``time_stamp`` is the controller's clock in ms (it shows the period actually
+streamed; ``stream_ms`` injects a controller that streams at another period than GetCapability
+says); stop exactly once (one ``is_last_command``, no command after it, then FRC_Abort and Stop
+once "in motion" cleared). Deviations from these by the peer are counted in the report's
+``deviations`` (``command_after_last``, ``abort_in_motion``, ``stop_in_motion``,
+``stale_sequence_id``, ``version``).
 
 Every period T (``sampling_ms``, wall clock): the commands that arrived are checked — the
 sequence number must be that of the last status (a newer one or a second one: alarm MOTN-601,

@@ -7,12 +7,20 @@ or ``cowlift fake-fanuc``::
     Status (UDP) ─► COWLIFT_STATUS, COWLIFT_ROBOT_STATE (and COWLIFT_FT from a v4 status)
 
 Bring-up (REFERENCE.md §7, :meth:`FanucBridge.bring_up`): RMI ``FRC_Connect`` (then the port
-it names), ``FRC_Reset``, ``FRC_Call STREAM_MOTN`` **without waiting for its reply** (it may
-come only when the program ends); UDP Stop (defensive), GetCapability (the sampling rate must
-equal ``hardware.status_period_s``, else refused naming both; version 1 if that is all the
-controller has), the threshold tables (velocity, acceleration, jerk, per axis), Start; then
-every status is answered, and motion is allowed once status bit 0 (ready) has held for
-``hardware.fanuc.ready_hold_s``. The J3 convention is verified on the first status: the pose
+it names), ``FRC_Reset``, ``FRC_GetStatus`` (its ``NextSequenceID``: an instruction with a
+stale id is dropped silently), ``FRC_Call STREAM_MOTN`` with that id **without waiting for its
+reply** (it may come only when the program ends); UDP Stop (defensive), GetCapability (the
+sampling rate must equal ``hardware.status_period_s``, else refused naming both; a controller
+offering less than version 3 is refused naming its version), the threshold tables (velocity,
+acceleration, jerk, per axis), Start with ``min(available_version, hardware.fanuc.max_version,
+4)`` (a v4 session gets type 204 with the force/moment, published on the FT channel); then every
+status is answered. Over the first ``period_check_statuses`` statuses the period actually
+streamed is measured (median arrival interval and ``time_stamp`` step, ms) and refused before
+any motion if either is off GetCapability's by more than ``period_tolerance_fraction``. Motion is
+allowed once that check passed and status bit 0 (ready) has held for
+``hardware.fanuc.ready_hold_s``; without that within ``ready_timeout_s`` of the Start the
+bridge ends (:class:`ReadyTimeout`, exit 1) with one line naming the status bits and
+FRC_GetStatus's program status. The J3 convention is verified on the first status: the pose
 the controller reports — the faceplate in FANUC's world frame (origin on J1 at the J2 axis
 height; the faceplate is the flange rotated by rpy (180°, −90°, 0);
 :mod:`~cowlift_drake.hardware.fanuc_pose`) — computed with the model from the received joints
@@ -63,10 +71,22 @@ Robot-state channel (``hardware.robot_state_channel`` if set, else
 :data:`ROBOT_STATE_FIELDS` and ``joint_position`` their values (1/0, the safety scale 0–1,
 the count of sequence gaps).
 
-Shutdown (Ctrl-C, SIGTERM, ``--duration``, no command for ``--exit-after-idle``, status lost
-or E-stop): every status is answered with ``is_last_command = 1`` at the current command
-until "in motion" clears (at most ``stop_timeout_s``), ``FRC_Abort``, Stop, RMI
-disconnect; the JSON report says what happened.
+The first motion: the commands that arrived while motion was not yet possible are not played
+back late — the gate's playback skips to the newest (as on a resume), spliced at the splice
+speed if that is farther than one period's speed.
+
+The session's end (:data:`~cowlift_drake.hardware.protocol.BRIDGE_END`): when the bridge stops
+(status lost, E-stop, a refusal or ready timeout after the Start, a stop request, ``--duration``,
+``--exit-after-idle``) it publishes a robot state with ``bridge_end`` = the reason's code and
+motion not possible, and again with every status its shutdown reads; the controller side's
+watchdog ends the run with that reason.
+
+Shutdown — stop exactly once (Ctrl-C, SIGTERM, ``--duration``, no command for
+``--exit-after-idle``, status lost, E-stop, a refusal or ready timeout): a command still moving is
+brought to rest within the shaping limits (statuses answered as usual), then **one** command
+with ``is_last_command = 1`` and no command after it; statuses are read, not answered, until
+"in motion" (bit 3) clears (at most ``stop_timeout_s``); ``FRC_Abort``, Stop, RMI disconnect;
+the JSON report says what happened.
 """
 
 from __future__ import annotations
