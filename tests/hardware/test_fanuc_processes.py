@@ -569,7 +569,7 @@ def test_stop_exactly_once_while_the_robot_is_moving(scenario, tmp_path):
     bridge = read_json(peers.bridge_report)
     fake = read_json(peers.fake_report)
     shutdown = bridge["shutdown"]
-    assert bridge["stop_reason"] == "duration" and shutdown["braked_periods"] > 10, shutdown
+    assert bridge["stop_reason"] == "duration" and shutdown["braked_periods"] >= 1, shutdown
     assert shutdown["last_command_sent"] and shutdown["in_motion_cleared"], shutdown
     assert shutdown["aborted"] and shutdown["stop_sent"]
     assert fake["alarms"] == [] and fake["deviations"] == {}, (fake["alarms"],

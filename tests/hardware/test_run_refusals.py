@@ -22,8 +22,9 @@ def test_no_bridge_is_a_one_line_error(tmp_path, capsys):
                        "--no-html"])
     err = capsys.readouterr().err
     assert rc == 2
-    assert "no message from the robot bridge within hardware.connect_timeout_s = 0.3 s" in err
-    assert "Traceback" not in err
+    assert ("no status on 'COWLIFT_STATUS' and no FT on 'COWLIFT_FT' from the robot bridge "
+            "within hardware.connect_timeout_s = 0.3 s") in err
+    assert "Traceback" not in err and len(err.strip().splitlines()) == 1
 
 
 def test_robot_away_from_the_start_is_refused_before_any_command(scenario):
