@@ -695,6 +695,7 @@ class FakeFanuc:
         self.command_received = True
         if cmd.is_last:
             self.ended = True
+            self._ended_at = self.sim_time()
             self.report.last_commands += 1
             self.v_cmd[:] = 0.0
             self.a_cmd[:] = 0.0
@@ -845,10 +846,7 @@ class FakeFanuc:
         # In motion: commanded to move, or after the last command the robot still settling
         # (faster than IN_MOTION_RAD_S) for at most coast_s, the controller's stopping time
         # (REFERENCE §7: it stops 70–120 ms after the commands stop).
-        if self.ended and self._ended_at is None:
-            self._ended_at = self.sim_time()
-        settling = (self.ended and self._ended_at is not None
-                    and self.sim_time() - self._ended_at < self.options.coast_s
+        settling = (self.ended and self.sim_time() - self._ended_at < self.options.coast_s
                     and self._measured_speed > IN_MOTION_RAD_S)
         self.in_motion = self.moving_started and (
             (not self.ended and bool(np.any(np.abs(self.v_cmd) > 1e-9))) or settling)
@@ -880,9 +878,11 @@ class FakeFanuc:
         if self.wrench_out is not None and self.streaming:
             slot = math.floor(self._clock_periods * self.T / self._wrench_period_s + 1e-9)
             slot = slot if slot != self._wrench_slot else None
-        if (self.options.version4 and self.version >= 4) or slot is not None:
+        v4 = self.options.version4 and self.version >= 4     # 204 only to a version-4 session
+        if v4 or slot is not None:
             w = self.diagram.GetOutputPort("wrench").Eval(self.context)
-            force = [float(x) for x in (*w[3:], *w[:3])]
+            if v4:
+                force = [float(x) for x in (*w[3:], *w[:3])]
             if slot is not None:   # at the FT sensor's rate (hardware.ft_period_s)
                 self._wrench_slot = slot
                 self.wrench_out(round(self._clock_periods * self.T * 1e6), np.asarray(w, float))
@@ -900,7 +900,6 @@ class FakeFanuc:
         # time_stamp: the controller's clock in ms, one period per status since it started
         # (REFERENCE §7: it shows the period actually streamed).
         stamp = (self._clock_periods * self.options.period_ms) & 0xFFFFFFFF
-        force = force if self.version >= 4 else None     # 204 only to a version-4 session
         return sm.encode_status(sm.Status(
             self.seq, status, robot, contact, stamp, pose, joints, [0.0] * self.n, scale,
             force, 1 if force else None, self.version))

@@ -387,7 +387,7 @@ class FanucBridge:
         self.seq0 = first.sequence_no
         self.seq_last = first.sequence_no - 1
         self._q_prev = self.q_meas = q
-        self._first = first
+        self._first = self._last = first
         self.report.started = True
         return first
 
@@ -691,10 +691,7 @@ class FanucBridge:
         self._q_prev = q
         msg = encode_status(utime, q, v, self.shaper.q, cfg.fanuc_j3_convention)
         self.lcm.Publish(cfg.status_channel, msg.encode())
-        flags = {"e_stop": float(st.e_stopped), "in_error": float(st.in_error),
-                 "motion_possible": float(possible and not gap),
-                 "contact_stop": float(st.contact_stop), "safety_scale": st.safety_scale,
-                 "sequence_gaps": float(self.report.sequence_gaps), "ready": float(st.ready)}
+        flags = self._robot_flags(st, possible and not gap)
         self.lcm.Publish(robot_state_publish_channel(cfg), encode_robot_state(utime, flags).encode())
         slot = math.floor(t / cfg.ft_period_s + 1e-9)
         if st.force is not None and slot != self._ft_slot:
@@ -703,6 +700,15 @@ class FanucBridge:
             ft.timestamp = utime
             ft.fx, ft.fy, ft.fz, ft.tx, ft.ty, ft.tz = (float(a) for a in st.force)
             self.lcm.Publish(cfg.ft_channel, ft.encode())
+
+    def _robot_flags(self, st: sm.Status, possible: bool, end: str = "") -> dict[str, float]:
+        """The robot-state flags of status ``st`` (``bridge_end``: the code of ``end``, if
+        the session ends)."""
+        return {"e_stop": float(st.e_stopped), "in_error": float(st.in_error),
+                "motion_possible": float(possible), "contact_stop": float(st.contact_stop),
+                "safety_scale": st.safety_scale,
+                "sequence_gaps": float(self.report.sequence_gaps), "ready": float(st.ready),
+                "bridge_end": float(bridge_end_code(end)) if end else 0.0}
 
     # ---- running --------------------------------------------------------------------------
     def run(self, duration_s: float | None = None, idle_exit_s: float | None = None
@@ -718,12 +724,12 @@ class FanucBridge:
                 self._loop(duration_s, idle_exit_s)
         except FanucBridgeError as exc:
             failure = exc
+            timeout = isinstance(exc, ReadyTimeout)
             self.report.stop_reason = self.report.stop_reason or (
-                "ready_timeout" if isinstance(exc, ReadyTimeout) else "refused")
+                "ready_timeout" if timeout else "refused")
             self.report.stop_detail = str(exc)
-            if self.report.started:
-                self._end_reason = self._end_reason or (
-                    "ready_timeout" if isinstance(exc, ReadyTimeout) else "bridge_refused")
+            self._end_reason = self._end_reason or ("ready_timeout" if timeout
+                                                    else "bridge_refused")
         finally:
             self.report.wall_time_s = time.perf_counter() - wall0
         if not self.report.started:
@@ -824,21 +830,14 @@ class FanucBridge:
         as status ``st`` (default: the last one, plus one period). Sent once when the session
         ends and again with every status the shutdown reads (LCM is UDP, and a subscriber may
         keep one message between its reads)."""
-        if not self._end_reason or self.seq_last is None:
+        if not self._end_reason or self._last is None:
             return
         st = st if st is not None else self._last
-        seq = st.sequence_no if st is not None and st.sequence_no > self.seq_last else (
-            self.seq_last + 1)
-        flags = {"e_stop": float(bool(st and st.e_stopped)),
-                 "in_error": float(bool(st and st.in_error)), "motion_possible": 0.0,
-                 "contact_stop": float(st.contact_stop if st else 0),
-                 "safety_scale": st.safety_scale if st else 0.0,
-                 "sequence_gaps": float(self.report.sequence_gaps),
-                 "ready": float(bool(st and st.ready)),
-                 "bridge_end": float(bridge_end_code(self._end_reason))}
-        self._end_utime = max(self._end_utime + 1, utime_us(self.T * seq))
-        self.lcm.Publish(robot_state_publish_channel(self.config),
-                         encode_robot_state(self._end_utime, flags).encode())
+        # Newer than everything published before (a status, or an earlier announcement).
+        self._end_utime = max(self._end_utime + 1,
+                              utime_us(self.T * max(st.sequence_no, self.seq_last + 1)))
+        self.lcm.Publish(robot_state_publish_channel(self.config), encode_robot_state(
+            self._end_utime, self._robot_flags(st, False, self._end_reason)).encode())
         self.report.shutdown["announced"] = self._end_reason
 
     def _next_status(self, deadline: float) -> sm.Status | None:
@@ -854,8 +853,8 @@ class FanucBridge:
         return None
 
     #: Braking before the last command ends when every joint of the command is this slow
-    #: (rad/s) and this close to its stopping point (rad).
-    BRAKE_DONE_RAD_S, BRAKE_DONE_RAD = 1e-4, 1e-6
+    #: (rad/s).
+    BRAKE_DONE_RAD_S = 1e-4
 
     def _shutdown(self) -> None:
         """Stop exactly once (REFERENCE §7): a command still moving is first brought to rest

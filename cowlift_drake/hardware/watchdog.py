@@ -581,10 +581,10 @@ class HardwareWatchdog(LeafSystem):
             clocks.append(("t_robot", ROBOT_STATE_LOST))
             if t - x[i["t_robot"]] > cfg.status_timeout_s + slack:
                 causes |= ROBOT_STATE_STALE
-            lost_e_stop = causes & (ROBOT_E_STOP | ROBOT_BRIDGE_ENDED)
+            lost_robot = causes & (ROBOT_E_STOP | ROBOT_BRIDGE_ENDED)
         else:
-            lost_e_stop = 0
-        lost = int(x[i["lost"]]) | lost_e_stop
+            lost_robot = 0
+        lost = int(x[i["lost"]]) | lost_robot
         for name, bit in clocks:
             since = x[i[name]] if math.isfinite(x[i[name]]) else x[i["t_start"]]
             if t - since > cfg.stream_give_up_s + slack:
