@@ -1,5 +1,7 @@
 """Fixtures shared by the hardware tests: the default scenario and its first transport's plan,
-each built once per test module."""
+each built once per test module. The multi-process test modules override ``scenario`` with
+``procs.loop_scenario()`` (the default scenario at their loop period, ``procs.LOOP_PERIOD_S``);
+``planned`` then follows it."""
 
 import pytest
 

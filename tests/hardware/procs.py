@@ -34,15 +34,53 @@ def unique_url() -> str:
 REALTIME_PRIORITY = 10
 
 
-def scenario_file(tmp_path: Path, url: str, **hardware) -> Path:
-    """A copy of the default scenario with a ``hardware`` section (``lcm_url`` = ``url``)."""
+#: The control period (s) of the multi-process tests: ``simulation.controller_period_s`` and
+#: ``hardware.status_period_s`` of every scenario they give their peers and their in-process
+#: references (:data:`LOOP_SCENARIO`, :func:`scenario_file`). 8 ms, Stream Motion's other rate,
+#: by default; ``COWLIFT_TEST_LOOP_MS=4`` runs them at the default scenario's 4 ms.
+#:
+#: Why not 4 ms: on the 2-core VMs this suite now runs on (``python -m timeit
+#: "sum(range(10**6))"`` 38–48 ms), the controller (this process) and the simulated cell each
+#: take close to a whole core at 250 Hz (``top``: 70–100 % each), and a dmp_v transport over LCM
+#: ends in a tracking-error protective stop (3 runs of 3; the driver's simulation falls to a
+#: real-time factor of 0.95 and loses commands) — on the unchanged session-7 code too. At 8 ms
+#: the same transport completed 3 times of 3 with no fault event, 13.22–13.37 s against the
+#: in-process reference's 13.29 s. What the tests check (wire traffic, faults, holds, stops,
+#: the path and duration against the in-process run) does not depend on the period; the 4 ms
+#: figures are measured by ``benchmarks/`` and the 4 ms logic by the unit tests.
+LOOP_PERIOD_S = int(os.environ.get("COWLIFT_TEST_LOOP_MS", "8")) * 1e-3
+
+
+def _scenario_text() -> str:
+    """The default scenario's text with absolute demo paths and the loop period."""
     text = DEFAULT_SCENARIO.read_text().replace(
         "demo: demos/", f"demo: {DEFAULT_SCENARIO.parent}/demos/")
-    fields = {"lcm_url": f'"{url}"', **{k: v for k, v in hardware.items()}}
+    default = "controller_period_s: 0.004"
+    assert default in text, f"{DEFAULT_SCENARIO}: no '{default}' to set the test loop period"
+    return text.replace(default, f"controller_period_s: {LOOP_PERIOD_S:g}")
+
+
+def scenario_file(tmp_path: Path, url: str, **hardware) -> Path:
+    """A copy of the default scenario with the loop period (:data:`LOOP_PERIOD_S`) and a
+    ``hardware`` section (``lcm_url`` = ``url``, ``status_period_s`` = the loop period)."""
+    fields = {"lcm_url": f'"{url}"', "status_period_s": f"{LOOP_PERIOD_S:g}", **hardware}
     section = "\nhardware:\n" + "".join(f"  {k}: {v}\n" for k, v in fields.items())
     path = tmp_path / "scenario.yaml"
-    path.write_text(text + section)
+    path.write_text(_scenario_text() + section)
     return path
+
+
+def _loop_scenario_file() -> str:
+    """:data:`LOOP_SCENARIO`'s file, written once per process into a private temporary folder."""
+    import atexit
+    import shutil
+    import tempfile
+
+    folder = Path(tempfile.mkdtemp(prefix="cowlift_loop_"))
+    atexit.register(shutil.rmtree, folder, True)
+    path = folder / "loop_scenario.yaml"
+    path.write_text(_scenario_text() + f"\nhardware:\n  status_period_s: {LOOP_PERIOD_S:g}\n")
+    return str(path)
 
 
 def relaxed_scenario_file(tmp_path: Path, url: str, **hardware) -> Path:
@@ -161,6 +199,16 @@ def read_run(folder: Path) -> tuple[dict, dict[str, np.ndarray]]:
 
 
 SCENARIO = str(DEFAULT_SCENARIO)
+#: The default scenario at the loop period (:data:`LOOP_PERIOD_S`): what the multi-process
+#: tests give their peers (``driver-sim``, ``fake-fanuc``, the bridges) and load in-process.
+LOOP_SCENARIO = _loop_scenario_file()
+
+
+def loop_scenario():
+    """:data:`LOOP_SCENARIO` loaded: a process-test module's ``scenario`` fixture returns it."""
+    from cowlift_drake.scenario import load_scenario
+
+    return load_scenario(LOOP_SCENARIO)
 
 
 def hold_ramp_s(scenario, planned) -> float:

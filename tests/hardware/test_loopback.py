@@ -3,7 +3,8 @@
 ``cowlift driver-sim`` runs in a subprocess; the controller runs in this process, once through
 the CLI (``cowlift run --hardware``) and once through the API with faults injected on the wire.
 Path tolerance: the executed TCP paths of the hardware and the in-process run are compared as
-curves (largest distance of a point of either to the other), ≤ 2 mm.
+curves (largest distance of a point of either to the other), ≤ 2 mm. Both sides run at the
+process tests' loop period (``procs.LOOP_PERIOD_S``).
 """
 
 import dataclasses
@@ -16,11 +17,13 @@ from cowlift_drake.execution import run_transport
 from cowlift_drake.hardware.config import hardware_config
 from cowlift_drake.hardware.run import run_hardware_transport
 from tests.hardware.procs import (
+    LOOP_PERIOD_S,
+    LOOP_SCENARIO,
     PATH_TOLERANCE_M,
     REALTIME_PRIORITY,
-    SCENARIO,
     driver_sim_cli,
     hold_ramp_s,
+    loop_scenario,
     path_distance,
     read_json,
     read_run,
@@ -33,6 +36,12 @@ from tests.hardware.procs import (
 
 
 @pytest.fixture(scope="module")
+def scenario():
+    """The default scenario at the loop period."""
+    return loop_scenario()
+
+
+@pytest.fixture(scope="module")
 def simulated(scenario, planned):
     """The in-process reference run (same partner parameters and seed as driver-sim's)."""
     return run_transport(scenario, planned, "dmp_v")
@@ -40,7 +49,7 @@ def simulated(scenario, planned):
 
 def _driver(url, tmp_path, *extra):
     report = tmp_path / "driver.json"
-    return driver_sim_cli(SCENARIO, url, report, *extra, mode="dmp_v"), report
+    return driver_sim_cli(LOOP_SCENARIO, url, report, *extra, mode="dmp_v"), report
 
 
 def test_dmp_v_run_over_lcm_matches_the_in_process_simulation(simulated, tmp_path):
@@ -69,11 +78,11 @@ def test_dmp_v_run_over_lcm_matches_the_in_process_simulation(simulated, tmp_pat
     dist = path_distance(hw_log, simulated.log)
     assert dist <= PATH_TOLERANCE_M, dist
     messages = summary["hardware"]["messages"]
-    assert messages["status_accepted"] > 0.5 * summary["duration_s"] / 0.004
+    assert messages["status_accepted"] > 0.5 * summary["duration_s"] / LOOP_PERIOD_S
     # Every message that was sent arrived and was counted (issue 13: 41–72 "missing" before).
     assert messages["status_missing"] == 0 and messages["ft_missing"] == 0, messages
     assert messages["status_out_of_order"] == 0 and messages["status_undecodable"] == 0
-    assert messages["status_received"] >= summary["duration_s"] / 0.004 - 5
+    assert messages["status_received"] >= summary["duration_s"] / LOOP_PERIOD_S - 5
     assert summary["hardware"]["end_reason"] == "completed"
 
     driver = read_json(report_path)
@@ -101,9 +110,13 @@ def test_faults_on_the_wire_hold_resume_and_are_reported(scenario, planned, tmp_
         assert wait(proc, log, 30) == 0, log.read_text()[-3000:]
     driver = read_json(report_path)
     injected = driver["faults_injected"]
-    assert injected["status_dropped"] > 0.15 * driver["status"]["published"]
-    assert injected["status_stalled"] >= 70 and injected["ft_nan"] >= 9
-    assert injected["status_wrong_joints"] >= 20
+    # (of the statuses drawn for a drop: those published and those dropped)
+    drawn = driver["status"]["published"] + injected["status_dropped"]
+    assert injected["status_dropped"] > 0.15 * drawn, (injected, drawn)
+    assert injected["status_stalled"] >= 0.9 * stall_for / LOOP_PERIOD_S
+    assert injected["ft_nan"] >= 9       # 0.1 s of FT at 10 ms
+    # (0.1 s of status, less the 20 % dropped)
+    assert injected["status_wrong_joints"] >= 0.6 * 0.1 / LOOP_PERIOD_S
 
     # No crash, no limit violation: the run completes, the bridge rejected nothing and the
     # robot stayed within its joint speed and position limits and the TCP speed cap.
@@ -128,9 +141,11 @@ def test_faults_on_the_wire_hold_resume_and_are_reported(scenario, planned, tmp_
     start, end = window["nan"]
     assert any(start - 0.01 <= t <= end + 0.02 for t in times("ft", "non_finite"))
     stall_start, stall_end = window["stalled"]
+    # The stale event of the stall: after it began (the statuses before it are 20 % dropped,
+    # so the last one taken may be a few periods earlier), within the timeout and 70 ms.
     stale = [t for t in times("status", "stale")
-             if stall_start + cfg.status_timeout_s - 0.01 <= t <= stall_start + 0.12]
-    assert stale, (window, events)
+             if stall_start <= t <= stall_start + cfg.status_timeout_s + 0.07]
+    assert stale, (window["stalled"], [e for e in events if e[2] == "stale"])
     holds = times("watchdog", "hold")
     resumes = times("watchdog", "resume")
     assert len(holds) >= 3 and len(resumes) >= len(holds) - 1

@@ -19,10 +19,12 @@ from cowlift_drake.cli import main as cowlift_main
 from cowlift_drake.hardware.config import hardware_config
 from cowlift_drake.hardware.run import run_hardware_transport
 from tests.hardware.procs import (
+    LOOP_PERIOD_S,
+    LOOP_SCENARIO,
     REALTIME_PRIORITY,
-    SCENARIO,
     driver_sim_cli,
     hold_ramp_s,
+    loop_scenario,
     read_json,
     scenario_file,
     spawned,
@@ -32,9 +34,15 @@ from tests.hardware.procs import (
 )
 
 
+@pytest.fixture(scope="module")
+def scenario():
+    """The default scenario at the loop period (``procs.LOOP_PERIOD_S``)."""
+    return loop_scenario()
+
+
 def _driver(url, tmp_path):
     report = tmp_path / "driver.json"
-    return driver_sim_cli(SCENARIO, url, report), report
+    return driver_sim_cli(LOOP_SCENARIO, url, report), report
 
 
 def _proxy(bridge_url, controller_url, tmp_path, *faults):
@@ -120,10 +128,16 @@ def test_replayed_reordered_and_jumping_status_hold_or_are_ignored_with_cause_an
     (t_jump, _, _, detail), = _find(events, "status", "implausible_step")
     assert sent - 0.002 <= t_jump <= sent + 0.03, (sent, t_jump)
     # (0.2 rad less the robot's own motion in that period)
-    moved = re.search(r"joint_1 moved ([0-9.]+) rad in 4.0 ms \(utime (\d+) µs\)", detail)
+    period_ms = f"{LOOP_PERIOD_S * 1e3:.1f} ms"
+    moved = re.search(rf"joint_1 moved ([0-9.]+) rad in {period_ms} \(utime (\d+) µs\)", detail)
     assert moved and abs(float(moved.group(1)) - 0.2) < 0.01, detail
     assert int(moved.group(2)) == jump["utime"]
-    assert "at most 0.01" in detail   # 2 × 1.4 rad/s × 4 ms + 2 mrad
+    # The plausible step: k × v_max × Δu + a, with Δu one status period.
+    bound = re.search(rf"at most ([0-9.]+) rad is plausible \(([0-9.]+) × ([0-9.]+) rad/s × "
+                      rf"{period_ms} \+ ([0-9.]+) rad\)", detail)
+    assert bound, detail
+    allowed, k, v, a = map(float, bound.groups())
+    assert allowed == pytest.approx(k * v * LOOP_PERIOD_S + a, abs=1e-4) and allowed < 0.05
     assert any(abs(t - t_jump) < 1e-9 for t in holds)
     resume = min(t for t in resumes if t > t_jump)
     assert t_jump + cfg.resume_after_s - 0.01 <= resume <= t_jump + cfg.resume_after_s + 0.1
@@ -204,4 +218,4 @@ def test_fault_free_run_through_the_proxy_reports_no_missing_message(tmp_path):
         assert messages[f"{stream}_undecodable"] == 0, messages
     # The controller counts from its start check on: a message per status period of the run.
     assert cell.proxy["forwarded"]["status"] > messages["status_received"]
-    assert messages["status_received"] >= summary["duration_s"] / 0.004 - 5
+    assert messages["status_received"] >= summary["duration_s"] / LOOP_PERIOD_S - 5
