@@ -250,7 +250,8 @@ class FanucBridge:
         self._ready_since: float | None = None
         self._ready_since_seq = 0
         self._first: sm.Status | None = None
-        self._ft_slot = -1
+        #: A v4 status's force is published with every this-many statuses (``_publish``).
+        self._ft_every = max(1, math.floor(cfg.ft_period_s / self.T + 1e-9))
         self._t_rx: float | None = None
         self._held_cause = ""
         #: The next period's command, computed after this one was sent (:meth:`tick`).
@@ -693,9 +694,11 @@ class FanucBridge:
         self.lcm.Publish(cfg.status_channel, msg.encode())
         flags = self._robot_flags(st, possible and not gap)
         self.lcm.Publish(robot_state_publish_channel(cfg), encode_robot_state(utime, flags).encode())
-        slot = math.floor(t / cfg.ft_period_s + 1e-9)
-        if st.force is not None and slot != self._ft_slot:
-            self._ft_slot = slot
+        # A v4 status carries the force: it goes out with every k-th status, k = ⌊T_ft / T⌋
+        # (≥ 1), so the stamps step evenly by k·T ≤ T_ft (T = 4 ms, T_ft = 10 ms: every 8 ms;
+        # T = 8 ms: every status). Slots of T_ft would make uneven steps (8 and 16 ms at
+        # T = 8 ms) that a receiver counts as missing messages.
+        if st.force is not None and st.sequence_no % self._ft_every == 0:
             ft = lcmt_force_torque()
             ft.timestamp = utime
             ft.fx, ft.fy, ft.fz, ft.tx, ft.ty, ft.tz = (float(a) for a in st.force)

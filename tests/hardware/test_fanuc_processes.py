@@ -2,7 +2,9 @@
 ⇄ ``cowlift fanuc-bridge`` ⇄ LCM ⇄ the controller (``cowlift run --hardware``, in this process).
 
 The reference is the in-process simulation of the same transport (``run_transport``): the
-executed TCP paths are compared as curves (≤ 2 mm) and the durations within 5 %.
+executed TCP paths are compared as curves (≤ 2 mm) and the durations within 5 %. The
+controller side, the bridge and the fake run at the process tests' loop period
+(``procs.LOOP_PERIOD_S``; the fake streams at it too unless a test says otherwise).
 """
 
 import contextlib
@@ -22,11 +24,13 @@ from cowlift_drake.cli import main as cowlift_main
 from cowlift_drake.execution import run_transport
 from cowlift_drake.planning.transport import TransportPlanner
 from tests.hardware.procs import (
+    LOOP_PERIOD_S,
+    LOOP_SCENARIO,
     PATH_TOLERANCE_M,
     REALTIME_PRIORITY,
-    SCENARIO,
     fake_fanuc_ports,
     hardware_cli,
+    loop_scenario,
     path_distance,
     read_json,
     read_run,
@@ -39,11 +43,22 @@ from tests.hardware.procs import (
 )
 
 
+#: The loop period in µs and ms, and a stream period other than it (ms).
+P_US, P_MS = round(LOOP_PERIOD_S * 1e6), round(LOOP_PERIOD_S * 1e3)
+OTHER_MS = 4 if P_MS == 8 else 8
+
+
+@pytest.fixture(scope="module")
+def scenario():
+    """The default scenario at the loop period."""
+    return loop_scenario()
+
+
 def _start_fake(tmp_path, *extra):
     """``cowlift fake-fanuc`` on free ports; returns (command, report path, ports file)."""
     ports = tmp_path / "ports.json"
     report = tmp_path / "fake.json"
-    cmd = hardware_cli("fake-fanuc", SCENARIO, "--port", "0", "--rmi-port", "0",
+    cmd = hardware_cli("fake-fanuc", LOOP_SCENARIO, "--port", "0", "--rmi-port", "0",
                        "--ready-file", str(ports), "--report", str(report),
                        "--exit-after-idle", "2", "--set",
                        f"hardware.realtime_priority={REALTIME_PRIORITY}", *extra)
@@ -52,7 +67,7 @@ def _start_fake(tmp_path, *extra):
 
 def _bridge(url, ports, tmp_path, *extra):
     report = tmp_path / "bridge.json"
-    cmd = hardware_cli("fanuc-bridge", SCENARIO, "--robot", "127.0.0.1", "--port", ports[0],
+    cmd = hardware_cli("fanuc-bridge", LOOP_SCENARIO, "--robot", "127.0.0.1", "--port", ports[0],
                        "--rmi-port", ports[1], "--lcm-url", url, "--report", str(report),
                        "--set", "hardware.fanuc.ready_hold_s=0.3",
                        "--set", f"hardware.realtime_priority={2 * REALTIME_PRIORITY}", *extra)
@@ -100,7 +115,7 @@ def _robot_states(lcm) -> list:
 def _command_j6(lcm, q0, j6, bridge, seconds=1.5, states=None):
     """As the controller side does: wait until the robot-state channel says motion is possible
     (``states``, from :func:`_robot_states` on ``lcm``; 20 s at most), then publish a command
-    every 4 ms for ``seconds``: ``q0`` with J6 offset by ``j6(k)`` (rad) at step k, handling LCM
+    every loop period for ``seconds``: ``q0`` with J6 offset by ``j6(k)`` (rad) at step k, handling LCM
     between; then handle LCM until the bridge exits (30 s at most from the start). Returns the
     last J6 offset sent (rad)."""
     from cowlift_drake.hardware.protocol import encode_command
@@ -116,9 +131,9 @@ def _command_j6(lcm, q0, j6, bridge, seconds=1.5, states=None):
     while time.monotonic() - t0 < seconds:
         offset = j6(k)
         q = q0 + np.r_[0, 0, 0, 0, 0, offset]
-        lcm.Publish("COWLIFT_COMMAND", encode_command(k * 4000, q, True).encode())
+        lcm.Publish("COWLIFT_COMMAND", encode_command(k * P_US, q, True).encode())
         k += 1
-        end = t0 + k * 0.004
+        end = t0 + k * LOOP_PERIOD_S
         while time.monotonic() < end:
             lcm.HandleSubscriptions(1)
     while bridge.poll() is None and time.monotonic() - t0 < 30:
@@ -151,10 +166,10 @@ def test_dmp_v_through_the_stream_motion_bridge_matches_the_in_process_simulatio
 
     bridge = read_json(peers.bridge_report)
     assert bridge["started"] and bridge["stop_reason"] == "idle"
-    assert bridge["sampling_rate_ms"] == 4 and bridge["version"] == 4
+    assert bridge["sampling_rate_ms"] == P_MS and bridge["version"] == 4
     assert bridge["j3_check"]["independent"]["position_mm"] < 0.1
     assert bridge["gate"]["rejected"] == 0 and bridge["gate"]["accepted"] > 1000
-    assert bridge["motion_commands"] > 0.5 * summary["duration_s"] / 0.004
+    assert bridge["motion_commands"] > 0.5 * summary["duration_s"] / LOOP_PERIOD_S
     assert bridge["refused_packets"] == {} and bridge["sequence_errors"] == 0
     shutdown = bridge["shutdown"]
     assert shutdown["last_command_sent"] and shutdown["in_motion_cleared"]
@@ -191,10 +206,11 @@ def test_the_wrong_j3_convention_is_refused_naming_the_one_that_fits(tmp_path):
 
 
 def test_a_sampling_rate_other_than_the_status_period_is_refused_naming_both(tmp_path):
-    rc, log = _refused(tmp_path, ["--sampling-ms", "8"])
+    rc, log = _refused(tmp_path, ["--sampling-ms", str(OTHER_MS)])
     assert rc == 2, log
     line = next(x for x in log.splitlines() if "error:" in x)
-    assert "streams every 8 ms (GetCapability) but hardware.status_period_s is 4 ms" in line
+    assert (f"streams every {OTHER_MS} ms (GetCapability) but hardware.status_period_s is "
+            f"{P_MS} ms") in line, line
 
 
 def test_a_start_offset_of_15_mrad_is_spliced_not_rejected(scenario, tmp_path):
@@ -216,9 +232,9 @@ def test_a_start_offset_of_15_mrad_is_spliced_not_rejected(scenario, tmp_path):
         t0 = time.monotonic()
         k = 0
         while time.monotonic() - t0 < 2.5:          # 2.5 s of commands at the plan's start
-            lcm.Publish("COWLIFT_COMMAND", encode_command(k * 4000, q_plan, True).encode())
+            lcm.Publish("COWLIFT_COMMAND", encode_command(k * P_US, q_plan, True).encode())
             k += 1
-            end = t0 + k * 0.004
+            end = t0 + k * LOOP_PERIOD_S
             while time.monotonic() < end:
                 lcm.HandleSubscriptions(1)
     bridge = read_json(peers.bridge_report)
@@ -241,13 +257,14 @@ def test_contact_stop_holds_and_resumes_and_an_e_stop_ends_the_session(tmp_path)
     """``cowlift run --hardware`` (robot-state channel on) ⇄ fanuc-bridge ⇄ fake-fanuc. A contact
     stop (0.8 s into the motion, for 0.4 s) holds the robot and is reported by both sides; when
     it clears, the bridge re-syncs from the measured position, the controller side resumes after
-    its own re-sync. An E-stop (at 3 s) ends the session and the run: reported by both sides,
+    its own re-sync. An E-stop (at 4.5 s: the splice at 8 ms takes up to 2 s) ends the session
+    and the run: reported by both sides,
     clean shutdown."""
     url = unique_url()
     scenario_path = relaxed_scenario_file(tmp_path, url, robot_state_channel="COWLIFT_ROBOT_STATE")
     out = tmp_path / "out"
     with _fake_and_bridge(tmp_path, url, ["--version4", "--contact-stop", "0.8:0.4",
-                                          "--estop", "3.0:1.0", "--limit-mode", "smooth"]) as peers:
+                                          "--estop", "4.5:1.0", "--limit-mode", "smooth"]) as peers:
         rc = cowlift_main(["run", str(scenario_path), "--hardware", "--mode", "dmp",
                            "--transport", "1", "--out", str(out), "--quiet", "--no-html"])
     bridge = read_json(peers.bridge_report)
@@ -296,7 +313,7 @@ def test_a_command_gap_holds_the_robot_within_its_limits(scenario, tmp_path):
     with _fake_and_bridge(tmp_path, url, ["--human", "none", "--limit-mode", "smooth"],
                           ["--exit-after-idle", "1.0"]) as peers:
         # J6: ramp to 0.5 rad/s in 0.5 s, then cut
-        ramp = itertools.accumulate(0.004 * 0.5 * min(k * 0.004 / 0.5, 1.0)
+        ramp = itertools.accumulate(LOOP_PERIOD_S * 0.5 * min(k * LOOP_PERIOD_S / 0.5, 1.0)
                                     for k in itertools.count())
         s = _command_j6(lcm, q0, lambda k: next(ramp), peers.bridge, states=states)
     bridge = read_json(peers.bridge_report)
@@ -313,19 +330,23 @@ def test_a_command_gap_holds_the_robot_within_its_limits(scenario, tmp_path):
     assert fake["max_joint_speed_deg_s"][5] <= 180.0
     u = np.array(sorted(sent))
     q6 = np.array([sent[k] for k in u])
-    T = 0.004
-    ok3 = (np.diff(u[:-1]) == 4000) & (np.diff(u[1:]) == 4000)
+    T = LOOP_PERIOD_S
+    ok3 = (np.diff(u[:-1]) == P_US) & (np.diff(u[1:]) == P_US)
     acc = np.diff(q6, n=2)[ok3] / T ** 2
-    ok4 = ok3[:-1] & (np.diff(u[2:]) == 4000)
+    ok4 = ok3[:-1] & (np.diff(u[2:]) == P_US)
     jerk = np.diff(q6, n=3)[ok4] / T ** 3
-    assert ok4.sum() > 300
+    assert ok4.sum() > 0.8 * 1.5 / T
     a_lim = np.radians(bridge["thresholds"]["acceleration"][5]) * 0.9
     j_lim = np.radians(bridge["thresholds"]["jerk"][5]) * 0.9
     assert np.max(np.abs(acc)) <= a_lim * (1 + 1e-6), (np.max(np.abs(acc)), a_lim)
     assert np.max(np.abs(jerk)) <= j_lim * (1 + 1e-6), (np.max(np.abs(jerk)), j_lim)
-    # ... and it did move (the check is not empty), then came to rest near the last command.
+    # ... and it did move (the check is not empty), then came to rest at the last command the
+    # bridge sent, short of the controller's last one plus a braking distance. (On a loaded
+    # machine this process's own stream can pause past the gap time before the cut: the bridge
+    # then stops there, which is the behaviour under test too.)
     assert fake["max_joint_speed_deg_s"][5] > 0.8 * np.degrees(0.5)
-    assert abs(fake["q_final_rad"][5] - (q0[5] + s)) < 0.01
+    assert abs(fake["q_final_rad"][5] - q6[-1]) < 0.01, (fake["q_final_rad"][5], q6[-1])
+    assert 0.05 < q6[-1] - q0[5] <= s + 0.05, (q6[-1] - q0[5], s)
 
 
 def test_a_version_1_controller_is_refused_naming_its_version(tmp_path):
@@ -387,7 +408,7 @@ def test_alarm_mode_a_command_beyond_the_limits_raises_the_alarm_and_both_sides_
                                           "alarm", "--table-scale", "4"],
                           ["--exit-after-idle", "0.5"]) as peers:
         # rest 0.5 s, then J6 at 0.5 rad/s at once
-        _command_j6(lcm, q0, lambda k: 0.5 * max(k * 0.004 - 0.5, 0.0), peers.bridge,
+        _command_j6(lcm, q0, lambda k: 0.5 * max(k * LOOP_PERIOD_S - 0.5, 0.0), peers.bridge,
                     states=ready)
     bridge = read_json(peers.bridge_report)
     fake = read_json(peers.fake_report)
@@ -410,7 +431,7 @@ def test_alarm_mode_a_command_beyond_the_limits_raises_the_alarm_and_both_sides_
     # one period at a time by the status's utime.
     cfg = HardwareConfig(robot_state_channel="COWLIFT_ROBOT_STATE", status_timeout_s=0.2,
                          ft_timeout_s=0.2)
-    dog = HardwareWatchdog(cfg, 0.004, 6, robot_state=True, stop_on_loss=False)
+    dog = HardwareWatchdog(cfg, LOOP_PERIOD_S, 6, robot_state=True, stop_on_loss=False)
     sim = Simulator(dog)
     ctx = sim.get_mutable_context()
     names = {"COWLIFT_STATUS": "status_messages", "COWLIFT_FT": "ft_messages",
@@ -432,7 +453,7 @@ def test_alarm_mode_a_command_beyond_the_limits_raises_the_alarm_and_both_sides_
         # The station commands where the robot is (the re-sync never waits on the command).
         q = dog.GetOutputPort("position_measured").Eval(ctx)
         dog.GetInputPort("position_commanded").FixValue(ctx, np.array(q))
-        sim.AdvanceTo(seq * 0.004)
+        sim.AdvanceTo(seq * LOOP_PERIOD_S)
         fault_after.append(dog.GetOutputPort("watchdog.fault").Eval(ctx)[0])
     causes = [(e.source, e.cause) for e in dog.events]
     assert ("watchdog", "resume") in causes                  # it ran before the alarm
@@ -529,10 +550,11 @@ def test_a_dropped_frc_call_ends_the_bridge_and_the_controller_side_with_what_wa
 
 def test_a_controller_streaming_at_another_period_than_it_reports_is_refused_before_motion(
         tmp_path):
-    """GetCapability says 4 ms, the stream comes every 8 ms (arrival and time_stamp): refused
-    (exit 2, one line naming both measurements) before any motion command."""
+    """GetCapability says the loop period, the stream comes at another (arrival and
+    time_stamp): refused (exit 2, one line naming both measurements) before any motion
+    command."""
     fake_cmd, fake_report, ports_file = _start_fake(tmp_path, "--human", "none",
-                                                    "--stream-ms", "8")
+                                                    "--stream-ms", str(OTHER_MS))
     fake_log, bridge_log = tmp_path / "fake.log", tmp_path / "bridge.log"
     with spawned(fake_cmd, fake_log) as fake:
         ports = fake_fanuc_ports(ports_file, fake_log)
@@ -542,10 +564,11 @@ def test_a_controller_streaming_at_another_period_than_it_reports_is_refused_bef
         assert wait(fake, fake_log, 30) == 0, fake_log.read_text()[-3000:]
     assert rc == 2, bridge_log.read_text()[-3000:]
     line = next(x for x in bridge_log.read_text().splitlines() if "error:" in x)
-    assert "another period than it reports" in line and "GetCapability says 4 ms" in line, line
+    assert "another period than it reports" in line, line
+    assert f"GetCapability says {P_MS} ms" in line, line
     check = read_json(bridge_report)["period_check"]
-    assert check["arrival_ms"] == pytest.approx(8.0, rel=0.15)
-    assert check["time_stamp_ms"] == 8.0
+    assert check["arrival_ms"] == pytest.approx(OTHER_MS, rel=0.15)
+    assert check["time_stamp_ms"] == OTHER_MS
     fake = read_json(fake_report)
     assert fake["commands"].get("accepted", 0) == 0 and fake["sim_time_s"] == 0.0
     assert fake["last_commands"] == 1 and fake["deviations"] == {}, fake["deviations"]
@@ -565,7 +588,7 @@ def test_stop_exactly_once_while_the_robot_is_moving(scenario, tmp_path):
     states = _robot_states(lcm)
     with _fake_and_bridge(tmp_path, url, ["--human", "none", "--limit-mode", "smooth"],
                           ["--duration", "1.8"]) as peers:
-        ramp = itertools.accumulate(0.004 * 0.5 * min(k * 0.004 / 0.5, 1.0)
+        ramp = itertools.accumulate(LOOP_PERIOD_S * 0.5 * min(k * LOOP_PERIOD_S / 0.5, 1.0)
                                     for k in itertools.count())
         _command_j6(lcm, q0, lambda k: next(ramp), peers.bridge, seconds=6.0, states=states)
     bridge = read_json(peers.bridge_report)

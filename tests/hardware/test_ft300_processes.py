@@ -14,12 +14,12 @@ import pytest
 from cowlift_drake.cli import main as cowlift_main
 from cowlift_drake.execution import run_transport
 from cowlift_drake.planning.transport import TransportPlanner
-from cowlift_drake.scenario import load_scenario
 from tests.hardware.procs import (
+    LOOP_SCENARIO,
     REALTIME_PRIORITY,
-    SCENARIO,
     driver_sim_cli,
     hardware_cli,
+    loop_scenario,
     read_json,
     relaxed_scenario_file,
     spawned,
@@ -34,8 +34,9 @@ SIM_CHANNEL = "COWLIFT_FT_SIM"
 
 @pytest.fixture(scope="module")
 def reference():
-    """The in-process simulation of the same transport (same partner parameters and seed)."""
-    scenario = load_scenario(SCENARIO)
+    """The in-process simulation of the same transport (same partner parameters and seed, the
+    same loop period)."""
+    scenario = loop_scenario()
     planned = TransportPlanner(scenario).plan(0, "dmp")
     return run_transport(scenario, planned, "dmp_v").summary
 
@@ -51,7 +52,7 @@ def test_dmp_v_transport_through_the_ft300_bridge_matches_the_simulation(referen
     driver_report, bridge_report, sim_report = (tmp_path / f"{n}.json"
                                                 for n in ("driver", "bridge", "sim"))
     logs = {n: tmp_path / f"{n}.log" for n in ("driver", "sim", "bridge")}
-    driver = driver_sim_cli(SCENARIO, url, driver_report, "--ft-channel", SIM_CHANNEL,
+    driver = driver_sim_cli(LOOP_SCENARIO, url, driver_report, "--ft-channel", SIM_CHANNEL,
                             mode="dmp_v", max_wait_s=90)
     double = hardware_cli("fake-ft300", "--link", str(link), "--wrench-channel", SIM_CHANNEL,
                           "--lcm-url", url, "--report", str(sim_report),

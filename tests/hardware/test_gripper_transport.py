@@ -14,7 +14,7 @@ from pydrake.lcm import DrakeLcm
 
 from cowlift_drake.cli import main as cowlift_main
 from tests.hardware.procs import (
-    SCENARIO,
+    LOOP_SCENARIO,
     driver_sim_cli,
     hardware_cli,
     read_json,
@@ -34,7 +34,7 @@ def test_grasp_carry_release_in_order_and_no_object_refuses(tmp_path, capsys):
     scenario = relaxed_scenario_file(tmp_path, url, gripper="{modbus_timeout_s: 1.0}")
     port_file = tmp_path / "gripper.port"
     driver_report = tmp_path / "driver.json"
-    driver = driver_sim_cli(SCENARIO, url, driver_report, max_wait_s=120)
+    driver = driver_sim_cli(LOOP_SCENARIO, url, driver_report, max_wait_s=120)
     sim = hardware_cli("gripper-sim", "--object", "absent", "--port-file", str(port_file))
     logs = {k: tmp_path / f"{k}.log" for k in ("driver", "sim", "bridge")}
     with spawned(driver, logs["driver"]) as robot, spawned(sim, logs["sim"]) as gripper_sim:

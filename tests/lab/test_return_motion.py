@@ -103,7 +103,8 @@ def test_session_refuses_the_return_and_stays_resumable(tmp_path):
         k = 0
         while not stop.wait(cfg.status_period_s):
             k += 1
-            msg = encode_status(k * 4000, q, np.zeros(6), q, cfg.fanuc_j3_convention)
+            msg = encode_status(k * round(cfg.status_period_s * 1e6), q, np.zeros(6), q,
+                                cfg.fanuc_j3_convention)
             lcm.Publish(cfg.status_channel, msg.encode())
             lcm.HandleSubscriptions(0)
 
