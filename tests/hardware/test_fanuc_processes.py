@@ -458,7 +458,7 @@ def test_alarm_mode_a_command_beyond_the_limits_raises_the_alarm_and_both_sides_
     causes = [(e.source, e.cause) for e in dog.events]
     assert ("watchdog", "resume") in causes                  # it ran before the alarm
     assert ("robot", "in_error") in causes[causes.index(("watchdog", "resume")):], causes
-    assert fault_after[-1] == 1.0 and fault_after.count(0.0) > 50
+    assert fault_after[-1] == 1.0 and fault_after.count(0.0) > 0.2 / LOOP_PERIOD_S
 
 
 def fake_tables_jerk_j6(scenario) -> float:
@@ -665,10 +665,13 @@ def _ft_stream(tmp_path, url, link_name="ttyFT300"):
 
 
 @pytest.mark.slow
-# (4 ms, v3) is left out: on this 2-core VM fake-fanuc misses its 4 ms deadlines often enough
-# with the FT 300 double and its bridge beside it that the late periods trip the protective
-# stop (5 runs of 5); docs/hardware.md and the closing note say so.
-@pytest.mark.parametrize(("period_ms", "version"), [(4, 4), (8, 3), (8, 4)])
+# The fake streams at 4 ms only where the controller side runs at 4 ms too (COWLIFT_TEST_LOOP_MS=4):
+# with the controller at 8 ms and the stream at 4 ms the gate plays each command for two
+# periods and the measured TCP speed alternates, which trips the overspeed stop (seen once of
+# once; the closing note of session 9). (4 ms, v3) is left out: on this 2-core VM fake-fanuc
+# misses its 4 ms deadlines often enough with the FT 300 double and its bridge beside it that
+# the late periods trip the protective stop (5 runs of 5).
+@pytest.mark.parametrize(("period_ms", "version"), sorted({(P_MS, 4), (8, 3), (8, 4)}))
 def test_transport_1_in_mode_dmp_through_fake_fanuc_in_fanucs_frames(
         scenario, period_ms, version, tmp_path):
     """Four processes as on a cell: fake-fanuc (poses in FANUC's frames; version 3 or 4
