@@ -42,7 +42,6 @@ from tests.hardware.procs import (
     wait_for_status,
 )
 
-
 #: The loop period in µs and ms, and a stream period other than it (ms).
 P_US, P_MS = round(LOOP_PERIOD_S * 1e6), round(LOOP_PERIOD_S * 1e3)
 OTHER_MS = 4 if P_MS == 8 else 8
