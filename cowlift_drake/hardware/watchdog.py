@@ -126,6 +126,7 @@ _FIELDS = (
     "jump_step",        # |Δq| (rad),
     "jump_allowed",     # the plausible bound (rad),
     "jump_dt",          # the utime difference to the last accepted status (s),
+    "jump_dt_bound",    # the time the bound allows (s: min(Δu, timeout + silence)),
     "jump_utime",       # and its utime (µs)
     "robot_stamp",      # utime of the newest robot-state message seen in order, µs
     "t_robot",          # controller time the newest valid robot state was taken up, s
@@ -182,9 +183,13 @@ class HardwareWatchdog(LeafSystem):
       or delayed; ``replayed``: a stamp already received);
     - a newer status is **accepted** if it has ``n_joints`` joints, finite positions and
       velocities and a **plausible step**: every joint i moved since the last accepted status
-      by at most ``k · v_max,i · min(Δu, status_timeout_s) + a`` (Δu the difference of the two
-      ``utime``\ s; ``k`` = ``status_step_speed_factor``, ``a`` = ``status_step_allowance_rad``,
-      ``v_max`` = ``velocity_limits``). Its values (converted from the wire's joint convention)
+      by at most ``k · v_max,i · min(Δu, status_timeout_s + Δs) + a`` (Δu the difference of
+      the two ``utime``\ s; Δs the silence before this message: its ``utime`` less that of the
+      stream's previous newer message, accepted or rejected; ``k`` =
+      ``status_step_speed_factor``, ``a`` = ``status_step_allowance_rad``, ``v_max`` =
+      ``velocity_limits``). So a robot may have moved on through a gap in its stream (after a
+      300 ms stall the first fresh status may be 300 ms of motion away), but not while the
+      messages it keeps sending are rejected (a persistent offset stays rejected). Its values (converted from the wire's joint convention)
       become ``q``, ``v``. Otherwise it is rejected (``wrong_joint_count``, ``non_finite``,
       ``implausible_step``) and the last accepted values are held. A rejected step is measured
       against the last *accepted* status, so after a one-message spike the next message is
@@ -445,6 +450,8 @@ class HardwareWatchdog(LeafSystem):
             x[i["n_status_old"]] += 1
             self._out_of_order(t, "status", kind, stamp, x[i["status_stamp"]])
             return None
+        silence_s = max(stamp - x[i["status_stamp"]], 0.0) * 1e-6 if math.isfinite(
+            x[i["status_stamp"]]) else 0.0
         x[i["status_stamp"]] = stamp
         decoded, _ = decode_status(msg, self._n, self.config.fanuc_j3_convention)
         if decoded is None:
@@ -455,7 +462,8 @@ class HardwareWatchdog(LeafSystem):
             return STATUS_NON_FINITE
         if self._vmax is not None and math.isfinite(x[i["t_status"]]):
             cfg = self.config
-            dt = min(max(stamp - x[i["accepted_utime"]], 0.0) * 1e-6, cfg.status_timeout_s)
+            dt = min(max(stamp - x[i["accepted_utime"]], 0.0) * 1e-6,
+                     cfg.status_timeout_s + silence_s)
             allowed = cfg.status_step_speed_factor * self._vmax * dt + cfg.status_step_allowance_rad
             step = np.abs(decoded.q - x[self._q])
             excess = step - allowed
@@ -466,6 +474,7 @@ class HardwareWatchdog(LeafSystem):
                 x[i["jump_joint"]], x[i["jump_step"]] = k, step[k]
                 x[i["jump_allowed"]], x[i["jump_utime"]] = allowed[k], stamp
                 x[i["jump_dt"]] = (stamp - x[i["accepted_utime"]]) * 1e-6
+                x[i["jump_dt_bound"]] = dt
                 return STATUS_IMPLAUSIBLE
         x[self._q], x[self._v] = decoded.q, decoded.v
         x[i["accepted_utime"]] = stamp
@@ -700,7 +709,7 @@ class HardwareWatchdog(LeafSystem):
                     f"{dt * 1e3:.1f} ms (utime {int(x[i['jump_utime']])} µs) since the last "
                     f"accepted status; at most {x[i['jump_allowed']]:.4f} rad is plausible "
                     f"({cfg.status_step_speed_factor:g} × {vmax:.3f} rad/s × "
-                    f"{min(dt, cfg.status_timeout_s) * 1e3:.1f} ms + "
+                    f"{x[i['jump_dt_bound']] * 1e3:.1f} ms + "
                     f"{cfg.status_step_allowance_rad:g} rad): rejected")
         if bit == FT_NON_FINITE:
             return "FT message with non-finite values: rejected"

@@ -253,6 +253,32 @@ def test_implausible_joint_step_holds_reports_and_the_next_plausible_message_res
     assert f.dog.counters(f.ctx)["status_implausible"] == 1
 
 
+def test_after_a_silent_gap_the_robots_motion_through_it_is_plausible():
+    """A 300 ms stall of the status stream (FT still flowing) while J1 moves at 0.5 rad/s: the
+    first fresh status is 0.15 rad away, more than the status timeout's worth of motion
+    (2 × 1.396 rad/s × 50 ms + 2 mrad = 0.142 rad) but within what 300 ms allows. It is
+    accepted; a 0.15 rad step after one period is not."""
+    f = _started(status_timeout_s=0.05)
+    for _ in range(75):   # 300 ms: FT only, the robot moving on
+        f.k += 1
+        f.step([], [encode_ft(4000 * f.k, W)])
+    assert f.fault() == 1.0   # stale, holding
+    f.k += 1
+    moved = Q + np.r_[0.5 * 0.304, 0, 0, 0, 0, 0]
+    f.step([f.status(4000 * f.k, moved)], [encode_ft(4000 * f.k, W)])
+    np.testing.assert_allclose(f.out("position_measured"), moved, atol=1e-12)
+    assert f.dog.counters(f.ctx)["status_implausible"] == 0
+    f.run(0.2, q=moved)
+    assert f.fault() == 0.0   # resumed
+    f.k += 1
+    f.step([f.status(4000 * f.k, moved + np.r_[0.15, 0, 0, 0, 0, 0])],
+           [encode_ft(4000 * f.k, W)])
+    assert f.dog.counters(f.ctx)["status_implausible"] == 1
+    f.run(PERIOD, q=moved)
+    event = next(e for e in f.dog.events if e.cause == "implausible_step")
+    assert "× 4.0 ms + 0.002 rad): rejected" in event.detail, event.detail
+
+
 def test_persistent_jump_stays_rejected_until_the_stream_is_given_up():
     f = _started(stream_give_up_s=0.5)
     t0 = f.ctx.get_time()
