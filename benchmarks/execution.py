@@ -40,7 +40,8 @@ def bare_plant_rtf(scenario, q0, duration_s: float) -> float:
     builder = DiagramBuilder()
     plant, _ = AddMultibodyPlant(scenario.plant,
         builder)
-    process_workcell_directives(plant, Parser(plant), scenario.directives)
+    process_workcell_directives(plant, Parser(plant), scenario.directives,
+                                packages=scenario.packages)
     plant.Finalize()
     diagram = builder.Build()
     ctx = diagram.CreateDefaultContext()

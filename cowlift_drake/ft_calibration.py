@@ -403,7 +403,7 @@ def model_payload(scenario: Scenario) -> tuple[float, np.ndarray]:
     from cowlift_drake.workcell import build_workcell_model
 
     comp = scenario.wrench_compensation
-    model = build_workcell_model(scenario.directives)
+    model = build_workcell_model(scenario.directives, packages=scenario.packages)
     plant = model.plant
     mass, com = payload_in_sensor_frame(plant, station_frame(plant, FT_SENSOR_FRAME,
                                                              scenario.source))

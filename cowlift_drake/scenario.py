@@ -8,8 +8,10 @@ range (:data:`FIELD_RANGES`), the relations between fields (:func:`validate_scen
 cap's margin :data:`MIN_CAP_MARGIN_FRACTION`, the σ slew limit against the TCP acceleration
 limit, ...) and the robot model instance. The scene is given as Drake model directives
 (``add_model``, ``add_weld``, ...; ``package://cowlift_models/...`` resolves to the shipped
-``models/`` folder). Relative file paths (``demo``, directive files) resolve against the scenario
-file's folder.
+``models/`` folder, ``package://<name>/...`` to a user's package listed in ``packages``).
+Relative file paths (``demo``, ``packages``, the ``file`` of ``add_model`` / ``add_directives``)
+resolve against the scenario file's folder — also when they come from ``--set`` — and those in
+a directives file the scenario includes against that file's folder (:func:`_resolve_directives`).
 
 Units: SI (m, s, rad, N) unless a field name says otherwise (``_deg``: degrees, used for
 human-facing joint configurations and orientations).
@@ -33,7 +35,7 @@ import re
 from dataclasses import dataclass, field
 from pathlib import Path
 
-from pydrake.multibody.parsing import ModelDirective
+from pydrake.multibody.parsing import LoadModelDirectives, ModelDirective, PackageMap
 from pydrake.multibody.plant import MultibodyPlantConfig
 from pydrake.systems.analysis import GetIntegrationSchemes, SimulatorConfig
 
@@ -244,6 +246,12 @@ class Scenario:
     """
 
     directives: list[ModelDirective] = field(default_factory=list)
+    #: The user's own model packages: ``package.xml`` paths (relative to the scenario's
+    #: folder), registered with Drake's ``PackageMap`` so ``package://<name>/...`` works in the
+    #: directives and in the model files. A package named ``cowlift_models`` (the shipped one),
+    #: ``drake`` or ``drake_models``, or two with one name, is refused. Made absolute by
+    #: :func:`load_scenario`.
+    packages: list[str] = field(default_factory=list)
     robot_model_instance: str = "crx25ia"
     demo: str = ""
     dmp: DmpConfig = field(default_factory=DmpConfig)
@@ -641,21 +649,123 @@ def validate_scenario(s: Scenario, n_joints: int = 6) -> None:
         raise ValueError(f"demo: file {s.demo_path} does not exist")
 
 
-def _resolve_directive_files(scenario: Scenario) -> None:
-    """Make relative ``file`` paths of ``add_model``/``add_directives`` absolute."""
-    for i, d in enumerate(scenario.directives):
-        for attr in ("add_model", "add_directives"):
-            item = getattr(d, attr, None)
-            if item is None or not item.file:
-                continue
-            if "://" in item.file or item.file.startswith("/"):
-                continue
-            target = resolve_path(item.file, scenario.base_dir).resolve()
+#: Package names a user's package may not take (the shipped models and Drake's own).
+RESERVED_PACKAGES = ("cowlift_models", "drake", "drake_models")
+#: How deep directives files may include one another (a cycle ends here).
+MAX_DIRECTIVES_DEPTH = 20
+
+
+def _resolve_packages(scenario: Scenario) -> PackageMap:
+    """Make ``packages`` absolute and check them; the package map the directives resolve with
+    (the shipped ``cowlift_models`` and the user's packages)."""
+    from cowlift_drake.paths import MODELS_DIR
+    from cowlift_drake.workcell import package_name
+
+    package_map = PackageMap.MakeEmpty()
+    package_map.AddPackageXml(str(MODELS_DIR / "package.xml"))
+    names: dict[str, int] = {}
+    for i, name in enumerate(scenario.packages):
+        where = f"{scenario.source}: packages[{i}]"
+        path = resolve_path(name, scenario.base_dir).resolve()
+        if path.is_dir():
+            path = path / "package.xml"
+        if not path.is_file():
+            raise ScenarioError(f"{where}: {path} does not exist (expected a package.xml)")
+        try:
+            package = package_name(path)
+        except ScenarioError as exc:
+            raise ScenarioError(f"{where}: {exc}") from None
+        if package in RESERVED_PACKAGES:
+            raise ScenarioError(f"{where}: {path} declares package {package!r}, which clashes "
+                                f"with the shipped or Drake's own; rename it")
+        if package in names:
+            raise ScenarioError(f"{where}: package {package!r} is already packages"
+                                f"[{names[package]}]")
+        names[package] = i
+        package_map.AddPackageXml(str(path))
+        scenario.packages[i] = str(path)
+    return package_map
+
+
+def _directive_target(url: str, base: Path, field_name: str,
+                      package_map: PackageMap) -> tuple[Path, bool]:
+    """The file a directive's ``file`` names and whether it was a plain path (not a URI).
+    ``package://`` through ``package_map``; ``file://`` absolute; a path relative to ``base``."""
+    if url.startswith("package://"):
+        package = url[len("package://"):].split("/", 1)[0]
+        if not package_map.Contains(package):
+            raise ScenarioError(f"{field_name}: {url}: no package named {package!r} (known: "
+                                f"{', '.join(sorted(package_map.GetPackageNames()))}; list "
+                                f"its package.xml under packages)")
+        return Path(package_map.ResolveUrl(url)), False
+    if url.startswith("file://"):
+        path = Path(url[len("file://"):])
+        if not path.is_absolute():
+            raise ScenarioError(f"{field_name}: {url}: a file:// URI must be absolute "
+                                "(or give a relative path without file://)")
+        return path, False
+    if "://" in url:
+        raise ScenarioError(f"{field_name}: {url}: expected a path, a file:// URI or a "
+                            "package:// URI")
+    return resolve_path(url, base).resolve(), True
+
+
+def _resolve_directives(items, base: Path, where: str, package_map: PackageMap,
+                        depth: int = 0) -> tuple[list, bool]:
+    """The directives ``items`` (of the file whose folder is ``base``; ``where`` prefixes the
+    error messages) with every ``file`` checked and made a URI Drake accepts, and whether any
+    was a plain path. A plain path becomes a ``file://`` URI. An ``add_directives`` file is
+    resolved the same way, against its own folder; if it names a model or a file by a plain
+    path it is inlined (its directives take its place: Drake reads a relative path in a
+    directives file as invalid), which needs it to have no ``model_namespace``."""
+    if depth > MAX_DIRECTIVES_DEPTH:
+        raise ScenarioError(f"{where}directives files nest deeper than "
+                            f"{MAX_DIRECTIVES_DEPTH} (one includes itself?)")
+    out, plain_any = [], False
+    for j, d in enumerate(items):
+        if d.add_model is not None and d.add_model.file:
+            name = f"{where}directives[{j}].add_model.file"
+            target, plain = _directive_target(d.add_model.file, base, name, package_map)
             if not target.is_file():
-                raise ScenarioError(
-                    f"{scenario.source}: directives[{i}].{attr}.file: {target} does not exist"
-                )
-            item.file = str(target)
+                raise ScenarioError(f"{name}: {target} does not exist")
+            if plain:
+                d.add_model.file = target.as_uri()
+                plain_any = True
+        if d.add_directives is not None and d.add_directives.file:
+            name = f"{where}directives[{j}].add_directives.file"
+            target, plain = _directive_target(d.add_directives.file, base, name, package_map)
+            if not target.is_file():
+                raise ScenarioError(f"{name}: {target} does not exist")
+            try:
+                nested = list(LoadModelDirectives(str(target)).directives)
+            except Exception as exc:  # Drake raises RuntimeError with the YAML problem
+                raise ScenarioError(f"{name}: {target}: cannot parse model directives: "
+                                    f"{str(exc).splitlines()[0]}") from None
+            resolved, nested_plain = _resolve_directives(nested, target.parent,
+                                                         f"{name}: {target}: ", package_map,
+                                                         depth + 1)
+            if nested_plain:
+                if d.add_directives.model_namespace:
+                    raise ScenarioError(
+                        f"{name}: {target} names files by plain paths, which needs it inlined, "
+                        f"and a model_namespace ({d.add_directives.model_namespace!r}) cannot "
+                        "be: give its files as package:// URIs (a package under packages)")
+                out.extend(resolved)
+                plain_any = True
+                continue
+            if plain:
+                d.add_directives.file = target.as_uri()
+                plain_any = True
+        out.append(d)
+    return out, plain_any
+
+
+def _resolve_directive_files(scenario: Scenario) -> None:
+    """Register the user's packages and resolve every ``file`` of the directives
+    (:func:`_resolve_directives`, relative to the scenario's folder)."""
+    package_map = _resolve_packages(scenario)
+    scenario.directives, _ = _resolve_directives(scenario.directives, scenario.base_dir,
+                                                 f"{scenario.source}: ", package_map)
 
 
 def load_scenario(filename: str | Path, *, overrides: Overrides | None = None) -> Scenario:
@@ -692,7 +802,7 @@ def _check_robot_instance(scenario: Scenario) -> None:
     from cowlift_drake.workcell import ROBOT_INSTANCE, directive_model_instances
 
     name = scenario.robot_model_instance
-    instances = directive_model_instances(scenario.directives)
+    instances = directive_model_instances(scenario.directives, scenario.packages)
     if instances is not None and name not in instances:
         raise ValueError(
             f"robot_model_instance: {name!r}: expected a model instance the directives add "

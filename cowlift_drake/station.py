@@ -103,7 +103,8 @@ def add_scene(builder: DiagramBuilder, scenario: Scenario, time_step_s: float | 
     if time_step_s is not None:
         config.time_step = time_step_s
     plant, scene_graph = AddMultibodyPlant(config, builder)
-    process_workcell_directives(plant, Parser(plant), scenario.directives)
+    process_workcell_directives(plant, Parser(plant), scenario.directives,
+                                packages=scenario.packages)
     return plant, scene_graph
 
 

@@ -93,7 +93,8 @@ class PartAttachment:
 def make_control_plant(scenario: Scenario) -> MultibodyPlant:
     """The welded model of ``scenario`` (continuous, finalized; module docstring)."""
     plant = MultibodyPlant(0.0)
-    process_workcell_directives(plant, Parser(plant), scenario.directives)
+    process_workcell_directives(plant, Parser(plant), scenario.directives,
+                                packages=scenario.packages)
     plant.Finalize()
     return plant
 

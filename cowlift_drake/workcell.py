@@ -70,8 +70,8 @@ class WorkcellModel:
     ``robot_instances`` are the instances that move with the arm (robot, FT sensor, gripper and
     lip, those present); ``tcp_frame`` is ``gripper::tcp`` (``crx25ia::tool0`` without a
     gripper); ``handle_frame`` is ``cowl_lip::handle`` (``None`` without the lip).
-    ``directives`` are the processed directives, so an identical model can be rebuilt (the
-    collision checker owns its own copy).
+    ``directives`` are the processed directives and ``packages`` the user's package files, so an
+    identical model can be rebuilt (the collision checker owns its own copy).
     """
 
     diagram: RobotDiagram
@@ -84,6 +84,9 @@ class WorkcellModel:
     handle_frame: Frame | None
     directives: list[ModelDirective] = field(default_factory=list)
     time_step_s: float = 0.0
+    #: The user's ``package.xml`` files the directives' parser knew (the scenario's
+    #: ``packages``), so an identical model can be rebuilt.
+    packages: tuple[str, ...] = ()
 
     def frame(self, instance_name: str, frame_name: str) -> Frame:
         """The frame ``instance_name::frame_name``; ScenarioError if there is none."""
@@ -114,14 +117,31 @@ def missing_station_frame(plant: MultibodyPlant) -> str | None:
     return None
 
 
-def add_cowlift_package(parser: Parser) -> None:
-    """Register ``models/package.xml`` (package ``cowlift_models``) with ``parser``'s package map.
+def package_name(package_xml: str | Path) -> str:
+    """The name a ``package.xml`` declares (Drake's ``PackageMap`` reads it); ScenarioError if
+    Drake cannot read it."""
+    package_map = PackageMap.MakeEmpty()
+    try:
+        package_map.AddPackageXml(str(package_xml))
+    except Exception as exc:  # Drake raises RuntimeError naming the problem
+        raise ScenarioError(f"{package_xml}: not a package.xml Drake can read: "
+                            f"{str(exc).splitlines()[0]}") from None
+    (name,) = package_map.GetPackageNames()
+    return name
 
-    Idempotent: a parser that already knows the package is left alone.
+
+def add_cowlift_package(parser: Parser, packages: Sequence[str | Path] = ()) -> None:
+    """Register ``models/package.xml`` (package ``cowlift_models``) and the user's ``packages``
+    (``package.xml`` paths: a scenario's ``packages``) with ``parser``'s package map.
+
+    Idempotent: a package the parser already knows is left alone.
     """
     package_map = parser.package_map()
     if not package_map.Contains(PACKAGE_NAME):
         package_map.AddPackageXml(str(MODELS_DIR / "package.xml"))
+    for xml in packages:
+        if not package_map.Contains(package_name(xml)):
+            package_map.AddPackageXml(str(xml))
 
 
 def load_directives(directives: Directives = None) -> list[ModelDirective]:
@@ -149,13 +169,17 @@ def load_directives(directives: Directives = None) -> list[ModelDirective]:
     return out
 
 
-def directive_model_instances(directives: Sequence[ModelDirective]) -> set[str] | None:
+def directive_model_instances(directives: Sequence[ModelDirective],
+                              packages: Sequence[str | Path] = ()) -> set[str] | None:
     """Names of the model instances the directives add (``add_model``, ``add_model_instance``,
     and those of nested ``add_directives`` files, under their ``model_namespace``), without
     parsing any model file; ``None`` if a nested directives file cannot be read (the check is
-    then left to the parser)."""
+    then left to the parser). ``packages``: the user's ``package.xml`` files."""
     package_map = PackageMap()
     package_map.AddPackageXml(str(MODELS_DIR / "package.xml"))
+    for xml in packages:
+        if not package_map.Contains(package_name(xml)):
+            package_map.AddPackageXml(str(xml))
 
     def walk(items, namespace: str, base: Path | None, depth: int) -> set[str] | None:
         names: set[str] = set()
@@ -192,14 +216,17 @@ def process_workcell_directives(
     parser: Parser,
     directives: Directives = None,
     extra_directives: Sequence[ModelDirective] = (),
+    packages: Sequence[str | Path] = (),
 ) -> tuple[list[ModelDirective], list[ModelInstanceInfo]]:
     """Add the workcell (and ``extra_directives``) to an unfinalized ``plant``.
 
     For builders that make their own diagram (e.g. a simulation station with
-    ``AddMultibodyPlantSceneGraph``). Returns the processed directives and the added models.
-    Raises ScenarioError (naming the directive source) if Drake refuses them.
+    ``AddMultibodyPlantSceneGraph``). ``packages``: the user's ``package.xml`` files (a
+    scenario's ``packages``) for ``package://`` URIs in the directives and the model files.
+    Returns the processed directives and the added models. Raises ScenarioError (naming the
+    directive source) if Drake refuses them.
     """
-    add_cowlift_package(parser)
+    add_cowlift_package(parser, packages)
     all_directives = load_directives(directives) + load_directives(list(extra_directives))
     source = (
         directives
@@ -218,12 +245,14 @@ def build_workcell_model(
     *,
     time_step_s: float = 0.0,
     extra_directives: Sequence[ModelDirective] = (),
+    packages: Sequence[str | Path] = (),
 ) -> WorkcellModel:
     """Build and finalize the workcell ``RobotDiagram``.
 
     ``directives``: a list of ``ModelDirective``, a ``ModelDirectives``, or a ``.dmd.yaml`` path;
     ``None`` loads ``models/workcell.dmd.yaml``. ``extra_directives`` are processed afterwards
     (e.g. an obstacle for a test). ``time_step_s`` is the plant's discrete step (0: continuous).
+    ``packages``: the user's ``package.xml`` files (a scenario's ``packages``).
     Raises ScenarioError if the file is missing or malformed or the robot instance is absent.
     """
     if not time_step_s >= 0.0:
@@ -231,7 +260,7 @@ def build_workcell_model(
     builder = RobotDiagramBuilder(time_step=time_step_s)
     plant = builder.plant()
     processed, _ = process_workcell_directives(
-        plant, builder.parser(), directives, extra_directives
+        plant, builder.parser(), directives, extra_directives, packages
     )
     if not plant.HasModelInstanceNamed(ROBOT_INSTANCE):
         raise ScenarioError(f"the directives add no model instance named '{ROBOT_INSTANCE}'")
@@ -262,4 +291,5 @@ def build_workcell_model(
         handle_frame=handle,
         directives=processed,
         time_step_s=time_step_s,
+        packages=tuple(str(x) for x in packages),
     )

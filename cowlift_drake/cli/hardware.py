@@ -120,7 +120,7 @@ def cmd_record_demo(args: argparse.Namespace) -> int:
         raise CowliftError(f"--out {args.out}: is a directory, expected the demonstration CSV")
     scenario = _scenario_with_overrides(args)
     cfg = hardware_config(scenario)
-    model = build_workcell_model(scenario.directives)
+    model = build_workcell_model(scenario.directives, packages=scenario.packages)
     plant = model.plant
     n = plant.num_positions(model.robot)
     names = [plant.get_joint(j).name() for j in plant.GetJointIndices(model.robot)

@@ -208,7 +208,7 @@ class FanucBridge:
         self.T = cfg.status_period_s
         self.lcm = lcm if lcm is not None else DrakeLcm(cfg.resolved_url())
         #: The robot model (kept: it owns the plant the kinematics below use).
-        self.model = model = build_workcell_model(scenario.directives)
+        self.model = model = build_workcell_model(scenario.directives, packages=scenario.packages)
         plant = model.plant
         self.robot = robot = model.robot
         self.n = n = plant.num_positions(robot)

@@ -166,7 +166,8 @@ def MakeHardwareStation(
     scene_graph = builder.AddNamedSystem("scene_graph", SceneGraph())
     plant = MultibodyPlant(time_step=KINEMATIC_PLANT_PERIOD_S)
     plant.RegisterAsSourceForSceneGraph(scene_graph)
-    process_workcell_directives(plant, Parser(plant), scenario.directives)
+    process_workcell_directives(plant, Parser(plant), scenario.directives,
+                                packages=scenario.packages)
     if not plant.HasModelInstanceNamed(scenario.robot_model_instance):
         raise ScenarioError(
             f"{scenario.source}: robot_model_instance: no model instance named "

@@ -330,7 +330,7 @@ class Session:
         from cowlift_drake.hardware.record import RecorderParams, record_demo
         from cowlift_drake.workcell import build_workcell_model
 
-        model = build_workcell_model(scenario.directives)
+        model = build_workcell_model(scenario.directives, packages=scenario.packages)
         n = model.plant.num_positions(model.robot)
         names = [model.plant.get_joint(j).name() for j in
                  model.plant.GetJointIndices(model.robot)

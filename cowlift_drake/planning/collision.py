@@ -53,7 +53,8 @@ def make_collision_checker(
         raise PlanningError(f"edge_step_size_rad must be positive, got {edge_step_size_rad}")
     if not (math.isfinite(env_padding_m) and env_padding_m >= 0.0):
         raise PlanningError(f"env_padding_m must be >= 0, got {env_padding_m}")
-    own = build_workcell_model(model.directives, time_step_s=model.time_step_s)
+    own = build_workcell_model(model.directives, time_step_s=model.time_step_s,
+                               packages=model.packages)
     return SceneGraphCollisionChecker(
         model=own.diagram,
         robot_model_instances=own.robot_instances,

@@ -133,7 +133,7 @@ class TransportPlanner:
         #: Fraction every limit is shrunk by for the timing (:data:`TIMING_MARGIN`).
         self.timing_margin = float(timing_margin)
         try:
-            self.model = build_workcell_model(scenario.directives)
+            self.model = build_workcell_model(scenario.directives, packages=scenario.packages)
         except ScenarioError as exc:
             message = str(exc) if str(exc).startswith("directives") else f"directives: {exc}"
             raise ScenarioError(f"{scenario.source}: {message}") from None

@@ -184,7 +184,8 @@ def build_planner(study: StudyConfig, scenario, user) -> tuple[object, object]:
     from cowlift_drake.study.users import teach_demo
     from cowlift_drake.workcell import build_workcell_model
 
-    demo = teach_demo(user, build_workcell_model(scenario.directives), study)
+    model = build_workcell_model(scenario.directives, packages=scenario.packages)
+    demo = teach_demo(user, model, study)
     return demo, TransportPlanner(scenario, demo=demo)
 
 
