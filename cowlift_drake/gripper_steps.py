@@ -16,6 +16,10 @@ pick, **carry**, **release** at the place.
    followed by a release (the part stays held).
 3. ``gripper.release()`` (open fully).
 
+A grasp or release that fails (the gripper's :class:`~cowlift_drake.errors.CowliftError`, e.g.
+the bridge reports a lost activation) is recorded as a step ``"<kind>: failed: <cause>"`` and
+re-raised: nothing after it runs (the robot is not moved on, the part is not assumed released).
+
 ``gripper`` is anything with ``grasp()`` and ``release()`` returning a step result with
 ``state`` (a :class:`~cowlift_drake.hardware.gripper_protocol.GripperState`),
 ``object_detected`` and ``duration_s``; ``step(kind, detail)`` records and prints one line per
@@ -26,14 +30,26 @@ from __future__ import annotations
 
 from collections.abc import Callable
 
+from cowlift_drake.errors import CowliftError
 from cowlift_drake.hardware.gripper_protocol import GraspRefused
+
+
+def _attempt(kind: str, action, step: Callable[[str, str], None], after: str = ""):
+    """``action()``; a :class:`CowliftError` is recorded as a failed step, then re-raised."""
+    try:
+        return action()
+    except GraspRefused:
+        raise
+    except CowliftError as exc:
+        step(kind, f"failed: {exc}{after}")
+        raise
 
 
 def grasp_carry_release(gripper, carry: Callable[[], object], step: Callable[[str, str], None],
                         *, name: str, mode: str, nominal_s: float, refusal_hint: str = ""):
     """Run the three steps (module docstring); return ``carry()``'s run. ``refusal_hint`` is
     appended to the refusal's message (e.g. the simulated part's width)."""
-    grasp = gripper.grasp()
+    grasp = _attempt("grasp", gripper.grasp, step)
     if not grasp.object_detected:
         step("grasp", f"no object (fingers closed to {grasp.state.opening_mm:.1f} mm)")
         opened = gripper.release()   # ready for the next attempt
@@ -51,6 +67,6 @@ def grasp_carry_release(gripper, carry: Callable[[], object], step: Callable[[st
              + "; the part stays held")
         return run
     step("carry", f"completed in {run.duration_s:.2f} s")
-    release = gripper.release()
+    release = _attempt("release", gripper.release, step, "; the part may still be held")
     step("release", f"opened to {release.state.opening_mm:.1f} mm ({release.duration_s:.2f} s)")
     return run

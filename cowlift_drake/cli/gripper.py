@@ -55,7 +55,8 @@ def cmd_gripper_sim(args: argparse.Namespace) -> int:
     params = GripperSimParams(object_present=args.object == "present",
                               object_position=args.object_position, fault=args.fault,
                               fault_code=args.fault_code,
-                              activation_time_s=args.activation_time)
+                              activation_time_s=args.activation_time,
+                              open_position=args.open_position)
     gripper = SimulatedGripper(params)
     server = GripperServer(gripper, slave_id=args.slave_id, baudrate=args.baudrate).start()
     _stop_on_signals(server)
@@ -65,7 +66,12 @@ def cmd_gripper_sim(args: argparse.Namespace) -> int:
         print(f"gripper-sim: object {'present' if params.object_present else 'absent'}",
               flush=True)
 
+    def power_cycle(_signum, _frame):   # SIGUSR2: power off and on (the activation is lost)
+        gripper.power_cycle()
+        print("gripper-sim: power cycled (not activated; fingers where they were)", flush=True)
+
     signal.signal(signal.SIGUSR1, toggle)
+    signal.signal(signal.SIGUSR2, power_cycle)
     try:
         if args.port_file:
             write_text_atomic(args.port_file, server.client_port + "\n")
@@ -79,7 +85,8 @@ def cmd_gripper_sim(args: argparse.Namespace) -> int:
             time.sleep(0.05)
     finally:
         server.stop()
-    print(f"gripper-sim: stopped after {len(gripper.commands)} commands", flush=True)
+    print(f"gripper-sim: stopped after {len(gripper.commands)} commands, "
+          f"{gripper.activations} activations, {gripper.drops} parts dropped", flush=True)
     return 0
 
 
@@ -94,13 +101,28 @@ def _fault_code(text: str) -> int:
     return value
 
 
+def _open_position(text: str) -> int:
+    try:
+        value = int(text)
+    except ValueError:
+        value = -1
+    if not 0 <= value <= 127:
+        raise argparse.ArgumentTypeError(f"expected a position in counts, 0..127, got {text!r}")
+    return value
+
+
 def add_gripper_commands(subparsers, handlers: dict) -> None:
     """Add ``gripper-bridge`` and ``gripper-sim`` to ``subparsers``; register their handlers."""
     p = subparsers.add_parser(
         "gripper-bridge", help="the Robotiq 2F-140 (Modbus RTU) behind the gripper LCM channels",
         description="Open the gripper's serial port, activate it, then forward commands from "
         "hardware.gripper.command_channel and publish its status on "
-        "hardware.gripper.status_channel (docs/hardware.md).")
+        "hardware.gripper.status_channel (docs/hardware.md). A fault is published as a NaN "
+        "opening with its cause; a silent gripper is reported after 3 unanswered requests "
+        "(3 x modbus_timeout_s + 2 status periods, 0.64 s at the defaults). If the gripper "
+        "loses its activation (a power cycle) the bridge sends it nothing more and never "
+        "re-activates it (an activation sweeps the fingers and drops a held part): take the "
+        "part out of the fingers, then restart the bridge.")
     add_scenario_arguments(p, "scenario YAML (hardware.gripper, LCM settings)")
     p.add_argument("--port", help="serial device (overrides hardware.gripper.port)")
     p.add_argument("--lcm-url", help="override hardware.lcm_url")
@@ -113,7 +135,8 @@ def add_gripper_commands(subparsers, handlers: dict) -> None:
         "gripper-sim", help="a simulated 2F-140: Modbus RTU server on a pseudo-terminal",
         description="Serve a simulated Robotiq 2F-140 with pymodbus's serial server on a "
         "pseudo-terminal and print the device to open (the test double of gripper-bridge). "
-        "SIGUSR1 toggles whether an object is between the fingers.")
+        "SIGUSR1 toggles whether an object is between the fingers; SIGUSR2 power-cycles it "
+        "(the activation is lost, the fingers stay where they are).")
     p.add_argument("--object", choices=("present", "absent"), default="present",
                    help="whether the fingers close on an object (present)")
     p.add_argument("--object-position", type=int, default=180,
@@ -122,6 +145,9 @@ def add_gripper_commands(subparsers, handlers: dict) -> None:
                    help="inject a fault at the activation or 0.1 s into the next move")
     p.add_argument("--fault-code", type=_fault_code, default=0x0E,
                    help="gFLT of the injected fault (0x0E, overcurrent)")
+    p.add_argument("--open-position", type=_open_position, default=13,
+                   help="the open stop: where a full-open request ends (counts, 13 as in "
+                   "Robotiq's manual example)")
     p.add_argument("--activation-time", type=float, default=0.3,
                    help="how long the activation takes (s, 0.3)")
     p.add_argument("--slave-id", type=int, default=9, help="Modbus slave id (9)")

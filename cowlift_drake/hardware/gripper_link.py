@@ -7,7 +7,10 @@ on an object (``actual_force > 0``: success) or closed on nothing. :meth:`Grippe
 publishes an open request (``stroke_mm``) and waits for the fingers to stop at the opening.
 Statuses that arrive within three status periods of the request (plus 50 ms) count only if
 they show the fingers moving, so a status older than the request is not taken for its answer.
-A NaN opening (the bridge's fault report) or no status in time raises :class:`GripperError`.
+A NaN opening (the bridge's fault report) or no status in time raises :class:`GripperError`,
+naming the fault's cause when the bridge gives one
+(:func:`~cowlift_drake.hardware.gripper_protocol.fault_cause`: e.g. a lost activation, which
+the bridge does not repair by itself).
 """
 
 from __future__ import annotations
@@ -22,6 +25,7 @@ from cowlift_drake.hardware.gripper_protocol import (
     GripperState,
     decode_status,
     encode_command,
+    fault_cause,
     grasp_done,
     release_done,
 )
@@ -79,8 +83,8 @@ class GripperLink:
             self._poll()
         state = self._states[-1][1]
         if state.faulted:
-            raise GripperError(f"the gripper bridge reports a fault (NaN opening on "
-                               f"{self.cfg.status_channel!r}); see the bridge's log")
+            raise GripperError(f"the gripper bridge reports a fault on "
+                               f"{self.cfg.status_channel!r}: {fault_cause(state.fault_code)}")
         self._bridge_seen = True
         return state
 
@@ -104,8 +108,8 @@ class GripperLink:
                 last = state
                 if state.faulted:
                     raise GripperError(
-                        f"{kind}: the gripper bridge reports a fault (NaN opening on "
-                        f"{cfg.status_channel!r}); see the bridge's log")
+                        f"{kind}: the gripper bridge reports a fault on "
+                        f"{cfg.status_channel!r}: {fault_cause(state.fault_code)}")
                 seen_motion |= not state.stopped
                 if (seen_motion or arrived - t_sent >= settle) and done(state):
                     return GripperStep(kind, state, state.object_held,

@@ -3,18 +3,38 @@
 
 :class:`SimulatedGripper` is the gripper's behaviour on its registers
 (:mod:`~cowlift_drake.hardware.robotiq`), advanced lazily at every access from a monotonic
-clock:
+clock. Every behaviour is a maker's fact (REFERENCE.md §7 "Robotiq 2F-140", from Robotiq's
+2F-85/2F-140 manual and ros-industrial/robotiq), never what the bridge happens to do:
 
-- rACT 0 resets (gACT = 0, gSTA = 0, fault cleared); rACT 0 → 1 starts the activation, which
-  ends ``activation_time_s`` later with gSTA = 3 (or, with ``fault="activation"``, never, with
-  gFLT = ``fault_code``).
+- rACT 0 resets (gACT = 0, gSTA = 0, fault cleared); a rising edge of rACT starts the
+  activation, which ends ``activation_time_s`` later with gSTA = 3 (or, with
+  ``fault="activation"``, never, with gFLT = ``fault_code``). The activation moves the fingers
+  through their stroke and leaves them open (REFERENCE: "Activation moves the fingers"): a
+  part between them is dropped (:attr:`SimulatedGripper.drops` counts it).
 - rGTO 1 before the activation is complete gives gFLT 0x05 (activating) or 0x07 (not
-  activated). A new request (rGTO 0 → 1, or another rPR) starts a move at
-  ``v = (30 + 220 · rSP/255) mm/s`` (the 2F-140's range) over ``stroke_mm`` = 255 counts.
+  activated) (REFERENCE; the manual's fault table). A new request (rGTO 0 → 1, or another rPR)
+  starts a move at ``v = (30 + 220 · rSP/255) mm/s`` (the 2F-140's range) over ``stroke_mm`` =
+  255 counts.
 - Closing with ``object_present`` stops at ``object_position`` with gOBJ = 2 (object held);
   otherwise the fingers reach the request with gOBJ = 3. Opening from an object gives gOBJ = 3
   at the request. ``fault="motion"`` raises gFLT = ``fault_code`` (default 0x0E, overcurrent)
   ``0.1 s`` into the next move, which stops.
+
+Changed for issue 28, each on a maker's fact:
+
+- **The open stop** (``open_position``, 13): the fingers do not travel below it; a request
+  below it (a full open, rPR 0) ends there with gOBJ = 3, gPR echoing the request. Fact:
+  Robotiq's manual (2F-85/2F-140, Modbus RTU example, step 8 "read gripper status until the
+  opening is completed") answers a full-open request with ``09 04 06 F9 00 00 00 0D 00``:
+  gOBJ = 3, gPR = 0, gPO = 13, "the fingers have reached their software limit". The
+  activation leaves the fingers there too (it was position 0 before).
+- **A power cycle** (:meth:`SimulatedGripper.power_cycle`, SIGUSR2 in ``cowlift
+  gripper-sim``): the activation is lost — every register reads as at power-on (rACT = 0,
+  gACT = 0, gSTA = 0, gOBJ = 0, no fault) — while the fingers stay where they are, on the part
+  if they held one. Fact: REFERENCE §7, "a gripper that lost its activation (a power cycle,
+  gSTA ≠ 3) while holding a part drops it if re-activated": it holds it until then. The next
+  rACT = 1 is then a rising edge (an activation: the part drops), and an rGTO with it is
+  refused with 0x05 — what the previous double already did for any activation.
 
 :class:`PtyLink` is a null-modem cable between two pseudo-terminals (``os.openpty``): bytes
 written on one end's slave device are read on the other's, as on a serial line.
@@ -62,14 +82,19 @@ class GripperSimParams:
     stroke_mm: float = 140.0
     fault: str | None = None
     fault_code: int = 0x0E
+    open_position: int = 13
 
     def validate(self) -> None:
         if self.fault is not None and self.fault not in FAULT_KINDS:
             raise CowliftError(f"gripper sim: fault: expected one of {FAULT_KINDS}, got "
                                f"{self.fault!r}")
-        if not 0 < self.object_position < 255:
-            raise CowliftError(f"gripper sim: object_position: expected 1..254 counts, got "
-                               f"{self.object_position}")
+        if not 0 <= self.open_position < 128:
+            raise CowliftError(f"gripper sim: open_position: expected 0..127 counts, got "
+                               f"{self.open_position}")
+        if not self.open_position < self.object_position < 255:
+            raise CowliftError(f"gripper sim: object_position: expected "
+                               f"{self.open_position + 1}..254 counts (beyond the open stop), "
+                               f"got {self.object_position}")
         if not (self.activation_time_s >= 0 and self.stroke_mm > 0):
             raise CowliftError("gripper sim: activation_time_s must be ≥ 0 and stroke_mm > 0")
 
@@ -94,6 +119,9 @@ class SimulatedGripper:
         self._t = clock()
         #: Every command written, decoded (a log for tests and the report).
         self.commands: list = []
+        #: Activations started (rising edges of rACT), and parts dropped by one of them.
+        self.activations = 0
+        self.drops = 0
 
     def _counts_per_s(self) -> float:
         mm_s = 30.0 + 220.0 * self._speed / 255.0
@@ -114,7 +142,7 @@ class SimulatedGripper:
             self._fault, self._moving = p.fault_code, False
             return
         step = self._counts_per_s() * dt
-        target = float(self._pr)
+        target = float(max(self._pr, p.open_position))   # never below the open stop
         closing = target > self._position
         if closing and p.object_present and target >= p.object_position > self._position - 1e-9:
             stop = float(p.object_position)
@@ -141,7 +169,11 @@ class SimulatedGripper:
             if not self._act:
                 self._act, self._sta = True, 1
                 self._activation_end = now + self.params.activation_time_s
-                self._position = 0.0   # the activation opens the fingers
+                self.activations += 1
+                if self._holding():
+                    self.drops += 1   # the sweep through the stroke lets the part go
+                self._obj = OBJ_MOVING
+                self._position = float(self.params.open_position)   # it ends open
             new_request = cmd.gto and (not self._gto or cmd.position != self._pr)
             self._gto = cmd.gto
             self._speed, self._force = cmd.speed, cmd.force
@@ -153,6 +185,20 @@ class SimulatedGripper:
                 self._moving, self._move_start, self._obj = True, now, OBJ_MOVING
             elif not cmd.gto:
                 self._moving = False
+
+    def _holding(self) -> bool:
+        p = self.params
+        return p.object_present and abs(self._position - p.object_position) < 0.5
+
+    def power_cycle(self) -> None:
+        """Power off and on (module docstring): the activation and every register are lost,
+        the fingers stay where they are."""
+        with self._lock:
+            self._advance(self._clock())
+            self._act = self._gto = self._moving = False
+            self._sta, self._fault, self._obj, self._pr = 0, 0, OBJ_MOVING, 0
+            self._speed = self._force = 0
+            self._activation_end = None
 
     def status(self) -> GripperStatus:
         """The status block now."""
@@ -169,6 +215,8 @@ class SimulatedGripper:
 class PtyLink:
     """A null-modem cable between two pseudo-terminals: what is written to :attr:`ports`\\[0]
     is read from :attr:`ports`\\[1] and back (a relay thread copies between the two masters).
+    With :attr:`connected` False the relay drops every byte both ways: a pulled cable (the
+    gripper falls silent; nothing the gripper itself does).
     """
 
     def __init__(self):
@@ -176,6 +224,7 @@ class PtyLink:
         for _, slave in self._fds:
             tty.setraw(slave, termios.TCSANOW)
         self.ports = [os.ttyname(slave) for _, slave in self._fds]
+        self.connected = True
         self._stop = threading.Event()
         self._thread = threading.Thread(target=self._relay, name="pty-link", daemon=True)
         self._thread.start()
@@ -190,7 +239,7 @@ class PtyLink:
                     data = os.read(fd, 4096)
                 except OSError:   # the slave side is not open yet / was closed
                     continue
-                if data:
+                if data and self.connected:
                     os.write(other[fd], data)
 
     def close(self) -> None:

@@ -65,6 +65,10 @@ class GripperError(CowliftError):
     """The gripper did not answer, reported a fault, or did not finish in time."""
 
 
+class NotActivated(GripperError):
+    """The gripper is not activated (gSTA ≠ 3): a move request was not sent."""
+
+
 def fault_text(code: int) -> str:
     """``"0x0E (overcurrent)"``."""
     return f"0x{code:02X} ({FAULTS.get(code, 'unknown fault')})"
@@ -163,6 +167,10 @@ class Robotiq2F140:
     ``port``: the serial device; ``slave_id`` (9), ``baudrate`` (115200), ``timeout_s`` (per
     request). Use as a context manager or call :meth:`close`. Every method raises
     :class:`GripperError` (naming the port) on a missing answer, a Modbus exception or a fault.
+
+    A request is sent once (pymodbus ``retries=0``): an unanswered one fails after
+    ``timeout_s``, and the caller decides whether to try again (with pymodbus's ``retries=1``
+    each failure took ``2 · timeout_s``, which doubled the time a silent gripper took to show).
     """
 
     def __init__(self, port: str, *, slave_id: int = 9, baudrate: int = 115200,
@@ -173,7 +181,7 @@ class Robotiq2F140:
         self.slave_id = int(slave_id)
         self.poll_period_s = float(poll_period_s)
         self._client = ModbusSerialClient(port, baudrate=int(baudrate), bytesize=8, parity="N",
-                                          stopbits=1, timeout=float(timeout_s), retries=1)
+                                          stopbits=1, timeout=float(timeout_s), retries=0)
         if not self._client.connect():
             raise GripperError(f"{port}: cannot open the gripper's serial port")
 
@@ -221,8 +229,16 @@ class Robotiq2F140:
         self.write_command(encode_command(act=False))
         self.write_command(encode_command(act=True))
         deadline = time.monotonic() + timeout_s
+        lost = 0
         while True:
-            status = self.read_status()
+            try:
+                status = self.read_status()
+                lost = 0
+            except GripperError:
+                lost += 1   # one lost answer (noise) is read again; three in a row are not
+                if lost >= 3 or time.monotonic() > deadline:
+                    raise
+                continue
             if status.fault and status.fault not in (0x05,):
                 raise GripperError(f"{self.port}: activation failed: fault "
                                    f"{fault_text(status.fault)}")
@@ -235,8 +251,15 @@ class Robotiq2F140:
 
     def request(self, position: int, *, speed: int, force: int) -> None:
         """Send a move request and return at once (rGTO = 1; a request equal to the current
-        one is preceded by rGTO = 0, so the gripper takes it as a new one)."""
-        if self.read_status().position_request == position:
+        one is preceded by rGTO = 0, so the gripper takes it as a new one). Raises
+        :class:`NotActivated`, writing nothing, if the status read first shows gSTA ≠ 3: to a
+        gripper that lost its activation, rACT = 1 would start an activation (its fingers sweep
+        through the stroke: REFERENCE §7, "Activation moves the fingers")."""
+        status = self.read_status()
+        if not status.activated:
+            raise NotActivated(f"{self.port}: the gripper is not activated (gSTA = "
+                               f"{status.sta}): move request to {position} not sent")
+        if status.position_request == position:
             self.write_command(encode_command(act=True, gto=False, position=position,
                                               speed=speed, force=force))
         self.write_command(encode_command(act=True, gto=True, position=position, speed=speed,

@@ -21,6 +21,7 @@ from cowlift_drake.hardware.robotiq import (
     OBJ_CONTACT_CLOSING,
     GripperError,
     GripperStatus,
+    NotActivated,
     Robotiq2F140,
     decode_command,
     decode_status,
@@ -85,7 +86,8 @@ def test_activation_close_on_an_object_and_open_over_the_pty(server_factory):
         assert closed.status.position == 180 and closed.duration_s > 0.05
         opened = gripper.open_fingers(speed=SPEED, force=FORCE, timeout_s=5.0)
         assert not opened.object_detected and opened.status.obj == OBJ_AT_REQUEST
-        assert opened.status.position == 0
+        # The manual's example reply to a full open: gOBJ 3, gPR 0, gPO 13 (the open stop).
+        assert (opened.status.position_request, opened.status.position) == (0, 13)
     # The simulated gripper saw the activation sequence: rACT 0, then rACT 1.
     acts = [c.act for c in server.gripper.commands]
     assert acts[:2] == [False, True]
@@ -114,10 +116,17 @@ def test_faults_are_reported_with_their_code(server_factory):
             gripper.close_fingers(speed=SPEED, force=FORCE)
     server = server_factory()
     with Robotiq2F140(server.client_port, timeout_s=TIMEOUT_S) as gripper:
-        # A move request before the activation completed: rACT 1 starts it, rGTO is refused.
+        # The client sends no move to a gripper that is not activated: nothing is written.
         gripper.write_command(encode_command(act=False))
-        with pytest.raises(GripperError, match=r"fault 0x05 \(action delayed"):
+        written = len(server.gripper.commands)
+        with pytest.raises(NotActivated, match=r"not activated \(gSTA = 0\): move request to "
+                                               r"255 not sent"):
             gripper.move(255, speed=SPEED, force=FORCE, timeout_s=1.0)
+        assert len(server.gripper.commands) == written
+        # The double, written raw: rACT 1 starts an activation, an rGTO with it is refused.
+        gripper.write_command(encode_command(act=True, gto=True, position=255))
+        status = gripper.read_status()
+        assert (status.fault, status.sta) == (0x05, 1) and server.gripper.activations == 1
 
 
 def test_a_missing_gripper_is_a_clear_error(server_factory):
