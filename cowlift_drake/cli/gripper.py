@@ -119,7 +119,7 @@ def add_gripper_commands(subparsers, handlers: dict) -> None:
         "hardware.gripper.command_channel and publish its status on "
         "hardware.gripper.status_channel (docs/hardware.md). A fault is published as a NaN "
         "opening with its cause; a silent gripper is reported after 3 unanswered requests "
-        "(3 x modbus_timeout_s + 2 status periods, 0.64 s at the defaults). If the gripper "
+        "(within 3 x modbus_timeout_s + 3 status periods, 0.66 s at the defaults). If the gripper "
         "loses its activation (a power cycle) the bridge sends it nothing more and never "
         "re-activates it (an activation sweeps the fingers and drops a held part): take the "
         "part out of the fingers, then restart the bridge.")

@@ -14,7 +14,7 @@ fault are dropped (logged) and nothing is written to the gripper. The bridge kee
 - a gripper fault (gFLT ≠ 0): while the gripper reports it;
 - :data:`COMM_FAILURES` serial requests in a row without an answer: until one is answered
   again. A silent gripper is reported within :func:`silent_report_time_s`
-  (``COMM_FAILURES · modbus_timeout_s + 2 · status_period_s``, 0.64 s at the defaults);
+  (``COMM_FAILURES · modbus_timeout_s + 3 · status_period_s``, 0.66 s at the defaults);
 - a move that has not stopped within ``hardware.gripper.motion_timeout_s``: until the next
   command;
 - **a lost activation** (gSTA ≠ 3 after the start, e.g. a power cycle): **latched**. The bridge
@@ -68,9 +68,11 @@ COMM_FAILURES = 3
 def silent_report_time_s(cfg: GripperConfig) -> float:
     """The longest time (s) from the gripper's last answer to the bridge's fault report
     (a NaN status): :data:`COMM_FAILURES` unanswered requests of ``modbus_timeout_s`` each
-    (sent once: no pymodbus retry), plus up to one status period before the first of them and
-    one for the report to go out: ``COMM_FAILURES · modbus_timeout_s + 2 · status_period_s``."""
-    return COMM_FAILURES * cfg.modbus_timeout_s + 2.0 * cfg.status_period_s
+    (sent once: no pymodbus retry), plus up to one status period before the first of them, one
+    for the report to go out and one of scheduling delay on a loaded machine:
+    ``COMM_FAILURES · modbus_timeout_s + 3 · status_period_s`` (0.66 s at the defaults;
+    measured 0.60–0.61 s, ``tests/hardware/test_gripper_faults.py``)."""
+    return COMM_FAILURES * cfg.modbus_timeout_s + 3.0 * cfg.status_period_s
 
 
 @dataclass

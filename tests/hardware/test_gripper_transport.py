@@ -68,7 +68,8 @@ def test_grasp_carry_release_in_order_and_no_object_refuses(tmp_path, capsys):
             lines = [line for line in err.splitlines() if line.startswith("hardware: section_1")]
             kinds = [line.split(": ")[2] for line in lines]
             assert kinds == ["grasp", "carry", "carry", "release"], err
-            assert "object held at 41.2 mm" in lines[0] and "completed" in lines[2]
+            # 140 · (255 − 180) / (255 − 13) mm: the release of run 1 reported the open stop.
+            assert "object held at 43.4 mm" in lines[0] and "completed" in lines[2]
             assert "opened to 140.0 mm" in lines[3]
             summary = json.loads((out / "section_1_dmp_hardware" / "summary.json").read_text())
             steps = summary["hardware"]["gripper_steps"]
