@@ -110,15 +110,19 @@ class GripperConfig:
     - ``port`` (``""``): the serial device (e.g. ``/dev/ttyUSB1``); ``--port`` overrides it, and
       one of the two must name it.
     - ``baudrate`` (115200 bit/s, the gripper's default), ``slave_id`` (9, its default).
-    - ``modbus_timeout_s`` (0.2 s): how long a Modbus request waits for its answer.
+    - ``modbus_timeout_s`` (0.2 s): how long a Modbus request waits for its answer (sent once,
+      no retry). Three unanswered in a row are a fault: a silent gripper is reported within
+      ``3 · modbus_timeout_s + 3 · status_period_s`` (0.66 s at the defaults; measured 0.60 s).
 
     Motion (register values 0–255, as the gripper takes them):
 
     - ``speed`` (128): finger speed request (0 = slowest, 255 = fastest; on a 2F-140 about
       30–250 mm/s).
     - ``force`` (128): grip force request (0 = lowest, 255 = highest; about 10–125 N).
-    - ``stroke_mm`` (140 mm): the opening at position 0 (fully open); position 255 is closed,
-      and an opening ``w`` maps to position ``255 · (1 − w / stroke_mm)``.
+    - ``stroke_mm`` (140 mm): the opening at the gripper's open stop (where a full-open
+      request, position 0, ends: gPO 13 in Robotiq's manual example, as the gripper reports
+      it); position 255 is closed, and an opening ``w`` maps to position
+      ``255 − (255 − p_open) · w / stroke_mm`` (``p_open`` = 0 until the gripper reported it).
 
     Timing and channels:
 
