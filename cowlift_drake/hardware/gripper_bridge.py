@@ -128,6 +128,8 @@ class GripperBridge:
         if self._latched:
             return
         seen = f"gSTA = {status.sta}, gACT = {int(status.act)}" if status else "gSTA ≠ 3"
+        if status is not None and status.fault:
+            seen += f", gFLT {fault_text(status.fault)}"
         self._set_fault(f"the gripper lost its activation ({seen}: a power cycle?); requests "
                         "stopped, no re-activation while the part may be in the fingers: take "
                         "it out, then restart the bridge", FAULT_LOST_ACTIVATION)
