@@ -83,15 +83,30 @@ def _loop_scenario_file() -> str:
     return str(path)
 
 
+#: The overspeed margin of the process tests' relaxed scenarios (the default is 0.05: 5 % above
+#: the nominal TCP speed for 20 ms trips the protective stop). On this loaded 2-core VM a
+#: command a period late and the next one catching up move the robot 7–10 % above nominal for
+#: two or three 8 ms periods (in one suite run of two, two dmp transports stopped on overspeed
+#: at 0.213 and 0.219 m/s: through fake-fanuc and through driver-sim with the gripper); the
+#: overspeed rule itself is tested in ``tests/test_safety.py`` and the hard cap
+#: (``limits.tcp_speed_cap_m_s``, 0.25 m/s at once) is not relaxed.
+RELAXED_OVERSPEED_MARGIN = 0.15
+
+
 def relaxed_scenario_file(tmp_path: Path, url: str, **hardware) -> Path:
     """:func:`scenario_file` as the process tests run it: the loops at
-    :data:`REALTIME_PRIORITY` and 0.2 s status and FT watchdog timeouts. This shared machine
-    loses its CPUs for tens of ms at a time; a 50 ms watchdog would hold the robot on those
-    stalls (safe, but the run would no longer be comparable). The 50 ms defaults are tested in
-    ``test_watchdog.py``. ``hardware`` adds or overrides fields."""
+    :data:`REALTIME_PRIORITY`, 0.2 s status and FT watchdog timeouts and the overspeed margin
+    :data:`RELAXED_OVERSPEED_MARGIN`. This shared machine loses its CPUs for tens of ms at a
+    time; a 50 ms watchdog would hold the robot on those stalls (safe, but the run would no
+    longer be comparable). The 50 ms defaults are tested in ``test_watchdog.py``. ``hardware``
+    adds or overrides fields."""
     fields = {"realtime_priority": REALTIME_PRIORITY, "status_timeout_s": 0.2,
               "ft_timeout_s": 0.2, **hardware}
-    return scenario_file(tmp_path, url, **fields)
+    path = scenario_file(tmp_path, url, **fields)
+    text = path.read_text()
+    assert "\nsafety:" not in text, f"{DEFAULT_SCENARIO} has a safety section: merge, not append"
+    path.write_text(text + f"\nsafety:\n  overspeed_margin_fraction: {RELAXED_OVERSPEED_MARGIN}\n")
+    return path
 
 
 def hardware_cli(*args: str) -> list[str]:
