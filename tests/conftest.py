@@ -9,6 +9,13 @@ two worker processes, except the groups below, each of which runs on one worker 
 - ``study``: everything under ``tests/study`` — they share the session-scoped mini study
   (``tests/study/conftest.py``), which is then computed once, not once per worker.
 
+A test of the ``realtime`` group that fails is run once more (pytest-rerunfailures'
+``flaky(reruns=REALTIME_RERUNS)``; pytest reports it as ``R`` and counts it in the summary line,
+"N rerun"): on the 2-core VMs the suite runs on since session 8 a multi-process test fails now
+and then because a process missed its period (one or two of some thirty per suite run, a
+different one each time, each passing alone), not because of what it tests. A test that fails
+twice fails the run.
+
 The real-time tests run their loops in real time beside the other worker's CPU-bound tests, and
 a real-time process whose threads are not all ``SCHED_FIFO`` (the controller's LCM receive
 threads, say) would share the cores with them as an equal. So under xdist a worker runs every
@@ -28,6 +35,8 @@ TESTS = Path(__file__).resolve().parent
 GROUPS = {"hardware": "realtime", "lab": "realtime", "study": "study"}
 #: The niceness of an xdist worker's tests outside the ``realtime`` group (module docstring).
 BACKGROUND_NICENESS = 19
+#: How many times a failed ``realtime`` test is run again (module docstring).
+REALTIME_RERUNS = 1
 
 
 def pytest_collection_modifyitems(config, items):
@@ -39,6 +48,8 @@ def pytest_collection_modifyitems(config, items):
         group = GROUPS.get(top)
         if group is not None:
             item.add_marker(pytest.mark.xdist_group(group))
+        if group == "realtime":
+            item.add_marker(pytest.mark.flaky(reruns=REALTIME_RERUNS, reruns_delay=1))
 
 
 def _group(item) -> str | None:

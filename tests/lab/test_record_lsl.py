@@ -67,7 +67,13 @@ def test_recorder_process_writes_a_file_pyxdf_reads(tmp_path):
         time.sleep(1.0)
     finally:
         proc.send_signal(signal.SIGINT)
-        stdout, stderr = proc.communicate(timeout=60)
+        try:
+            stdout, stderr = proc.communicate(timeout=60)
+        except subprocess.TimeoutExpired:
+            proc.kill()          # never left running after the test
+            stdout, stderr = proc.communicate(timeout=10)
+            raise AssertionError(
+                f"record-lsl did not stop within 60 s of SIGINT:\n{stderr}") from None
     assert proc.returncode == 0, stderr
     assert "wrote" in stdout and out.is_file()
     assert not list(tmp_path.glob(".*partial"))
