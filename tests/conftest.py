@@ -9,12 +9,13 @@ two worker processes, except the groups below, each of which runs on one worker 
 - ``study``: everything under ``tests/study`` — they share the session-scoped mini study
   (``tests/study/conftest.py``), which is then computed once, not once per worker.
 
-A test of the ``realtime`` group that fails is run once more (pytest-rerunfailures'
-``flaky(reruns=REALTIME_RERUNS)``; pytest reports it as ``R`` and counts it in the summary line,
-"N rerun"): on the 2-core VMs the suite runs on since session 8 a multi-process test fails now
-and then because a process missed its period (one or two of some thirty per suite run, a
-different one each time, each passing alone), not because of what it tests. A test that fails
-twice fails the run.
+A test of the ``realtime`` group that fails is run again, up to :data:`REALTIME_RERUNS` times
+(pytest-rerunfailures' ``flaky``; pytest reports each attempt as ``R``, names the test under
+"rerun test summary info" (``-raR`` in pyproject.toml) and counts it in the summary line, "N
+rerun"): on the 2-core VMs the suite runs on since session 8 a multi-process test fails now and
+then because a process missed its period (4–5 of some thirty in a CI run, a different one each
+time, each passing alone), not because of what it tests. A test that fails every attempt fails
+the run.
 
 The real-time tests run their loops in real time beside the other worker's CPU-bound tests, and
 a real-time process whose threads are not all ``SCHED_FIFO`` (the controller's LCM receive
@@ -36,7 +37,7 @@ GROUPS = {"hardware": "realtime", "lab": "realtime", "study": "study"}
 #: The niceness of an xdist worker's tests outside the ``realtime`` group (module docstring).
 BACKGROUND_NICENESS = 19
 #: How many times a failed ``realtime`` test is run again (module docstring).
-REALTIME_RERUNS = 1
+REALTIME_RERUNS = 2
 
 
 def pytest_collection_modifyitems(config, items):

@@ -93,19 +93,21 @@ def _loop_scenario_file() -> str:
 RELAXED_OVERSPEED_MARGIN = 0.15
 
 
-def relaxed_scenario_file(tmp_path: Path, url: str, **hardware) -> Path:
+def relaxed_scenario_file(tmp_path: Path, url: str, safety: dict | None = None,
+                          **hardware) -> Path:
     """:func:`scenario_file` as the process tests run it: the loops at
     :data:`REALTIME_PRIORITY`, 0.2 s status and FT watchdog timeouts and the overspeed margin
     :data:`RELAXED_OVERSPEED_MARGIN`. This shared machine loses its CPUs for tens of ms at a
     time; a 50 ms watchdog would hold the robot on those stalls (safe, but the run would no
     longer be comparable). The 50 ms defaults are tested in ``test_watchdog.py``. ``hardware``
-    adds or overrides fields."""
+    and ``safety`` (a mapping of YAML values) add or override fields of those sections."""
     fields = {"realtime_priority": REALTIME_PRIORITY, "status_timeout_s": 0.2,
               "ft_timeout_s": 0.2, **hardware}
     path = scenario_file(tmp_path, url, **fields)
     text = path.read_text()
     assert "\nsafety:" not in text, f"{DEFAULT_SCENARIO} has a safety section: merge, not append"
-    path.write_text(text + f"\nsafety:\n  overspeed_margin_fraction: {RELAXED_OVERSPEED_MARGIN}\n")
+    fields = {"overspeed_margin_fraction": RELAXED_OVERSPEED_MARGIN, **(safety or {})}
+    path.write_text(text + "\nsafety:\n" + "".join(f"  {k}: {v}\n" for k, v in fields.items()))
     return path
 
 

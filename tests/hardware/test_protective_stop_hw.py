@@ -26,9 +26,9 @@ from tests.hardware.procs import (
 
 def test_a_trip_over_lcm_stops_smoothly_is_logged_and_exits_3(tmp_path):
     url = unique_url()
-    path = relaxed_scenario_file(tmp_path, url)
-    path.write_text(path.read_text() + "\nsafety:\n  tracking_error_rad: "
-                    "[0.002, 0.002, 0.002, 0.002, 0.002, 0.002]\n  hardware_command_lag_s: 0.0\n")
+    path = relaxed_scenario_file(tmp_path, url, safety={
+        "tracking_error_rad": "[0.002, 0.002, 0.002, 0.002, 0.002, 0.002]",
+        "hardware_command_lag_s": 0.0})
     report = tmp_path / "driver.json"
     cmd = driver_sim_cli(path, url, report, mode="dmp_v")
     log = tmp_path / "driver.log"

@@ -94,6 +94,12 @@ def test_replayed_reordered_and_jumping_status_hold_or_are_ignored_with_cause_an
                 "--replay", "5.0:0.3")
     scenario.hardware = dataclasses.replace(hardware_config(scenario), lcm_url=cell.url,
                                             realtime_priority=REALTIME_PRIORITY)
+    # Three times the tracking bound: what is under test is the watchdog's view of the status
+    # stream, and on the loaded CI VM a stalled driver-sim put the robot 10+ mrad behind its
+    # command 2 s after the faults (a tracking-error stop in 2 attempts of 2 in one CI run).
+    # The bound itself is tested in test_protective_stop_hw.py and tests/test_safety.py.
+    scenario.safety = dataclasses.replace(
+        scenario.safety, tracking_error_rad=[3 * e for e in scenario.safety.tracking_error_rad])
     cfg = scenario.hardware
     run = cell.run(lambda: run_hardware_transport(scenario, planned, "dmp"))
     proxy, driver = cell.proxy, cell.driver

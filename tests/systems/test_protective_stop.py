@@ -176,7 +176,9 @@ def test_stop_profile_respects_its_acceleration_and_jerk_bounds(v0, offset):
     np.testing.assert_allclose(v[-1], 0.0, atol=5e-3)
     # The fade of a command/measurement offset is continuous: full at 0, none at T.
     np.testing.assert_allclose(stop_profile(0.0, T, np.zeros(N), v0, offset), offset)
-    np.testing.assert_allclose(stop_profile(T, T, np.zeros(N), v0, offset), 0.5 * v0 * T)
+    # (atol: a subnormal v0 such as 5e-324 gives 5e-324 where 0.5 · v0 · T underflows to 0)
+    np.testing.assert_allclose(stop_profile(T, T, np.zeros(N), v0, offset), 0.5 * v0 * T,
+                               atol=1e-12)
 
 
 @pytest.mark.parametrize(("field", "value"), [
