@@ -658,11 +658,10 @@ MAX_DIRECTIVES_DEPTH = 20
 def _resolve_packages(scenario: Scenario) -> PackageMap:
     """Make ``packages`` absolute and check them; the package map the directives resolve with
     (the shipped ``cowlift_models`` and the user's packages)."""
-    from cowlift_drake.paths import MODELS_DIR
-    from cowlift_drake.workcell import package_name
+    from cowlift_drake.workcell import add_packages, package_name
 
     package_map = PackageMap.MakeEmpty()
-    package_map.AddPackageXml(str(MODELS_DIR / "package.xml"))
+    add_packages(package_map)
     names: dict[str, int] = {}
     for i, name in enumerate(scenario.packages):
         where = f"{scenario.source}: packages[{i}]"

@@ -130,18 +130,22 @@ def package_name(package_xml: str | Path) -> str:
     return name
 
 
-def add_cowlift_package(parser: Parser, packages: Sequence[str | Path] = ()) -> None:
+def add_packages(package_map: PackageMap, packages: Sequence[str | Path] = ()) -> None:
     """Register ``models/package.xml`` (package ``cowlift_models``) and the user's ``packages``
-    (``package.xml`` paths: a scenario's ``packages``) with ``parser``'s package map.
+    (``package.xml`` paths: a scenario's ``packages``) with ``package_map``.
 
-    Idempotent: a package the parser already knows is left alone.
+    Idempotent: a package the map already knows is left alone.
     """
-    package_map = parser.package_map()
     if not package_map.Contains(PACKAGE_NAME):
         package_map.AddPackageXml(str(MODELS_DIR / "package.xml"))
     for xml in packages:
         if not package_map.Contains(package_name(xml)):
             package_map.AddPackageXml(str(xml))
+
+
+def add_cowlift_package(parser: Parser, packages: Sequence[str | Path] = ()) -> None:
+    """:func:`add_packages` on ``parser``'s package map."""
+    add_packages(parser.package_map(), packages)
 
 
 def load_directives(directives: Directives = None) -> list[ModelDirective]:
@@ -176,10 +180,7 @@ def directive_model_instances(directives: Sequence[ModelDirective],
     parsing any model file; ``None`` if a nested directives file cannot be read (the check is
     then left to the parser). ``packages``: the user's ``package.xml`` files."""
     package_map = PackageMap()
-    package_map.AddPackageXml(str(MODELS_DIR / "package.xml"))
-    for xml in packages:
-        if not package_map.Contains(package_name(xml)):
-            package_map.AddPackageXml(str(xml))
+    add_packages(package_map, packages)
 
     def walk(items, namespace: str, base: Path | None, depth: int) -> set[str] | None:
         names: set[str] = set()

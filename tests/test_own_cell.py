@@ -37,8 +37,7 @@ def _copy_example(tmp_path: Path) -> Path:
 
 def _instances(scenario) -> set[str]:
     plant = build_workcell_model(scenario.directives, packages=scenario.packages).plant
-    return {plant.GetModelInstanceName(plant.GetModelInstanceByName(n)) for n in OWN_MODELS
-            if plant.HasModelInstanceNamed(n)}
+    return {n for n in OWN_MODELS if plant.HasModelInstanceNamed(n)}
 
 
 def _error(path, overrides=None) -> str:

@@ -189,8 +189,8 @@ class HardwareWatchdog(LeafSystem):
       ``status_step_speed_factor``, ``a`` = ``status_step_allowance_rad``, ``v_max`` =
       ``velocity_limits``). So a robot may have moved on through a gap in its stream (after a
       300 ms stall the first fresh status may be 300 ms of motion away), but not while the
-      messages it keeps sending are rejected (a persistent offset stays rejected). Its values (converted from the wire's joint convention)
-      become ``q``, ``v``. Otherwise it is rejected (``wrong_joint_count``, ``non_finite``,
+      messages it keeps sending are rejected (a persistent offset stays rejected). Its
+      values (converted from the wire's joint convention) become ``q``, ``v``. Otherwise it is rejected (``wrong_joint_count``, ``non_finite``,
       ``implausible_step``) and the last accepted values are held. A rejected step is measured
       against the last *accepted* status, so after a one-message spike the next message is
       plausible again (accepted; the hold ends ``resume_after_s`` later), while a stream that
@@ -450,8 +450,9 @@ class HardwareWatchdog(LeafSystem):
             x[i["n_status_old"]] += 1
             self._out_of_order(t, "status", kind, stamp, x[i["status_stamp"]])
             return None
-        silence_s = max(stamp - x[i["status_stamp"]], 0.0) * 1e-6 if math.isfinite(
-            x[i["status_stamp"]]) else 0.0
+        # (newer than the newest seen: checked above)
+        silence_s = ((stamp - x[i["status_stamp"]]) * 1e-6
+                     if math.isfinite(x[i["status_stamp"]]) else 0.0)
         x[i["status_stamp"]] = stamp
         decoded, _ = decode_status(msg, self._n, self.config.fanuc_j3_convention)
         if decoded is None:

@@ -60,13 +60,22 @@ def _scenario_text() -> str:
     return text.replace(default, f"controller_period_s: {LOOP_PERIOD_S:g}")
 
 
+def _section(name: str, fields: dict) -> str:
+    """A top-level YAML section ``name`` with ``fields`` (values as YAML text)."""
+    return f"\n{name}:\n" + "".join(f"  {k}: {v}\n" for k, v in fields.items())
+
+
+def _hardware_section(**fields) -> str:
+    """The ``hardware`` section of the test scenarios: ``status_period_s`` = the loop period,
+    then ``fields``."""
+    return _section("hardware", {"status_period_s": f"{LOOP_PERIOD_S:g}", **fields})
+
+
 def scenario_file(tmp_path: Path, url: str, **hardware) -> Path:
     """A copy of the default scenario with the loop period (:data:`LOOP_PERIOD_S`) and a
     ``hardware`` section (``lcm_url`` = ``url``, ``status_period_s`` = the loop period)."""
-    fields = {"lcm_url": f'"{url}"', "status_period_s": f"{LOOP_PERIOD_S:g}", **hardware}
-    section = "\nhardware:\n" + "".join(f"  {k}: {v}\n" for k, v in fields.items())
     path = tmp_path / "scenario.yaml"
-    path.write_text(_scenario_text() + section)
+    path.write_text(_scenario_text() + _hardware_section(lcm_url=f'"{url}"', **hardware))
     return path
 
 
@@ -79,7 +88,7 @@ def _loop_scenario_file() -> str:
     folder = Path(tempfile.mkdtemp(prefix="cowlift_loop_"))
     atexit.register(shutil.rmtree, folder, True)
     path = folder / "loop_scenario.yaml"
-    path.write_text(_scenario_text() + f"\nhardware:\n  status_period_s: {LOOP_PERIOD_S:g}\n")
+    path.write_text(_scenario_text() + _hardware_section())
     return str(path)
 
 
@@ -106,8 +115,8 @@ def relaxed_scenario_file(tmp_path: Path, url: str, safety: dict | None = None,
     path = scenario_file(tmp_path, url, **fields)
     text = path.read_text()
     assert "\nsafety:" not in text, f"{DEFAULT_SCENARIO} has a safety section: merge, not append"
-    fields = {"overspeed_margin_fraction": RELAXED_OVERSPEED_MARGIN, **(safety or {})}
-    path.write_text(text + "\nsafety:\n" + "".join(f"  {k}: {v}\n" for k, v in fields.items()))
+    path.write_text(text + _section("safety", {
+        "overspeed_margin_fraction": RELAXED_OVERSPEED_MARGIN, **(safety or {})}))
     return path
 
 
