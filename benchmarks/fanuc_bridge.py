@@ -4,7 +4,7 @@ Against ``cowlift fake-fanuc`` (a subprocess, no partner, on loopback) at 8 ms a
 
 - the bridge: :class:`~cowlift_drake.hardware.fanuc_bridge.FanucBridge` in this process, with
   a controller side (another process, as ``cowlift run --hardware`` is) publishing a constant
-  command at the start position every 4 ms on LCM, so every status goes through the whole tick
+  command at the start position every period on LCM, so every status goes through the whole tick
   (LCM receive, the gate's checks and playback, shaping, the command, then the LCM
   publications);
 - the peer, under the same load (a fresh fake, right after, the controller process publishing
@@ -71,25 +71,27 @@ def _stats(lat_s: list[float]) -> dict:
             "p99_ms": float(np.percentile(a, 99)), "max_ms": float(a.max())}
 
 
-#: The controller side: publishes a constant command every 4 ms on LCM until terminated.
+#: The controller side: publishes a constant command every period (µs, argv[3]) on LCM until
+#: terminated (the bridge refuses a controller side at another period than the stream's).
 _CONTROLLER = """
 import json, sys, time
 import numpy as np
 from pydrake.lcm import DrakeLcm
 from cowlift_drake.hardware.protocol import encode_command
-url, q0 = sys.argv[1], np.array(json.loads(sys.argv[2]))
+url, q0, period_us = sys.argv[1], np.array(json.loads(sys.argv[2])), int(sys.argv[3])
 lcm = DrakeLcm(url)
 k, t0 = 0, time.perf_counter()
 while True:
-    lcm.Publish("COWLIFT_COMMAND", encode_command(k * 4000, q0, True).encode())
+    lcm.Publish("COWLIFT_COMMAND", encode_command(k * period_us, q0, True).encode())
     k += 1
-    time.sleep(max(0.0, t0 + k * 0.004 - time.perf_counter()))
+    time.sleep(max(0.0, t0 + k * period_us * 1e-6 - time.perf_counter()))
 """
 
 
-def _controller(url: str, q0) -> subprocess.Popen:
+def _controller(url: str, q0, period_ms: int) -> subprocess.Popen:
     return subprocess.Popen([sys.executable, "-c", _CONTROLLER, url,
-                             json.dumps([float(x) for x in q0])], cwd=ROOT)
+                             json.dumps([float(x) for x in q0]), str(period_ms * 1000)],
+                            cwd=ROOT)
 
 
 def run_bridge(period_ms: int, periods: int, port: int, rmi_port: int, url: str) -> dict:
@@ -100,11 +102,12 @@ def run_bridge(period_ms: int, periods: int, port: int, rmi_port: int, url: str)
     T = period_ms * 1e-3
     scenario = load_scenario(DEFAULT_SCENARIO, overrides=[
         f'hardware.lcm_url="{url}"', f"hardware.status_period_s={T}",
+        f"simulation.controller_period_s={T}",
         "hardware.fanuc.ready_hold_s=0.3", "hardware.fanuc.stream_timeout_s=5"])
     q0 = TransportPlanner(scenario).query(0).q_start
     bridge = FanucBridge(scenario, "127.0.0.1", port=port, rmi_port=rmi_port,
                          keep_latency=True)
-    controller = _controller(url, q0)
+    controller = _controller(url, q0, period_ms)
     try:
         report = bridge.run(duration_s=periods * T)
     finally:
@@ -179,7 +182,7 @@ def main() -> int:
                         row[side] = run_bridge(period, args.periods, port, rmi_port, url)
                     else:
                         # The same load: the controller process publishes beside the peer.
-                        load_controller = _controller(url, np.zeros(6))
+                        load_controller = _controller(url, np.zeros(6), period)
                         row[side] = run_peer(period, args.periods, port, rmi_port)
                 finally:
                     if load_controller is not None:

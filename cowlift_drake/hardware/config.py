@@ -185,7 +185,9 @@ class FanucConfig:
       motion the period actually streamed is measured over this many statuses, from their
       arrival (median interval) and their ``time_stamp`` field (ms, median step); both must
       agree with GetCapability's sampling rate and ``hardware.status_period_s`` within this
-      fraction of the period, else the bridge refuses before any motion.
+      fraction of the period, else the bridge refuses before any motion. The controller side's
+      first commands are checked the same way (median ``utime`` step against the stream's
+      period, ``FanucBridge.COMMAND_CHECK_COMMANDS``).
     - ``stream_timeout_s`` (0.2 s): a status stream silent this long has ended (the bridge
       reports ``status_lost`` and shuts down).
     - ``pose_tolerance_mm`` (1 mm) / ``pose_tolerance_deg`` (0.1°): the pose the controller

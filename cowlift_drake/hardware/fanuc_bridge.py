@@ -16,8 +16,17 @@ acceleration, jerk, per axis), Start with ``min(available_version, hardware.fanu
 4)`` (a v4 session gets type 204 with the force/moment, published on the FT channel); then every
 status is answered. Over the first ``period_check_statuses`` statuses the period actually
 streamed is measured (median arrival interval and ``time_stamp`` step, ms) and refused before
-any motion if either is off GetCapability's by more than ``period_tolerance_fraction``. Motion is
-allowed once that check passed and status bit 0 (ready) has held for
+any motion if either is off GetCapability's by more than ``period_tolerance_fraction``. The
+controller side must run at the stream's period (one command per status):
+``simulation.controller_period_s`` ≠ ``hardware.status_period_s`` is refused before the
+bring-up, and the median ``utime`` step of the controller side's first commands (its own clock)
+is checked against T with the same tolerance before any motion (a
+controller side at 8 ms behind a 4 ms stream plays each command for two periods: the measured
+TCP speed alternates and the overspeed stop trips). The controller side sends commands only
+once the robot-state channel says motion is possible, so that check takes its first
+:data:`FanucBridge.COMMAND_CHECK_COMMANDS` commands, during which the robot is held where it is
+(the plan starts at rest). Motion is
+allowed once the period check passed and status bit 0 (ready) has held for
 ``hardware.fanuc.ready_hold_s``; without that within ``ready_timeout_s`` of the Start the
 bridge ends (:class:`ReadyTimeout`, exit 1) with one line naming the status bits and
 FRC_GetStatus's program status. The J3 convention is verified on the first status: the pose
@@ -263,6 +272,9 @@ class FanucBridge:
         #: The first statuses' (sequence_no, arrival s, time_stamp ms) for the period check;
         #: None once it passed.
         self._period_samples: list[tuple[int, float, int]] | None = []
+        #: The controller side's first commands' ``utime`` (µs) for the command period check
+        #: (module docstring); None once it passed.
+        self._command_samples: list[int] | None = []
         #: Why the session ends, for the robot-state channel (a value of BRIDGE_END, or "").
         self._end_reason = ""
         self._last: sm.Status | None = None
@@ -331,6 +343,13 @@ class FanucBridge:
     def bring_up(self) -> sm.Status:
         """The session's start (module docstring); returns the first status."""
         fc = self.fc
+        Tc = self.core_period()
+        if abs(Tc - self.T) > 1e-9:
+            raise FanucBridgeError(
+                f"{self.scenario.source}: simulation.controller_period_s is {Tc * 1e3:g} ms but "
+                f"hardware.status_period_s is {self.T * 1e3:g} ms: the bridge answers each "
+                "status with one command, so the controller side must run at the stream's "
+                f"period: set simulation.controller_period_s: {self.T:g}")
         self.rmi = RmiClient(self.host, self.rmi_port, fc.reply_timeout_s)
         self.rmi.connect()
         self.rmi.reset()
@@ -443,8 +462,8 @@ class FanucBridge:
                 stamp.append(((m1 - m0) & 0xFFFFFFFF) / steps)
         a_ms, s_ms = float(np.median(arrival)), float(np.median(stamp))
         T_ms, tol = self.T * 1e3, self.fc.period_tolerance_fraction
-        self.report.period_check = {"arrival_ms": a_ms, "time_stamp_ms": s_ms,
-                                    "statuses": len(samples)}
+        self.report.period_check.update({"arrival_ms": a_ms, "time_stamp_ms": s_ms,
+                                         "statuses": len(samples)})
         bad = [f"{what} {value:.2f} ms" for what, value in
                (("arrival every", a_ms), ("time_stamp steps of", s_ms))
                if abs(value - T_ms) > tol * T_ms]
@@ -456,6 +475,34 @@ class FanucBridge:
                 f"{T_ms:g} ms (tolerance {tol:g} × the period): check the controller's "
                 "Stream Motion sampling rate; refused before any motion")
         self._period_samples = None
+
+    #: How many of the controller side's first commands the command period check takes (their
+    #: ``utime`` is the controller's clock, k·T in ``cowlift run --hardware``: a median over
+    #: four steps also bears one or two jittery stamps of a wall-clock controller).
+    COMMAND_CHECK_COMMANDS = 5
+
+    def _check_command_period(self) -> None:
+        """The controller side's command period (module docstring): over its first
+        :data:`COMMAND_CHECK_COMMANDS` commands, the median step of their ``utime`` stamps (the
+        controller's clock, so arrival jitter does not count) must agree with the stream's
+        period T within ``period_tolerance_fraction``; else refuse before any motion (until
+        then the bridge holds the robot where it is)."""
+        u = np.asarray(self._command_samples, dtype=float)
+        steps = np.diff(u)
+        steps = steps[steps > 0]
+        if steps.size == 0:
+            return      # not yet two distinct stamps: keep measuring
+        c_ms = float(np.median(steps)) * 1e-3
+        T_ms, tol = self.T * 1e3, self.fc.period_tolerance_fraction
+        self.report.period_check["command_ms"] = c_ms
+        self.report.period_check["commands"] = len(u)
+        if abs(c_ms - T_ms) > tol * T_ms:
+            raise FanucBridgeError(
+                f"the controller side sends a command every {c_ms:.2f} ms (median utime step "
+                f"over its first {len(u)} commands) but the controller streams every "
+                f"{T_ms:g} ms (tolerance {tol:g} × the period): run 'cowlift run --hardware' "
+                f"with simulation.controller_period_s: {self.T:g}; refused before any motion")
+        self._command_samples = None
 
     def _measured(self, st: sm.Status, convention: str | None = None) -> np.ndarray:
         """The status's joints in the model's convention (rad; j3_from_wire on plain floats)."""
@@ -567,7 +614,7 @@ class FanucBridge:
         if not possible and self._motion_possible_prev:
             self._held_cause = self._cause(st)
             self._event(t, "hold", f"robot: {self._held_cause}")
-        if possible and core.active(x):
+        if possible and core.active(x) and self._command_samples is None:
             if self.report.motion_commands == 0:
                 # The first motion command: where the robot is. The commands that arrived
                 # while motion was not yet possible are not played back late: the playback
@@ -615,6 +662,10 @@ class FanucBridge:
         """The controller side's commands that arrived: checked into the gate's buffer (or
         the start of a splice)."""
         self.lcm.HandleSubscriptions(0)
+        if self._command_samples is not None and self._messages:
+            self._command_samples.extend(m.utime for m in self._messages)
+            if len(self._command_samples) >= self.COMMAND_CHECK_COMMANDS:
+                self._check_command_period()
         for msg in self._messages:
             if self._splice_candidate(msg):
                 continue

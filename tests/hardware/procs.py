@@ -51,13 +51,14 @@ REALTIME_PRIORITY = 10
 LOOP_PERIOD_S = int(os.environ.get("COWLIFT_TEST_LOOP_MS", "8")) * 1e-3
 
 
-def _scenario_text() -> str:
-    """The default scenario's text with absolute demo paths and the loop period."""
+def _scenario_text(period_s: float = LOOP_PERIOD_S) -> str:
+    """The default scenario's text with absolute demo paths and the control period
+    ``period_s`` (default: the loop period)."""
     text = DEFAULT_SCENARIO.read_text().replace(
         "demo: demos/", f"demo: {DEFAULT_SCENARIO.parent}/demos/")
     default = "controller_period_s: 0.004"
     assert default in text, f"{DEFAULT_SCENARIO}: no '{default}' to set the test loop period"
-    return text.replace(default, f"controller_period_s: {LOOP_PERIOD_S:g}")
+    return text.replace(default, f"controller_period_s: {period_s:g}")
 
 
 def _section(name: str, fields: dict) -> str:
@@ -65,17 +66,21 @@ def _section(name: str, fields: dict) -> str:
     return f"\n{name}:\n" + "".join(f"  {k}: {v}\n" for k, v in fields.items())
 
 
-def _hardware_section(**fields) -> str:
-    """The ``hardware`` section of the test scenarios: ``status_period_s`` = the loop period,
-    then ``fields``."""
-    return _section("hardware", {"status_period_s": f"{LOOP_PERIOD_S:g}", **fields})
+def _hardware_section(period_s: float = LOOP_PERIOD_S, **fields) -> str:
+    """The ``hardware`` section of the test scenarios: ``status_period_s`` = ``period_s``
+    (default: the loop period), then ``fields``."""
+    return _section("hardware", {"status_period_s": f"{period_s:g}", **fields})
 
 
-def scenario_file(tmp_path: Path, url: str, **hardware) -> Path:
-    """A copy of the default scenario with the loop period (:data:`LOOP_PERIOD_S`) and a
-    ``hardware`` section (``lcm_url`` = ``url``, ``status_period_s`` = the loop period)."""
+def scenario_file(tmp_path: Path, url: str, period_s: float = LOOP_PERIOD_S,
+                  **hardware) -> Path:
+    """A copy of the default scenario at the control period ``period_s`` (default: the loop
+    period :data:`LOOP_PERIOD_S`; ``simulation.controller_period_s`` and
+    ``hardware.status_period_s`` both) with a ``hardware`` section (``lcm_url`` = ``url``, then
+    ``hardware``'s fields)."""
     path = tmp_path / "scenario.yaml"
-    path.write_text(_scenario_text() + _hardware_section(lcm_url=f'"{url}"', **hardware))
+    path.write_text(_scenario_text(period_s)
+                    + _hardware_section(period_s, lcm_url=f'"{url}"', **hardware))
     return path
 
 
@@ -103,16 +108,17 @@ RELAXED_OVERSPEED_MARGIN = 0.15
 
 
 def relaxed_scenario_file(tmp_path: Path, url: str, safety: dict | None = None,
-                          **hardware) -> Path:
+                          period_s: float = LOOP_PERIOD_S, **hardware) -> Path:
     """:func:`scenario_file` as the process tests run it: the loops at
     :data:`REALTIME_PRIORITY`, 0.2 s status and FT watchdog timeouts and the overspeed margin
     :data:`RELAXED_OVERSPEED_MARGIN`. This shared machine loses its CPUs for tens of ms at a
     time; a 50 ms watchdog would hold the robot on those stalls (safe, but the run would no
     longer be comparable). The 50 ms defaults are tested in ``test_watchdog.py``. ``hardware``
-    and ``safety`` (a mapping of YAML values) add or override fields of those sections."""
+    and ``safety`` (a mapping of YAML values) add or override fields of those sections;
+    ``period_s`` is the control period (:func:`scenario_file`)."""
     fields = {"realtime_priority": REALTIME_PRIORITY, "status_timeout_s": 0.2,
               "ft_timeout_s": 0.2, **hardware}
-    path = scenario_file(tmp_path, url, **fields)
+    path = scenario_file(tmp_path, url, period_s, **fields)
     text = path.read_text()
     assert "\nsafety:" not in text, f"{DEFAULT_SCENARIO} has a safety section: merge, not append"
     path.write_text(text + _section("safety", {
@@ -230,11 +236,14 @@ SCENARIO = str(DEFAULT_SCENARIO)
 LOOP_SCENARIO = _loop_scenario_file()
 
 
-def loop_scenario():
-    """:data:`LOOP_SCENARIO` loaded: a process-test module's ``scenario`` fixture returns it."""
+def loop_scenario(period_s: float = LOOP_PERIOD_S):
+    """:data:`LOOP_SCENARIO` loaded (a process-test module's ``scenario`` fixture returns
+    it); at another control period ``period_s`` if given (both periods set)."""
     from cowlift_drake.scenario import load_scenario
 
-    return load_scenario(LOOP_SCENARIO)
+    overrides = [] if period_s == LOOP_PERIOD_S else [
+        f"simulation.controller_period_s={period_s:g}", f"hardware.status_period_s={period_s:g}"]
+    return load_scenario(LOOP_SCENARIO, overrides=overrides)
 
 
 def hold_ramp_s(scenario, planned) -> float:

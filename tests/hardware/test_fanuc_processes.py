@@ -573,6 +573,46 @@ def test_a_controller_streaming_at_another_period_than_it_reports_is_refused_bef
     assert fake["last_commands"] == 1 and fake["deviations"] == {}, fake["deviations"]
 
 
+def test_a_controller_side_at_another_period_than_the_stream_is_refused_before_motion(
+        scenario, tmp_path):
+    """The bridge's scenario is right, but the controller side (this test, as another
+    scenario's ``cowlift run --hardware`` would) stamps its commands every other period: the
+    bridge measures the commands' utime step and refuses (exit 2, one line naming both
+    periods) before any motion command; the fake saw one last command and no deviation."""
+    from pydrake.lcm import DrakeLcm
+
+    from cowlift_drake.hardware.protocol import encode_command
+
+    q0 = TransportPlanner(scenario).query(0).q_start
+    url = unique_url()
+    lcm = DrakeLcm(url)
+    fake_cmd, fake_report, ports_file = _start_fake(tmp_path, "--human", "none")
+    fake_log, bridge_log = tmp_path / "fake.log", tmp_path / "bridge.log"
+    with spawned(fake_cmd, fake_log) as fake:
+        ports = fake_fanuc_ports(ports_file, fake_log)
+        bridge_cmd, bridge_report = _bridge(url, ports, tmp_path, "--duration", "20")
+        with spawned(bridge_cmd, bridge_log) as bridge:
+            wait_for_status(url, bridge_log)
+            k, t0 = 0, time.monotonic()
+            while bridge.poll() is None and time.monotonic() - t0 < 20:
+                lcm.Publish("COWLIFT_COMMAND",
+                            encode_command(k * OTHER_MS * 1000, q0, True).encode())
+                k += 1
+                time.sleep(max(0.0, t0 + k * LOOP_PERIOD_S - time.monotonic()))
+            rc = wait(bridge, bridge_log, 30)
+        assert wait(fake, fake_log, 30) == 0, fake_log.read_text()[-3000:]
+    assert rc == 2, bridge_log.read_text()[-3000:]
+    lines = [x for x in bridge_log.read_text().splitlines() if "error:" in x]
+    assert len(lines) == 1, lines
+    assert (f"the controller side sends a command every {OTHER_MS:.2f} ms" in lines[0]
+            and f"the controller streams every {P_MS} ms" in lines[0]), lines[0]
+    bridge = read_json(bridge_report)
+    assert bridge["period_check"]["command_ms"] == OTHER_MS
+    assert bridge["motion_commands"] == 0
+    fake = read_json(fake_report)
+    assert fake["last_commands"] == 1 and fake["deviations"] == {}, fake["deviations"]
+
+
 def test_stop_exactly_once_while_the_robot_is_moving(scenario, tmp_path):
     """The bridge is stopped (--duration) while J6 moves at 0.5 rad/s: it brakes (shaped; the
     shaper's limits are tested on their own), sends one is_last_command and nothing after it,
@@ -681,15 +721,18 @@ def test_transport_1_in_mode_dmp_through_fake_fanuc_in_fanucs_frames(
     on the plan's timing from the first period (no late replay at the first motion)."""
     (tmp_path / "ft").mkdir()
     url = unique_url()
-    scenario_path = relaxed_scenario_file(tmp_path, url, robot_state_channel="COWLIFT_ROBOT_STATE",
-                                          status_period_s=period_ms / 1000)
+    period_s = period_ms / 1000
+    # Every process at the stream's period (the bridge refuses any other pairing).
+    scenario_path = relaxed_scenario_file(tmp_path, url, period_s=period_s,
+                                          robot_state_channel="COWLIFT_ROBOT_STATE")
+    at_period = ["--set", f"simulation.controller_period_s={period_s}",
+                 "--set", f"hardware.status_period_s={period_s}"]
     out = tmp_path / "out"
     # No simulated partner behind the fake: in mode dmp (σ ≡ 1) the path does not depend on
     # one, and without it the fake's 4 ms period costs this 2-core machine a third less.
     fake_extra = ["--mode", "dmp", "--human", "none", "--limit-mode", "smooth",
-                  "--sampling-ms", str(period_ms),
-                  "--set", f"hardware.status_period_s={period_ms / 1000}"]
-    bridge_extra = ["--exit-after-idle", "1.0", "--status-period", str(period_ms / 1000)]
+                  "--sampling-ms", str(period_ms), *at_period]
+    bridge_extra = ["--exit-after-idle", "1.0", *at_period]
     logs = {n: tmp_path / f"{n}.log" for n in ("ft_double", "ft_bridge")}
     if version == 4:
         fake_extra.append("--version4")
@@ -707,8 +750,9 @@ def test_transport_1_in_mode_dmp_through_fake_fanuc_in_fanucs_frames(
                            "--transport", "1", "--out", str(out), "--quiet", "--no-html"])
     assert rc == 0
     summary, hw_log = read_run(out / "section_1_dmp_hardware")
-    planned = TransportPlanner(scenario).plan(0, "dmp")
-    sim = run_transport(scenario, planned, "dmp")
+    reference = loop_scenario(period_s)       # the in-process run at the same period
+    planned = TransportPlanner(reference).plan(0, "dmp")
+    sim = run_transport(reference, planned, "dmp")
     assert summary["completed"] and summary["protective_stops"] == 0
     assert path_distance(hw_log, sim.log) <= PATH_TOLERANCE_M
     # The plan's timing from the first period. The duration is the in-process run's plus the

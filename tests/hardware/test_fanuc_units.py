@@ -10,6 +10,8 @@ from cowlift_drake.hardware import stream_motion as sm
 from cowlift_drake.hardware.fake_fanuc import FakeFanuc, FakeOptions
 from cowlift_drake.hardware.fanuc_bridge import (
     ROBOT_STATE_FIELDS,
+    FanucBridge,
+    FanucBridgeError,
     decode_robot_state,
     encode_robot_state,
 )
@@ -98,6 +100,35 @@ def test_rmi_client_fails_clearly_without_a_controller():
         port = s.getsockname()[1]
     with pytest.raises(RmiError, match=f"cannot connect to 127.0.0.1:{port}"):
         RmiClient("127.0.0.1", port, timeout_s=0.5).connect()
+
+
+def test_a_controller_period_other_than_the_stream_period_is_refused_before_the_bring_up():
+    """One command per status: a scenario whose controller side runs at 8 ms behind a 4 ms
+    stream is refused in one line naming both fields, before any connection (no controller is
+    listening: a connection attempt would fail differently)."""
+    scenario = load_scenario(SCENARIO, overrides=["simulation.controller_period_s=0.008",
+                                                  "hardware.status_period_s=0.004"])
+    with socket.socket() as s:          # a port nobody listens on
+        s.bind(("127.0.0.1", 0))
+        port = s.getsockname()[1]
+    bridge = FanucBridge(scenario, "127.0.0.1", port=port, rmi_port=port,
+                         lcm=_memq())
+    try:
+        with pytest.raises(FanucBridgeError) as info:
+            bridge.bring_up()
+    finally:
+        bridge.sock.close()
+    message = str(info.value)
+    assert "\n" not in message
+    assert ("simulation.controller_period_s is 8 ms but hardware.status_period_s is 4 ms"
+            in message), message
+    assert "set simulation.controller_period_s: 0.004" in message
+
+
+def _memq():
+    from pydrake.lcm import DrakeLcm
+
+    return DrakeLcm("memq://")
 
 
 def test_every_period_of_the_fake_controller_runs_exactly_its_own_plant_updates(fake_start):
