@@ -1,7 +1,7 @@
-"""Benchmark: cowlift_drake.dmp against movement_primitives and pydmps on one workload.
+"""Benchmark: cowlift_drake.dmp.primitive against movement_primitives and pydmps on one workload.
 
 Workload (the issue's): 6 joints, a 10 s demonstration of 2000 samples (minimum-jerk plus a
-via-point bump, :func:`cowlift_drake.demo.minimum_jerk_demo`), 50 basis functions, a 10 s open-loop
+via-point bump, :func:`cowlift_drake.dmp.demo.minimum_jerk_demo`), 50 basis functions, a 10 s open-loop
 rollout at 1 kHz from the demonstration's own start to its own goal.
 
 For each library, in one process and run: median wall time of learning (fit from the demo) and of
@@ -28,8 +28,8 @@ from typing import Any
 
 import numpy as np
 
-from cowlift_drake.demo import Demo, minimum_jerk_demo
-from cowlift_drake.dmp import Dmp
+from cowlift_drake.dmp.demo import Demo, minimum_jerk_demo
+from cowlift_drake.dmp.primitive import Dmp
 
 RESULT_PATH = Path(__file__).resolve().parent / "results" / "dmp_vs_peers.json"
 

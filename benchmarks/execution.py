@@ -32,7 +32,7 @@ from cowlift_drake.execution import run_transport
 from cowlift_drake.paths import DEFAULT_SCENARIO
 from cowlift_drake.planning.transport import TransportPlanner
 from cowlift_drake.scenario import load_scenario
-from cowlift_drake.station import MakeStation, set_initial_configuration
+from cowlift_drake.station.simulated import MakeStation, set_initial_configuration
 from cowlift_drake.workcell import process_workcell_directives
 
 

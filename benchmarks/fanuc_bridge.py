@@ -2,7 +2,7 @@
 
 Against ``cowlift fake-fanuc`` (a subprocess, no partner, on loopback) at 8 ms and 4 ms:
 
-- the bridge: :class:`~cowlift_drake.hardware.fanuc_bridge.FanucBridge` in this process, with
+- the bridge: :class:`~cowlift_drake.devices.fanuc.bridge.FanucBridge` in this process, with
   a controller side (another process, as ``cowlift run --hardware`` is) publishing a constant
   command at the start position every period on LCM, so every status goes through the whole tick
   (LCM receive, the gate's checks and playback, shaping, the command, then the LCM
@@ -39,8 +39,8 @@ import numpy as np
 ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
 
-from cowlift_drake.hardware import stream_motion as sm  # noqa: E402
-from cowlift_drake.hardware.rmi import RmiClient  # noqa: E402
+from cowlift_drake.devices.fanuc import stream_motion as sm  # noqa: E402
+from cowlift_drake.devices.fanuc.rmi import RmiClient  # noqa: E402
 from cowlift_drake.paths import DEFAULT_SCENARIO  # noqa: E402
 
 
@@ -77,7 +77,7 @@ _CONTROLLER = """
 import json, sys, time
 import numpy as np
 from pydrake.lcm import DrakeLcm
-from cowlift_drake.hardware.protocol import encode_command
+from cowlift_drake.link.protocol import encode_command
 url, q0, period_us = sys.argv[1], np.array(json.loads(sys.argv[2])), int(sys.argv[3])
 lcm = DrakeLcm(url)
 k, t0 = 0, time.perf_counter()
@@ -95,7 +95,7 @@ def _controller(url: str, q0, period_ms: int) -> subprocess.Popen:
 
 
 def run_bridge(period_ms: int, periods: int, port: int, rmi_port: int, url: str) -> dict:
-    from cowlift_drake.hardware.fanuc_bridge import FanucBridge
+    from cowlift_drake.devices.fanuc.bridge import FanucBridge
     from cowlift_drake.planning.transport import TransportPlanner
     from cowlift_drake.scenario import load_scenario
 

@@ -50,7 +50,7 @@ def _cpu_ns(pid: int) -> int:
 
 
 def role_double(link: Path, seconds: float, burst_ms: float, out: Path, priority: int) -> None:
-    from cowlift_drake.hardware.ft300_sim import Ft300Faults, Ft300Sim
+    from cowlift_drake.devices.robotiq.ft300_fake import Ft300Faults, Ft300Sim
 
     class TimedSim(Ft300Sim):
         """Records the write time of every 16-byte frame."""
@@ -83,7 +83,7 @@ def role_peer(port: str, url: str, seconds: float, priority: int) -> None:
     from drake import lcmt_force_torque
     from pydrake.lcm import DrakeLcm
 
-    from cowlift_drake.hardware.modbus_rtu import crc16_modbus, write_request
+    from cowlift_drake.devices.robotiq.modbus_rtu import crc16_modbus, write_request
 
     if priority > 0:
         os.sched_setscheduler(0, os.SCHED_FIFO, os.sched_param(priority))
@@ -123,8 +123,8 @@ def role_peer(port: str, url: str, seconds: float, priority: int) -> None:
 
 def role_bridge_api(port: str, url: str, seconds: float, priority: int) -> None:
     """The bridge through its API in a process that imports only it (no scenario loading)."""
-    from cowlift_drake.hardware.config import HardwareConfig
-    from cowlift_drake.hardware.ft300_bridge import Ft300Bridge
+    from cowlift_drake.devices.robotiq.ft300_bridge import Ft300Bridge
+    from cowlift_drake.link.config import HardwareConfig
 
     Ft300Bridge(HardwareConfig(lcm_url=url, realtime_priority=priority), port=port).run(seconds)
 
@@ -132,7 +132,7 @@ def role_bridge_api(port: str, url: str, seconds: float, priority: int) -> None:
 def measure(kind: str, seconds: float, burst_ms: float, priority: int) -> dict:
     from drake import lcmt_force_torque
 
-    from cowlift_drake.hardware.streams import UdpmReceiver
+    from cowlift_drake.link.streams import UdpmReceiver
 
     tmp = Path(tempfile.mkdtemp(prefix="ft300_bench_"))
     port = 21000 + (os.getpid() * 7 + int(time.time() * 10)) % 30000
@@ -243,7 +243,7 @@ def main(argv=None) -> int:
         role_bridge_api(str(args.link), args.url, args.seconds, args.realtime_priority)
         return 0
     from benchmarks._common import machine, write_json
-    from cowlift_drake.hardware.realtime import realtime_priority
+    from cowlift_drake.link.realtime import realtime_priority
 
     runs = []
     with realtime_priority(args.realtime_priority):

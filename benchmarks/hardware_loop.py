@@ -72,7 +72,7 @@ def listen(url: str, out: Path, duration_s: float, priority: int) -> None:
     from drake import lcmt_iiwa_command, lcmt_iiwa_status
     from pydrake.lcm import DrakeLcm
 
-    from cowlift_drake.hardware.realtime import realtime_loop
+    from cowlift_drake.link.realtime import realtime_loop
 
     lcm = DrakeLcm(url)
     arrivals = {"command": [], "status": []}
@@ -115,8 +115,8 @@ def stream_floor(url: str, planned, period: float, phase: float, fanuc_j3: bool,
     publication wall times (``time.perf_counter``) and controller times."""
     from pydrake.lcm import DrakeLcm
 
-    from cowlift_drake.hardware.protocol import encode_command, utime_us
-    from cowlift_drake.hardware.realtime import realtime_loop
+    from cowlift_drake.link.protocol import encode_command, utime_us
+    from cowlift_drake.link.realtime import realtime_loop
 
     lcm = DrakeLcm(url)
     traj = planned.timed.trajectory
@@ -150,8 +150,8 @@ def _priorities(priority: int) -> dict:
 def run_rate(rate_hz: float, priority: int, port: int, controller: str = "cowlift") -> dict:
     """One run at ``rate_hz``: ``controller`` is ``"cowlift"`` (the project's controller) or
     ``"floor"`` (the peer, :func:`stream_floor`)."""
-    from cowlift_drake.hardware.config import hardware_config
-    from cowlift_drake.hardware.run import run_hardware_transport
+    from cowlift_drake.link.config import hardware_config
+    from cowlift_drake.link.run import run_hardware_transport
     from cowlift_drake.planning.transport import TransportPlanner
     from cowlift_drake.scenario import load_scenario
 

@@ -23,7 +23,7 @@ mode ``dmp_v``, ``--duration-s`` of controller time):
    ``--repeats`` times between the session-5 stream (:class:`BeforePublisher`: four ``Eval`` per
    tick, :class:`BeforeOutlet`: one ``push_sample`` per tick) and the current one
    (:class:`~cowlift_drake.systems.robot_stream.RobotStreamPublisher`: the inputs multiplexed,
-   one ``Eval``; :class:`~cowlift_drake.hardware.lsl.RobotOutlet`: samples buffered with their
+   one ``Eval``; :class:`~cowlift_drake.lab.lsl_outlets.RobotOutlet`: samples buffered with their
    stamps, one ``push_chunk`` per 10 ticks): CPU (``time.thread_time``) inside the publisher's
    event per tick against the loop's CPU per tick of the same run; medians over the repeats.
 
@@ -45,11 +45,11 @@ from pydrake.systems.framework import EventStatus, LeafSystem
 
 from benchmarks._common import machine, write_json
 from cowlift_drake.execution import build_transport_diagram, run_transport
-from cowlift_drake.hardware.lsl import MarkerOutlet, RobotOutlet, import_pylsl
+from cowlift_drake.lab.lsl_outlets import MarkerOutlet, RobotOutlet, import_pylsl
 from cowlift_drake.paths import DEFAULT_SCENARIO
 from cowlift_drake.planning.transport import TransportPlanner
 from cowlift_drake.scenario import load_scenario
-from cowlift_drake.station import set_initial_configuration
+from cowlift_drake.station.simulated import set_initial_configuration
 from cowlift_drake.systems.robot_stream import RobotSamplePusher, RobotStreamPublisher
 
 
@@ -95,7 +95,7 @@ class BeforeOutlet:
     by liblsl at the push."""
 
     def __init__(self, name: str):
-        from cowlift_drake.hardware.lsl import ROBOT_CHANNELS, ROBOT_TYPE, stream_info
+        from cowlift_drake.lab.lsl_outlets import ROBOT_CHANNELS, ROBOT_TYPE, stream_info
 
         pylsl = import_pylsl()
         self.outlet = pylsl.StreamOutlet(stream_info(name, ROBOT_TYPE, ROBOT_CHANNELS, 100.0,

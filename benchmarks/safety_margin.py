@@ -3,7 +3,7 @@
 On transport 1 of the default scenario (simulated station, closed loop of ``run_transport``):
 
 1. **Overshoot vs push amplitude** (0–250 N): scripted partners
-   (:class:`~cowlift_drake.systems.scripted_partner.ScriptedPartner`: step bursts of 0.25 s every
+   (:class:`~cowlift_drake.systems.partner.scripted.ScriptedPartner`: step bursts of 0.25 s every
    second along the motion, a 2 Hz square wave along the motion, step bursts downward) in
    ``dmp`` (σ ≡ 1: the robot keeps its nominal speed, the worst case) and ``dmp_v``. For each:
    the peak measured TCP speed sampled every controller period (4 ms) before any protective stop,
@@ -37,8 +37,8 @@ from cowlift_drake.execution import make_protective_stop, run_transport
 from cowlift_drake.paths import DEFAULT_SCENARIO
 from cowlift_drake.planning.transport import TIMING_MARGIN, TransportPlanner
 from cowlift_drake.scenario import load_scenario
+from cowlift_drake.systems.partner.scripted import ForceScript, ScriptedPartner
 from cowlift_drake.systems.protective_stop import ProtectiveStop, ProtectiveStopMonitor
-from cowlift_drake.systems.scripted_partner import ForceScript, ScriptedPartner
 
 NOMINAL_M_S = 0.20
 

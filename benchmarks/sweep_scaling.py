@@ -49,7 +49,7 @@ from cowlift_drake.study.engine import (
     quiet_dask,
     worker_environment,
 )
-from cowlift_drake.study.sweep import run_sweep
+from cowlift_drake.study.sweep.run import run_sweep
 
 SCENARIO = SCENARIOS_DIR / "cowl_lip_transport.yaml"
 PROJECT_N, PROJECT_W = 10_000, 64

@@ -12,7 +12,7 @@ Rates: the trajectory source (and with it the command) every ``simulation.contro
 (4 ms); the FT reading (the sensor model inside the simulated station, the real sensor on
 hardware), compensation, sigmoid and simulated partner every 10 ms (the FT 300's 100 Hz;
 ``simulation.scaling_period_s`` for the sigmoid), σ held in between. Sensing is wired the same
-way for both stations (the port table of :mod:`cowlift_drake.station_ports`).
+way for both stations (the port table of :mod:`cowlift_drake.station.ports`).
 
 Modes (the paper's four): ``dmp``, ``bitrrt`` (σ ≡ 1, nominal timing) and ``dmp_v``,
 ``bitrrt_v`` (σ from the partner's force). The sigmoid runs in every mode, so its σ and ρ are
@@ -34,34 +34,29 @@ from pydrake.systems.analysis import ApplySimulatorConfig, Simulator, SimulatorC
 from pydrake.systems.framework import DiagramBuilder, LeafSystem
 from pydrake.systems.primitives import ConstantVectorSource
 
-from cowlift_drake.errors import CowliftError, PlanningError
-from cowlift_drake.gripper_steps import grasp_carry_release
-from cowlift_drake.hardware.gripper_protocol import (
-    encode_command,
-    grasp_done,
-    release_done,
-    state_of,
-)
-from cowlift_drake.hardware.robotiq import GripperError
+from cowlift_drake.errors import PlanningError
 from cowlift_drake.modes import MODES as _MODE_TABLE
 from cowlift_drake.modes import parse_mode
+from cowlift_drake.outputs.run_log import RunLogger
 from cowlift_drake.planning.timing import speed_limits_from_plant
 from cowlift_drake.planning.transport import PlannedTransport
-from cowlift_drake.run_log import RunLogger
 from cowlift_drake.scenario import Scenario
-from cowlift_drake.station import (
+from cowlift_drake.station.gripper_steps import grasp_carry_release
+from cowlift_drake.station.ports import FT_SENSOR_FRAME, HANDLE_FRAME, TCP_FRAME, station_frame
+from cowlift_drake.station.simulated import (
     FtModelArg,
     MakeStation,
     get_gripper,
     get_plant,
     set_initial_configuration,
 )
-from cowlift_drake.station_ports import FT_SENSOR_FRAME, HANDLE_FRAME, TCP_FRAME, station_frame
+from cowlift_drake.station.simulated_gripper_steps import SimulatedGripperSteps
 from cowlift_drake.systems.force_scaling import ForceProjectionSigmoid
 from cowlift_drake.systems.frame_path import frame_position_path
-from cowlift_drake.systems.human import HumanParams, SimulatedHuman
+from cowlift_drake.systems.partner.human import HumanParams, SimulatedHuman
 from cowlift_drake.systems.protective_stop import ProtectiveStop
 from cowlift_drake.systems.scaled_trajectory import ScaledTrajectorySource
+from cowlift_drake.systems.sigma_gate import SigmaGate, hold_rates
 from cowlift_drake.systems.wrench_compensation import WrenchCompensation
 
 #: mode → (planner, velocity scaling on), from the one table in :mod:`cowlift_drake.modes`.
@@ -77,188 +72,6 @@ EXIT_PROTECTIVE_STOP = 3
 
 #: Simulated time (s) between two looks at whether the transport is done (``run_transport``).
 ADVANCE_CHUNK_S = 0.05
-
-
-class SigmaGate(LeafSystem):
-    r"""Holds the robot on a fault and restarts it gently (hardware watchdog).
-
-    Every controller period Δt, with ``hold_rate_per_s`` = ∞ (the default)::
-
-        σ_out(k) = 0                                          if fault(k) > 0.5 (or not finite)
-        σ_out(k) = min(σ_in(k), σ_out(k−1) + r Δt)             otherwise
-
-    so a hold is immediate and the restart after it is slew-limited at ``rate_per_s`` (r; default
-    2.5 /s = 0.5 m/s² ÷ 0.20 m/s, the TCP acceleration limit at nominal speed) instead of a step
-    back to full speed.
-
-    **Jerk-limited hold** (finite ``hold_rate_per_s`` R and ``hold_accel_per_s2`` Q, e.g. from
-    :func:`hold_rates`; what ``cowlift run --hardware`` uses): on a fault (a non-finite σ_in
-    still gives σ = 0 at once) σ is brought to 0 by a
-    second-order tracker whose rate w = σ̇ and its change obey ``|w| ≤ R`` and
-    ``|Δw/Δt| ≤ Q``: it speeds the decrease up at Q to at most R and brakes so that it comes
-    to rest on the target (the speed at most ``w_b`` with ``w_b²/(2 Q_b) + w_b Δt/2`` = the
-    remaining distance, the discrete braking distance at ``Q_b = 0.9 Q``; σ ≥ 0, at rest at
-    0). The
-    restart after the hold uses the same tracker towards σ_in with the rate bound min(r, R),
-    until it reaches σ_in; from then on, and whenever σ_in is below the tracker,
-    ``σ_out = min(σ_in, σ_out(k−1) + r Δt)`` as above (σ_in's own dynamics are the
-    velocity-scaling law's). Since the trajectory source advances ``ṡ = σ``, the commanded
-    joints obey ``q̈ = τ″(s) σ² + τ′(s) σ̇`` and ``q‴ = τ‴(s) σ³ + 3 τ″(s) σ σ̇ + τ′(s) σ̈``:
-    bounding |σ̇| by R and |σ̈| by Q bounds the hold's joint acceleration and jerk
-    (:func:`hold_rates` picks R and Q for given limits).
-
-    **Speed cap** (input ``sigma_cap``; on hardware the robot controller's safety speed scale;
-    not connected: 1): σ_out ≤ c with c = clamp(sigma_cap, 0, 1) (a non-finite cap counts as 0). The target is
-    ``min(max(σ_in, 0), c)``; while the cap is what binds (c < σ_in) and σ_out is at or above
-    it, σ is brought down to c by the same tracker as a hold (|σ̇| ≤ R, |σ̈| ≤ Q), and when the
-    cap rises again σ follows it up with the restart's tracker (rate ≤ min(r, R)): a change of
-    the cap is jerk-limited like a hold. Without the jerk-limited hold (R = Q = ∞) the cap
-    applies at once.
-
-    .. pydrake_system::
-
-        name: SigmaGate
-        input_ports:
-        - sigma
-        - fault
-        - sigma_cap
-        output_ports:
-        - sigma
-
-    Ports: inputs ``sigma`` (1), ``fault`` (1) and ``sigma_cap`` (1, may stay unconnected);
-    output ``sigma`` (1, from the state: one period of delay, no feed-through).
-    """
-
-    def __init__(self, period_s: float, rate_per_s: float = 2.5, *,
-                 hold_rate_per_s: float = math.inf, hold_accel_per_s2: float = math.inf):
-        super().__init__()
-        if not (period_s > 0 and rate_per_s > 0 and hold_rate_per_s > 0
-                and hold_accel_per_s2 > 0):
-            raise CowliftError("SigmaGate: period_s, rate_per_s and the hold's rates must be > 0")
-        self._dt = float(period_s)
-        self._step = rate_per_s * period_s
-        self._smooth = math.isfinite(hold_rate_per_s) and math.isfinite(hold_accel_per_s2)
-        self._R = float(hold_rate_per_s)
-        self._R_up = min(float(rate_per_s), self._R)
-        self._Q = float(hold_accel_per_s2)
-        self._sigma = self.DeclareVectorInputPort("sigma", 1)
-        self._fault = self.DeclareVectorInputPort("fault", 1)
-        self._cap = self.DeclareVectorInputPort("sigma_cap", 1)
-        # [σ_out, w = σ̇ (1/s), recovering (1: the tracker runs)]
-        self._out = self.DeclareDiscreteState(3)
-        self.DeclarePeriodicDiscreteUpdateEvent(period_s, 0.0, self._update)
-        self.DeclareVectorOutputPort(
-            "sigma", 1,
-            lambda c, o: o.SetAtIndex(0, c.get_discrete_state(self._out).value()[0]),
-            {self.xd_ticket()},
-        )
-
-    #: Fraction of Q the tracker plans its braking with (:meth:`_track`).
-    BRAKING_FRACTION = 0.9
-
-    @property
-    def hold_rates(self) -> tuple[float, float]:
-        """(R, Q): the hold's bounds on |σ̇| (1/s) and |σ̈| (1/s²); ∞ for the immediate hold."""
-        return self._R, self._Q
-
-    def _track(self, sigma: float, w: float, target: float, rate: float) -> tuple[float, float]:
-        """One step of the rate- and acceleration-limited tracker towards ``target``."""
-        dt, Q = self._dt, self._Q
-        e = target - sigma
-        if abs(e) <= 1e-12 and abs(w) <= Q * dt:
-            return target, 0.0
-        direction = 1.0 if e > 0 else -1.0
-        speed = w * direction            # > 0: moving towards the target
-        d, dq = abs(e), Q * dt
-        # The fastest speed from which braking at Q_b = f Q, one step of Q_b Δt per period,
-        # ends on the target: w_b² / (2 Q_b) + w_b Δt / 2 = d (and at most d / Δt: no step
-        # past it); f < 1 leaves room for the rounding of the last steps. The speed changes by
-        # at most Q Δt per period and stays within the rate bound (or comes down to it at Q).
-        db = self.BRAKING_FRACTION * dq
-        w_b = db * (math.sqrt(0.25 + 2.0 * d / (db * dt)) - 0.5)
-        # (v ≤ (d/Δt + QΔt)/2: the step after this one can still end on the target.)
-        speed = max(min(speed + dq, rate, w_b, d / dt, 0.5 * (d / dt + dq)), speed - dq)
-        new = sigma + direction * speed * dt
-        if (target - new) * direction <= 1e-12:
-            return target, 0.0           # arrived
-        return new, direction * speed
-
-    def _update(self, context, discrete_state) -> None:
-        fault = self._fault.Eval(context)[0]
-        sigma_in = self._sigma.Eval(context)[0]
-        cap = 1.0
-        if self._cap.HasValue(context):
-            c = float(self._cap.Eval(context)[0])
-            cap = min(max(c, 0.0), 1.0) if math.isfinite(c) else 0.0
-        previous, w, recovering = context.get_discrete_state(self._out).value()
-        held = not (fault <= 0.5) or not np.isfinite(sigma_in)
-        if not self._smooth or not np.isfinite(sigma_in):
-            # (a non-finite σ_in is a computation failure, not a fault hold: σ = 0 at once)
-            value = 0.0 if held else min(max(sigma_in, 0.0), previous + self._step, cap)
-            state = (value, 0.0 if held else (value - previous) / self._dt, 0.0)
-        elif held:
-            value, w = self._track(previous, w, 0.0, self._R)
-            state = (value, w, 1.0)
-        else:
-            wanted = max(sigma_in, 0.0)
-            target = min(wanted, cap)
-            capping = cap < wanted
-            if capping and previous >= target - 1e-12:
-                # The cap binds: down to it (or staying on it) with the hold's tracker; its
-                # release is the restart's tracker (recovering).
-                value, w = self._track(previous, w, target, self._R)
-                recovering = 1.0
-            elif recovering and previous < target:
-                value, w = self._track(previous, w, target, self._R_up)
-                if value >= target:
-                    value, w, recovering = target, 0.0, 1.0 if capping else 0.0
-            else:
-                value = min(target, previous + self._step)
-                w, recovering = (value - previous) / self._dt, 0.0
-            state = (value, w, recovering)
-        discrete_state.get_mutable_vector(self._out).SetFromVector(np.asarray(state))
-
-
-#: :func:`hold_rates` leaves at least this fraction of each limit to the hold, if the plan itself
-#: uses more (then the bound is the plan's own plus this fraction).
-HOLD_BUDGET_FLOOR = 0.1
-
-
-def hold_rates(trajectory, accel_limit_rad_s2, jerk_limit_rad_s3: float, sigma_max: float = 1.0,
-               samples: int = 2000) -> tuple[float, float]:
-    r"""The bounds (R in 1/s, Q in 1/s²) of a jerk-limited hold (:class:`SigmaGate`) of
-    ``trajectory`` τ (joint positions, rad, of nominal time s) within joint accelerations
-    ``a_i`` (rad/s²) and a jerk ``j`` (rad/s³).
-
-    With ``V_i, A_i, J_i`` the largest |τ′_i|, |τ″_i|, |τ‴_i| along τ (``samples`` points)
-    and σ ≤ σ_max, the joint motion during a hold obeys ``|q̈_i| ≤ A_i σ_max² + V_i R`` and
-    ``|q‴_i| ≤ J_i σ_max³ + 3 A_i σ_max R + V_i Q`` (:class:`SigmaGate`), so::
-
-        R = min_i (a_i − A_i σ_max²) / V_i
-        Q = min_i (j − J_i σ_max³ − 3 A_i σ_max R) / V_i
-
-    keeps them within ``a_i`` and ``j``. Each budget is at least :data:`HOLD_BUDGET_FLOOR` of
-    its limit (a plan that already uses more than 90 % of a limit gets that much on top).
-    Joints that do not move along τ do not bound R, Q; a static τ gives (∞, ∞).
-    """
-    t0, t1 = float(trajectory.start_time()), float(trajectory.end_time())
-    ts = np.linspace(t0, t1, max(int(samples), 10))
-    peaks = []
-    for order in (1, 2, 3):
-        d = trajectory.MakeDerivative(order)
-        peaks.append(np.max(np.abs(np.hstack([d.value(t) for t in ts])), axis=1))
-    V, A, J = peaks
-    a = np.broadcast_to(np.asarray(accel_limit_rad_s2, dtype=float), V.shape)
-    j = float(jerk_limit_rad_s3)
-    sm = float(sigma_max)
-    moving = V > 1e-9
-    if not np.any(moving):
-        return math.inf, math.inf
-    budget_a = np.maximum(a - A * sm ** 2, HOLD_BUDGET_FLOOR * a)
-    R = float(np.min(budget_a[moving] / V[moving]))
-    budget_j = np.maximum(j - J * sm ** 3 - 3.0 * A * sm * R, HOLD_BUDGET_FLOOR * j)
-    Q = float(np.min(budget_j[moving] / V[moving]))
-    return R, Q
 
 
 @dataclass
@@ -332,12 +145,12 @@ def build_transport_diagram(
     station, by the real sensor on hardware) and its ``ft.fault``, wired identically here.
 
     ``ft_model``: the simulated station's sensor model or a fault schedule
-    (:func:`~cowlift_drake.station.MakeStation`'s hook for injected sensor faults).
+    (:func:`~cowlift_drake.station.simulated.MakeStation`'s hook for injected sensor faults).
 
     ``human``: the partner's parameters (default ``scenario.human``), or any LeafSystem with the
     same ports as :class:`SimulatedHuman` (inputs ``handle_pose``, ``handle_velocity``; outputs
     ``spatial_force`` (6) and ``force`` (3)), e.g. a scripted or random force for tests
-    (:class:`~cowlift_drake.systems.scripted_partner.ScriptedPartner`).
+    (:class:`~cowlift_drake.systems.partner.scripted.ScriptedPartner`).
 
     ``protective_stop``: the monitor on the measured motion; default
     :func:`make_protective_stop` of the scenario. It is always in the loop: a caller may pass
@@ -350,7 +163,7 @@ def build_transport_diagram(
     LSL robot stream). Off by default; a publish-only system changes none of the loop's numbers.
 
     ``station.grasp: constraint`` (simulated station): the station gets the plan's start and goal
-    for the part's support and clamps (:mod:`cowlift_drake.station_grasp`) and the wrench
+    for the part's support and clamps (:mod:`cowlift_drake.station.grasp`) and the wrench
     compensation the welded model's payload; ``gripper_faulted`` makes its simulated 2F-140
     report a fault (tests). The gripper steps are :func:`run_transport`'s.
     """
@@ -544,129 +357,6 @@ def make_simulator(diagram, context, config: SimulatorConfig, *,
     return simulator
 
 
-@dataclass
-class SimulatedGripperStep:
-    """How a simulated grasp or release ended (as
-    :class:`~cowlift_drake.hardware.gripper_link.GripperStep` on hardware): the final state,
-    whether an object is held, its simulated duration (s) and end time (s, steps' clock)."""
-
-    kind: str
-    state: object
-    object_detected: bool
-    duration_s: float
-    at_s: float
-
-
-class SimulatedGripperSteps:
-    """Grasp and release on the simulated station (``station.grasp: constraint``), with the
-    hardware's step logic: a request on ``gripper.command`` (opening 0 mm to close, the
-    stroke to open; force 0 = the configured one), then the station simulated, the robot
-    holding ``q``, until ``gripper.status`` answers it
-    (:func:`~cowlift_drake.hardware.gripper_protocol.grasp_done` /
-    :func:`~cowlift_drake.hardware.gripper_protocol.release_done`, the predicates
-    :class:`~cowlift_drake.hardware.gripper_link.GripperLink` waits on), within
-    ``station.step_timeout_s`` of simulated time, else
-    :class:`~cowlift_drake.hardware.robotiq.GripperError` (also for a fault: a NaN opening).
-
-    The part's constraints follow the status (:mod:`cowlift_drake.station_grasp`): the grasp
-    constraint on (and the table's support off) once the status shows the object held, then
-    ``station.grasp_settle_s`` of standing still before the carry; at the
-    place the fixture's clamps on before the opening, the grasp off as soon as the status
-    shows the fingers no longer holding. The steps run on their own context of ``station``
-    (the transport loop's station subsystem); :meth:`to_loop` / :meth:`from_loop` copy the
-    station's state and parameters (constraint statuses included) into and out of the loop's
-    context around the carry."""
-
-    def __init__(self, scenario: Scenario, station, loop_context, q_hold: np.ndarray):
-        self.scenario = scenario
-        self.station = station
-        self.plant = get_plant(station)
-        self.gripper = get_gripper(station)
-        self.attachment = self.gripper.attachment
-        # The station's own context (a subsystem's: look-ups through the station, not the root).
-        self.context = station.CreateDefaultContext()
-        self.context.SetStateAndParametersFrom(station.GetMyContextFromRoot(loop_context))
-        self._carry_start_s = 0.0
-        self.hold(q_hold)
-        station.GetInputPort("human.handle_spatial_force").FixValue(self.context, np.zeros(6))
-        self.simulator = Simulator(station, self.context)
-        self.simulator.Initialize()
-
-    def hold(self, q: np.ndarray) -> None:
-        """Command the robot to stay at ``q`` (rad)."""
-        self.station.GetInputPort("robot.position_commanded").FixValue(
-            self.context, np.asarray(q, dtype=float))
-
-    def status(self):
-        return state_of(self.station.GetOutputPort("gripper.status").Eval(self.context))
-
-    def _plant_context(self):
-        return self.station.GetMutableSubsystemContext(self.plant, self.context)
-
-    def _request(self, kind: str, opening_mm: float, done, on_state=None
-                 ) -> SimulatedGripperStep:
-        t0 = self.context.get_time()
-        self.station.GetInputPort("gripper.command").FixValue(
-            self.context, encode_command(round(t0 * 1e6), opening_mm, 0.0))
-        period = self.gripper.period_s
-        timeout = self.scenario.station.step_timeout_s
-        while True:
-            self.simulator.AdvanceTo(self.context.get_time() + period)
-            state = self.status()
-            if state.faulted:
-                raise GripperError(f"{kind}: the simulated gripper reports a fault (NaN "
-                                   "opening on gripper.status)")
-            if on_state is not None:
-                on_state(state)
-            if done(state):
-                t = self.context.get_time()
-                return SimulatedGripperStep(kind, state, state.object_held, t - t0, t)
-            if self.context.get_time() - t0 > timeout:
-                raise GripperError(
-                    f"{kind}: the simulated gripper did not answer within "
-                    f"station.step_timeout_s = {timeout:g} s (opening {state.opening_mm:.1f} "
-                    f"mm, speed {state.speed_mm_s:g} mm/s)")
-
-    def grasp(self) -> SimulatedGripperStep:
-        """Close; on an object, the grasp constraint takes the part from the table."""
-        step = self._request("grasp", 0.0, grasp_done)
-        if step.object_detected:
-            self.attachment.set_held(self.plant, self._plant_context(), grasp=True)
-            settle = self.scenario.station.grasp_settle_s
-            if settle > 0.0:   # the arm takes the part's weight before the carry
-                self.simulator.AdvanceTo(self.context.get_time() + settle)
-                step.duration_s += settle
-                step.at_s = self.context.get_time()
-        return step
-
-    def release(self) -> SimulatedGripperStep:
-        """Clamp the part in the fixture (if it is held), then open fully."""
-        plant_context = self._plant_context()
-        grasped = self.attachment.grasped(self.plant, plant_context)
-        if grasped:
-            self.attachment.set_held(self.plant, plant_context, grasp=True, clamp=True)
-
-        def follow(state) -> None:
-            if grasped and not state.object_held:   # the fingers let go
-                self.attachment.set_held(self.plant, plant_context, grasp=False, clamp=True)
-
-        stroke = self.gripper.stroke_mm
-        return self._request("release", stroke, lambda st: release_done(st, stroke), follow)
-
-    def to_loop(self, loop_context) -> None:
-        """Continue the carry from the steps' station state (the loop's time stays its own)."""
-        self.station.GetMyMutableContextFromRoot(loop_context).SetStateAndParametersFrom(
-            self.context)
-        self._carry_start_s = self.context.get_time()
-
-    def from_loop(self, loop_context) -> None:
-        """Continue the steps from the station state the carry ended in (the steps' clock
-        advanced by the carry's duration)."""
-        self.context.SetStateAndParametersFrom(self.station.GetMyContextFromRoot(loop_context))
-        self.context.SetTime(self._carry_start_s + loop_context.get_time())
-        self.simulator.Initialize()
-
-
 def run_transport(
     scenario: Scenario,
     planned: PlannedTransport,
@@ -693,7 +383,7 @@ def run_transport(
 
     With ``station.grasp: constraint`` a transport is three steps, as ``cowlift run --hardware
     --gripper``: **grasp** at the pick (:class:`SimulatedGripperSteps`; no object →
-    :class:`~cowlift_drake.hardware.gripper_protocol.GraspRefused`, the robot never moved),
+    :class:`~cowlift_drake.link.gripper_protocol.GraspRefused`, the robot never moved),
     **carry** (the closed loop; its log, duration and indexes are the carry's alone, t = 0 at
     its start) and **release** at the place (after a completed carry only). The steps are in
     :attr:`TransportRun.steps` and the summary's ``gripper_steps``; ``log(text)`` gets one line

@@ -4,9 +4,9 @@ They live here, at the scenario's layer, so that ``scenario.py`` can hold them w
 the systems (which sit above it and import these back): :class:`ForceScalingParams`
 (:class:`~cowlift_drake.systems.force_scaling.ForceProjectionSigmoid`), :class:`FtSensorParams`
 (:class:`~cowlift_drake.systems.ft_sensor.FtSensorModel`), :class:`HumanParams`
-(:class:`~cowlift_drake.systems.human.SimulatedHuman`) and :class:`ProtectiveStopParams`
+(:class:`~cowlift_drake.systems.partner.human.SimulatedHuman`) and :class:`ProtectiveStopParams`
 (:class:`~cowlift_drake.systems.protective_stop.ProtectiveStop`). Each system module re-exports
-its own, so ``from cowlift_drake.systems.human import HumanParams`` keeps working.
+its own, so ``from cowlift_drake.systems.partner.human import HumanParams`` keeps working.
 """
 
 from __future__ import annotations

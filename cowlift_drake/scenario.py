@@ -40,12 +40,12 @@ from pydrake.multibody.plant import MultibodyPlantConfig
 from pydrake.systems.analysis import GetIntegrationSchemes, SimulatorConfig
 
 from cowlift_drake.errors import CowliftError, ScenarioError
-from cowlift_drake.hardware.config import (
+from cowlift_drake.iso import ISO_10218_REDUCED_SPEED_M_S
+from cowlift_drake.link.config import (
     HARDWARE_FIELD_RANGES,
     HardwareConfig,
     validate_hardware_config,
 )
-from cowlift_drake.iso import ISO_10218_REDUCED_SPEED_M_S
 from cowlift_drake.params import (
     ForceScalingParams,
     FtSensorParams,
@@ -66,7 +66,7 @@ _ACCELERATION_BOUND_RTOL = 1e-9
 
 @dataclass
 class DmpConfig:
-    """DMP parameters (see :mod:`cowlift_drake.dmp`).
+    """DMP parameters (see :mod:`cowlift_drake.dmp.primitive`).
 
     ``alpha_x``/``beta_y`` of ``None`` take the DMP module's defaults (x(T) ≈ 0.01, β_y = α_y/4).
     ``path_dt_s`` is the time step of the rollout whose *path* is kept (the timing is redone).

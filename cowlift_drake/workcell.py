@@ -36,8 +36,8 @@ from pydrake.planning import RobotDiagram, RobotDiagramBuilder
 
 from cowlift_drake.errors import ScenarioError
 from cowlift_drake.paths import MODELS_DIR
-from cowlift_drake.station_ports import STATION_FRAMES as _STATION_FRAMES
-from cowlift_drake.station_ports import split_frame
+from cowlift_drake.station.ports import STATION_FRAMES as _STATION_FRAMES
+from cowlift_drake.station.ports import split_frame
 
 #: Name of the Drake package that holds the shipped models.
 PACKAGE_NAME = "cowlift_models"
@@ -57,7 +57,7 @@ PICK_FRAMES = tuple((TABLE_INSTANCE, f"pick_{k}") for k in (1, 2, 3))
 PLACE_FRAMES = tuple((FIXTURE_INSTANCE, f"place_{k}") for k in (1, 2, 3))
 #: Frames the execution station relies on (TCP, wrist sensor, the lip's handle), as (model
 #: instance, frame), checked by :func:`missing_station_frame` before anything is planned; named
-#: once in :mod:`cowlift_drake.station_ports`.
+#: once in :mod:`cowlift_drake.station.ports`.
 STATION_FRAMES = tuple(split_frame(scoped) for scoped in _STATION_FRAMES)
 
 Directives = str | Path | Sequence[ModelDirective] | ModelDirectives | None

@@ -1,7 +1,7 @@
 # An example parameter sweep (cowlift sweep scenarios/sweep_example.yaml --out results/sweep):
 # the velocity-scaling law's slope and low-pass against three partner profiles, two users of
 # the default study, DMP with scaling, all three transports: 3 x 2 x 3 x 2 = 36 points,
-# 108 closed-loop transports. Every field is documented in cowlift_drake/study/sweep_config.py.
+# 108 closed-loop transports. Every field is documented in cowlift_drake/study/sweep/config.py.
 study: study.yaml                # the base: its scenario, seed, cohort model and users
 seed: 2025                       # for sampled factors and the random design
 design: grid                     # every combination; `random` + n_points for a seeded design

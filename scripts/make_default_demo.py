@@ -2,7 +2,7 @@
 
 The user hand-guides the TCP from roughly above the middle section on the table to roughly above
 the middle place on the fixture (a few centimetres off, as a real demo is), carrying it 0.30 m
-above the straight line and 0.15 m toward the robot base; see ``cowlift_drake.teaching``.
+above the straight line and 0.15 m toward the robot base; see ``cowlift_drake.dmp.teaching``.
 
     .venv/bin/python scripts/make_default_demo.py
 """
@@ -12,9 +12,9 @@ from __future__ import annotations
 import numpy as np
 from pydrake.math import RigidTransform
 
-from cowlift_drake.demo import save_demo
+from cowlift_drake.dmp.demo import save_demo
+from cowlift_drake.dmp.teaching import TeachingStyle, synthesize_demo
 from cowlift_drake.paths import DEFAULT_DEMO
-from cowlift_drake.teaching import TeachingStyle, synthesize_demo
 from cowlift_drake.workcell import build_workcell_model
 
 #: Elbow-up, wrist-down branch the user teaches on (rad); IK is seeded from it.

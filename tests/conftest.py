@@ -3,7 +3,8 @@
 With ``pytest -n 2 --dist loadgroup`` (the README's and CI's command) the tests are spread over
 two worker processes, except the groups below, each of which runs on one worker in file order:
 
-- ``realtime``: everything under ``tests/hardware`` and ``tests/lab`` — the multi-process
+- ``realtime``: everything under ``tests/devices``, ``tests/link``, ``tests/calibration`` and
+  ``tests/lab`` — the multi-process
   real-time tests (bridges, doubles, LCM, UDP, serial ptys, LSL discovery) run one at a time, so
   two of them never compete for the cores or see each other's multicast traffic;
 - ``study``: everything under ``tests/study`` — they share the session-scoped mini study
@@ -33,7 +34,8 @@ from pathlib import Path
 import pytest
 
 TESTS = Path(__file__).resolve().parent
-GROUPS = {"hardware": "realtime", "lab": "realtime", "study": "study"}
+GROUPS = {"devices": "realtime", "link": "realtime", "calibration": "realtime",
+          "lab": "realtime", "study": "study"}
 #: The niceness of an xdist worker's tests outside the ``realtime`` group (module docstring).
 BACKGROUND_NICENESS = 19
 #: How many times a failed ``realtime`` test is run again (module docstring).

@@ -15,7 +15,7 @@ from pydrake.systems.primitives import ConstantVectorSource
 from cowlift_drake.errors import ScenarioError
 from cowlift_drake.execution import make_simulator
 from cowlift_drake.scenario import Scenario, load_scenario
-from cowlift_drake.station import add_scene
+from cowlift_drake.station.simulated import add_scene
 
 REPO = Path(__file__).resolve().parents[1]
 SCENARIO = REPO / "scenarios" / "cowl_lip_transport.yaml"

@@ -18,7 +18,7 @@ from cowlift_drake.execution import build_transport_diagram, parse_mode, run_tra
 from cowlift_drake.paths import DEFAULT_SCENARIO
 from cowlift_drake.planning.transport import TransportPlanner
 from cowlift_drake.scenario import load_scenario
-from cowlift_drake.systems.human import HumanParams
+from cowlift_drake.systems.partner.human import HumanParams
 
 TRACKING_TOL_RAD = 5e-3
 PATH_TOL_RAD = 5e-3
@@ -189,7 +189,7 @@ def test_sigma_gate_holds_at_once_and_restarts_slew_limited():
     from pydrake.systems.framework import DiagramBuilder
     from pydrake.systems.primitives import ConstantVectorSource
 
-    from cowlift_drake.execution import SigmaGate
+    from cowlift_drake.systems.sigma_gate import SigmaGate
 
     builder = DiagramBuilder()
     gate = builder.AddSystem(SigmaGate(0.004, rate_per_s=2.5))
@@ -243,7 +243,7 @@ def test_logged_tcp_speed_and_force_are_the_station_and_compensation_outputs(sce
     # compensation's force_world report at that sample.
     from pydrake.systems.analysis import Simulator
 
-    from cowlift_drake.station import set_initial_configuration
+    from cowlift_drake.station.simulated import set_initial_configuration
 
     loop = build_transport_diagram(scenario, planned, "dmp_v")
     context = loop.diagram.CreateDefaultContext()

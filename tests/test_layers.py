@@ -74,7 +74,12 @@ def _contract_layers() -> list[list[str]]:
 def test_the_layer_contract_names_every_module():
     layers = [m for layer in _contract_layers() for m in layer]
     assert len(layers) == len(set(layers)), "a module is in two layers"
-    unassigned = [m for m in _modules() if m not in ("cowlift_drake", "cowlift_drake.hardware")
+    modules = _modules()
+    # A package's __init__ that imports nothing (a docstring: devices/, link/, station/, …)
+    # belongs to no layer; its modules do.
+    empty = {m for m, f in modules.items() if f.name == "__init__.py" and not any(
+        isinstance(n, (ast.Import, ast.ImportFrom)) for n in ast.parse(f.read_text()).body)}
+    unassigned = [m for m in modules if m != "cowlift_drake" and m not in empty
                   and not any(m == x or m.startswith(x + ".") for x in layers)]
     assert not unassigned, f"give these modules a layer in pyproject.toml: {unassigned}"
 

@@ -166,7 +166,7 @@ def _simulated_human():
 
 
 def _scripted_partner():
-    from cowlift_drake.systems.scripted_partner import ForceScript, ScriptedPartner
+    from cowlift_drake.systems.partner.scripted import ForceScript, ScriptedPartner
     return ScriptedPartner(ForceScript()), {}
 
 
@@ -186,13 +186,13 @@ def _protective_stop_monitor():
 
 
 def _sigma_gate():
-    from cowlift_drake.execution import SigmaGate
+    from cowlift_drake.systems.sigma_gate import SigmaGate
     return SigmaGate(0.004), {}
 
 
 def _dmp_generator():
-    from cowlift_drake.demo import minimum_jerk_demo
-    from cowlift_drake.dmp import Dmp
+    from cowlift_drake.dmp.demo import minimum_jerk_demo
+    from cowlift_drake.dmp.primitive import Dmp
     from cowlift_drake.systems.dmp_generator import DmpGenerator
     demo = minimum_jerk_demo([0.0] * N, [0.5] * N, n_samples=200)
     return DmpGenerator(Dmp.fit(demo.t_s, demo.q, n_basis=10), online=True), {}
@@ -218,54 +218,54 @@ def _welded_plant():
 
 
 def _wrench_from_reaction():
-    from cowlift_drake.station_systems import WrenchFromReaction
+    from cowlift_drake.station.systems import WrenchFromReaction
     plant, weld, sensor, _ = _welded_plant()
     return WrenchFromReaction(plant, weld, sensor), {}
 
 
 def _frame_kinematics():
-    from cowlift_drake.station_systems import FrameKinematics
+    from cowlift_drake.station.systems import FrameKinematics
     plant, _, sensor, tool = _welded_plant()
     return FrameKinematics(plant, {"ft": sensor, "tcp": tool}), {"<frame>": ["ft", "tcp"]}
 
 
 def _handle_force_applier():
-    from cowlift_drake.station_systems import HandleForceApplier
+    from cowlift_drake.station.systems import HandleForceApplier
     plant, _, _, tool = _welded_plant()
     return HandleForceApplier(plant, tool), {}
 
 
 def _command_encoder():
-    from cowlift_drake.hardware.station import CommandEncoder
+    from cowlift_drake.link.station import CommandEncoder
     return CommandEncoder(N, True), {}
 
 
 def _lcm_poller():
-    from cowlift_drake.hardware.station import LcmPoller
+    from cowlift_drake.link.station import LcmPoller
     return LcmPoller(0.004), {}
 
 
 def _hardware_watchdog():
-    from cowlift_drake.hardware.config import HardwareConfig
-    from cowlift_drake.hardware.watchdog import HardwareWatchdog
+    from cowlift_drake.link.config import HardwareConfig
+    from cowlift_drake.link.watchdog import HardwareWatchdog
     return HardwareWatchdog(HardwareConfig(), 0.004, N), {}
 
 
 def _command_outbox():
-    from cowlift_drake.hardware.outbox import CommandOutbox
+    from cowlift_drake.link.outbox import CommandOutbox
     # The streamer is used only by the publish event, never at construction.
     return CommandOutbox(None, 0.004, 0.001), {}
 
 
 def _lcm_receiver():
-    from cowlift_drake.hardware.streams import LcmReceiver
+    from cowlift_drake.link.streams import LcmReceiver
     outputs = {"status_messages": "STATUS", "ft_messages": "FT"}
     return LcmReceiver(None, outputs, 0.004), {"<output_name>": list(outputs)}
 
 
 def _driver_command_gate():
-    from cowlift_drake.hardware.config import HardwareConfig
-    from cowlift_drake.hardware.driver_sim import DriverCommandGate
+    from cowlift_drake.devices.driver_sim import DriverCommandGate
+    from cowlift_drake.link.config import HardwareConfig
     return DriverCommandGate(np.zeros(N), LOWER, UPPER, V_MAX, 0.004, HardwareConfig()), {}
 
 
@@ -275,19 +275,19 @@ def _lcm():
 
 
 def _publisher():
-    from cowlift_drake.hardware.driver_sim import _Publisher
+    from cowlift_drake.devices.driver_sim import _Publisher
     return _Publisher(_lcm(), "CHANNEL", 0.01, 0.0), {}
 
 
 def _status_publisher():
-    from cowlift_drake.hardware.config import HardwareConfig
-    from cowlift_drake.hardware.driver_sim import StatusPublisher, WireFaults
+    from cowlift_drake.devices.driver_sim import StatusPublisher, WireFaults
+    from cowlift_drake.link.config import HardwareConfig
     return StatusPublisher(_lcm(), HardwareConfig(), N, WireFaults(), LOWER, UPPER, V_MAX), {}
 
 
 def _ft_publisher():
-    from cowlift_drake.hardware.config import HardwareConfig
-    from cowlift_drake.hardware.driver_sim import FtPublisher, WireFaults
+    from cowlift_drake.devices.driver_sim import FtPublisher, WireFaults
+    from cowlift_drake.link.config import HardwareConfig
     return FtPublisher(_lcm(), HardwareConfig(), WireFaults(), 0.001), {}
 
 
@@ -347,8 +347,8 @@ def test_optional_ports_are_absent_without_their_arguments():
     assert not source.HasOutputPort("tcp_tangent")
     assert "tcp_tangent (optional)" in port_block(SYSTEMS["ScaledTrajectorySource"][1])[
         "output_ports"]
-    from cowlift_drake.demo import minimum_jerk_demo
-    from cowlift_drake.dmp import Dmp
+    from cowlift_drake.dmp.demo import minimum_jerk_demo
+    from cowlift_drake.dmp.primitive import Dmp
     from cowlift_drake.systems.dmp_generator import DmpGenerator
     demo = minimum_jerk_demo([0.0] * N, [0.5] * N, n_samples=200)
     generator = DmpGenerator(Dmp.fit(demo.t_s, demo.q, n_basis=10))

@@ -21,7 +21,7 @@ from cowlift_drake.execution import EXIT_PROTECTIVE_STOP, run_transport
 from cowlift_drake.paths import DEFAULT_SCENARIO
 from cowlift_drake.planning.transport import TransportPlanner
 from cowlift_drake.scenario import load_scenario
-from cowlift_drake.systems.scripted_partner import ForceScript, ScriptedPartner
+from cowlift_drake.systems.partner.scripted import ForceScript, ScriptedPartner
 
 NOMINAL = 0.20
 CAP = 0.25

@@ -10,7 +10,7 @@ import cowlift_drake
 from cowlift_drake.modes import MODES, get_mode, mode_label, parse_mode, planner_of
 
 PACKAGE = Path(cowlift_drake.__file__).parent
-VOCABULARY = {"cowlift_drake.modes", "cowlift_drake.fileio", "cowlift_drake.station_ports",
+VOCABULARY = {"cowlift_drake.modes", "cowlift_drake.fileio", "cowlift_drake.station.ports",
               "cowlift_drake.errors"}
 
 
@@ -33,7 +33,7 @@ def test_vocabulary_imports_only_vocabulary(module):
 
 
 def test_station_modules_do_not_import_each_other():
-    assert "cowlift_drake.station" not in _package_imports(PACKAGE / "hardware" / "station.py")
+    assert "cowlift_drake.station.simulated" not in _package_imports(PACKAGE / "hardware" / "station.py")
 
 
 def test_the_mode_table():

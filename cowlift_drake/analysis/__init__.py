@@ -4,8 +4,8 @@ Modules (one concept each):
 
 - :mod:`~cowlift_drake.analysis.recording`: CSV/EDF readers → :class:`Recording`.
 - :mod:`~cowlift_drake.analysis.phases`: the events file of transport phases and rest baselines.
-- :mod:`~cowlift_drake.analysis.eda`: EDA cleaning and the skin conductance level (SCL).
-- :mod:`~cowlift_drake.analysis.eeg`: EEG filters, Welch PSD, θ/α band powers and index.
+- :mod:`~cowlift_drake.analysis.signals.eda`: EDA cleaning and the skin conductance level (SCL).
+- :mod:`~cowlift_drake.analysis.signals.eeg`: EEG filters, Welch PSD, θ/α band powers and index.
 - :mod:`~cowlift_drake.analysis.physio`: a study folder → per-phase and per-subject indexes.
 - :mod:`~cowlift_drake.analysis.stats`: min-max normalisation, Shapiro–Wilk, rank tests, stars.
 - :mod:`~cowlift_drake.analysis.questionnaire`: Hoffman (2019) items, scales, ranking, velocity.
@@ -22,9 +22,9 @@ import importlib
 #: importing one light submodule (e.g. :mod:`.options` for the command line's ``--help``) does
 #: not load scipy.
 _API = {
-    "clean_eda": "eda", "skin_conductance_level": "eda",
-    "band_power": "eeg", "filter_eeg": "eeg", "theta_alpha_index": "eeg",
-    "theta_alpha_powers": "eeg", "welch_psd": "eeg",
+    "clean_eda": "signals.eda", "skin_conductance_level": "signals.eda",
+    "band_power": "signals.eeg", "filter_eeg": "signals.eeg", "theta_alpha_index": "signals.eeg",
+    "theta_alpha_powers": "signals.eeg", "welch_psd": "signals.eeg",
     "MODES": "modes",
     "Phase": "phases", "read_phases": "phases",
     "PhysioConfig": "physio", "analyze_physio": "physio", "load_study": "physio",

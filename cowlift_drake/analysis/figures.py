@@ -20,9 +20,9 @@ from matplotlib.backends.backend_agg import FigureCanvasAgg
 from matplotlib.figure import Figure
 from matplotlib.patches import Patch
 
-from cowlift_drake.analysis import scalp
 from cowlift_drake.analysis.modes import MODE_COLORS, REST
 from cowlift_drake.analysis.phases import Phase
+from cowlift_drake.analysis.signals import scalp
 from cowlift_drake.analysis.stats import PairTest, SubjectModeTable
 from cowlift_drake.fileio import save_figure_atomic
 
@@ -173,7 +173,7 @@ def plot_scalp_maps(panels: Sequence[tuple[str, dict[str, dict[str, float]]]], p
 
     ``panels``: ``(title, {electrode: {"theta": P, "alpha": P}})`` with powers in µV², e.g. two
     transports of one subject. Each row shares one colour scale, so the columns compare; the
-    map between electrodes is :func:`cowlift_drake.analysis.scalp.interpolate`'s.
+    map between electrodes is :func:`cowlift_drake.analysis.signals.scalp.interpolate`'s.
     """
     bands = (("theta", "θ 4–8 Hz"), ("alpha", "α 8–13 Hz"))
     n = len(panels)

@@ -8,8 +8,8 @@ several recordings of a subject if they do not overlap in time (the runs of a se
 interrupted and resumed, or the segments of an XDF stream between its gaps): each phase is
 analysed in the one that contains it.
 
-Per phase: SCL = mean cleaned EDA (:mod:`~cowlift_drake.analysis.eda`); θ/α index from the
-filtered EEG (:mod:`~cowlift_drake.analysis.eeg`). Signals are cleaned/filtered over the whole
+Per phase: SCL = mean cleaned EDA (:mod:`~cowlift_drake.analysis.signals.eda`); θ/α index from the
+filtered EEG (:mod:`~cowlift_drake.analysis.signals.eeg`). Signals are cleaned/filtered over the whole
 recording, then cut into phases. Per subject and mode the trials are averaged, giving the
 :class:`~cowlift_drake.analysis.stats.SubjectModeTable` that is min-max normalised per subject and
 tested between modes.
@@ -26,12 +26,12 @@ from pathlib import Path
 
 import numpy as np
 
-from cowlift_drake.analysis import eda, eeg
 from cowlift_drake.analysis._csv import parse_float, read_table
 from cowlift_drake.analysis.modes import MODES
 from cowlift_drake.analysis.options import SIGNALS
 from cowlift_drake.analysis.phases import Phase, read_phases
 from cowlift_drake.analysis.recording import Recording, read_recordings
+from cowlift_drake.analysis.signals import eda, eeg
 from cowlift_drake.analysis.stats import SubjectModeTable
 from cowlift_drake.errors import AnalysisError
 

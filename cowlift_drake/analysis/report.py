@@ -198,7 +198,7 @@ def _scalp_section(results: PhysioResults, out: Path, subject: str | None) -> li
     return ["## EEG band power over the scalp", "",
             f"Subject {subject}: θ (4–8 Hz) and α (8–13 Hz) power at each electrode during "
             "two transports, as in the paper's head figure (map between electrodes: "
-            "inverse-distance weighting, `cowlift_drake.analysis.scalp`).", "",
+            "inverse-distance weighting, `cowlift_drake.analysis.signals.scalp`).", "",
             _md_table(["transport", "electrode", "θ [µV²]", "α [µV²]"], rows), "",
             f"![θ and α over the scalp]({png.name})", ""]
 

@@ -52,20 +52,8 @@ def build_parser() -> tuple[argparse.ArgumentParser, dict[str, Handler]]:
     """The ``cowlift`` parser and the handler of each sub-command."""
     # Imported here, not at the top: importing one sub-command's module (a test of
     # ``cowlift_drake.cli.analyze``, say) loads this package first, and need not load the others.
-    from cowlift_drake.cli import (
-        analyze,
-        calibrate,
-        dmp,
-        fanuc,
-        ft300,
-        gripper,
-        hardware,
-        lab,
-        plan,
-        run,
-        study,
-        sweep,
-    )
+    from cowlift_drake.cli import analyze, calibrate, dmp, hardware, lab, plan, run, study, sweep
+    from cowlift_drake.cli.devices import fanuc, ft300, gripper
 
     parser = argparse.ArgumentParser(
         prog="cowlift",

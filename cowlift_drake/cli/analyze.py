@@ -96,7 +96,7 @@ def cmd_analyze(args) -> int:
             raise CowliftError("analyze physio: give study folders or --xdf FILE..., not both "
                                "or neither")
         if args.xdf:
-            from cowlift_drake.analysis.xdf import XdfStreams, load_xdf_study
+            from cowlift_drake.analysis.xdf.reader import XdfStreams, load_xdf_study
 
             study = load_xdf_study(args.xdf, XdfStreams(
                 eeg_stream=args.eeg_stream, eda_stream=args.eda_stream,

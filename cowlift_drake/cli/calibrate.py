@@ -1,5 +1,5 @@
 """``cowlift calibrate-ft SCENARIO``: fit the wrist sensor's bias, mounting and payload from
-static poses (:mod:`cowlift_drake.ft_calibration`), or ``--check`` an existing calibration."""
+static poses (:mod:`cowlift_drake.calibration.procedure`), or ``--check`` an existing calibration."""
 
 from __future__ import annotations
 
@@ -31,7 +31,7 @@ def _wrist_offsets(text: str) -> list[list[float]]:
 
 def add_calibrate_parser(subparsers, handlers: dict) -> None:
     """Add ``calibrate-ft`` to ``subparsers`` and register its handler."""
-    from cowlift_drake.calibration_defaults import (
+    from cowlift_drake.calibration.defaults import (
         CHECK_FORCE_RMS_N,
         CHECK_TORQUE_RMS_NM,
         DEFAULT_WRIST_OFFSETS_DEG,
@@ -75,8 +75,8 @@ def add_calibrate_parser(subparsers, handlers: dict) -> None:
 
 
 def cmd_calibrate_ft(args: argparse.Namespace) -> int:
-    from cowlift_drake.cli._common import require_writable_file
-    from cowlift_drake.ft_calibration import (
+    from cowlift_drake.calibration.fit import AXES
+    from cowlift_drake.calibration.procedure import (
         DEFAULT_WRIST_OFFSETS_DEG,
         check_calibration,
         fit_record,
@@ -84,7 +84,7 @@ def cmd_calibrate_ft(args: argparse.Namespace) -> int:
         record_simulated,
         write_fragment,
     )
-    from cowlift_drake.ft_fit import AXES
+    from cowlift_drake.cli._common import require_writable_file
     from cowlift_drake.planning.transport import TransportPlanner
 
     for name in ("settle", "sample", "force_threshold", "torque_threshold"):
@@ -102,13 +102,13 @@ def cmd_calibrate_ft(args: argparse.Namespace) -> int:
         if len(args.base_deg) != n:
             raise CowliftError(f"--base-deg: expected {n} joint values, got {len(args.base_deg)}")
         base = np.radians(args.base_deg)
-    from cowlift_drake.calibration_defaults import (
+    from cowlift_drake.calibration.defaults import (
         HARDWARE_JOINT_SPEED_FRACTION,
         HARDWARE_TCP_SPEED_FRACTION,
     )
 
     if args.hardware:   # refuse before planning the poses if the robot is not at the base
-        from cowlift_drake.hardware.calibrate_run import require_robot_at
+        from cowlift_drake.calibration.hardware_run import require_robot_at
 
         require_robot_at(scenario, base if base is not None else planner.demo.q[
             len(planner.demo.q) // 2])
@@ -119,8 +119,8 @@ def cmd_calibrate_ft(args: argparse.Namespace) -> int:
                       tcp_speed_fraction=HARDWARE_TCP_SPEED_FRACTION if args.hardware else 1.0)
     say = (lambda *a: None) if args.quiet else (lambda *a: print(*a, file=sys.stderr))
     if args.hardware:
-        from cowlift_drake.hardware.calibrate_run import record_hardware
-        from cowlift_drake.hardware.run import refuse_simulation_only
+        from cowlift_drake.calibration.hardware_run import record_hardware
+        from cowlift_drake.link.run import refuse_simulation_only
 
         refuse_simulation_only(scenario)
         hw = record_hardware(scenario, planner, plan, settle_s=args.settle,

@@ -12,8 +12,8 @@ N_BASIS_RANGE = (2, 1000)
 def cmd_dmp(args: argparse.Namespace) -> int:
     import numpy as np
 
-    from cowlift_drake.demo import CRX25IA_JOINT_LIMITS_RAD, load_demo
-    from cowlift_drake.dmp import Dmp
+    from cowlift_drake.dmp.demo import CRX25IA_JOINT_LIMITS_RAD, load_demo
+    from cowlift_drake.dmp.primitive import Dmp
     from cowlift_drake.errors import DemoError, DmpError
 
     lo, hi = N_BASIS_RANGE

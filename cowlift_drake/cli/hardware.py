@@ -41,7 +41,7 @@ _FIELD_FLAGS = {"lcm_url": "hardware.lcm_url", "status_period_s": "hardware.stat
 
 def _scenario_with_overrides(args: argparse.Namespace):
     """The scenario with ``--set`` and then the shorthand flags (``--lcm-url`` ...) applied."""
-    from cowlift_drake.hardware.config import hardware_config
+    from cowlift_drake.link.config import hardware_config
 
     flags = [f"{key}={json.dumps(getattr(args, name))}" for name, key in _FIELD_FLAGS.items()
              if getattr(args, name, None) not in (None, "")]
@@ -51,15 +51,15 @@ def _scenario_with_overrides(args: argparse.Namespace):
 
 
 def cmd_driver_sim(args: argparse.Namespace) -> int:
-    from cowlift_drake.demo import load_demo
-    from cowlift_drake.hardware.driver_sim import (
+    from cowlift_drake.devices.driver_sim import (
         DriverSim,
         WireFaults,
         install_stop_handlers,
         write_report,
     )
+    from cowlift_drake.dmp.demo import load_demo
     from cowlift_drake.modes import parse_mode
-    from cowlift_drake.systems.human import HumanParams
+    from cowlift_drake.systems.partner.human import HumanParams
 
     scenario = _scenario_with_overrides(args)
     faults = WireFaults(
@@ -95,8 +95,8 @@ def cmd_driver_sim(args: argparse.Namespace) -> int:
     if args.report:
         write_report(args.report, report)
     if args.log:
-        from cowlift_drake.commands import write_csv_atomic
-        from cowlift_drake.hardware.driver_sim import log_columns
+        from cowlift_drake.devices.driver_sim import log_columns
+        from cowlift_drake.outputs.trajectory_csv import write_csv_atomic
 
         write_csv_atomic(args.log, log_columns(), driver.status_pub.rows)
     if not args.quiet:
@@ -111,9 +111,9 @@ def cmd_driver_sim(args: argparse.Namespace) -> int:
 
 
 def cmd_record_demo(args: argparse.Namespace) -> int:
-    from cowlift_drake.demo import save_demo
-    from cowlift_drake.hardware.config import hardware_config
-    from cowlift_drake.hardware.record import RecorderParams, record_demo
+    from cowlift_drake.devices.record_demo import RecorderParams, record_demo
+    from cowlift_drake.dmp.demo import save_demo
+    from cowlift_drake.link.config import hardware_config
     from cowlift_drake.workcell import build_workcell_model
 
     if args.out.is_dir():  # before the session: a teaching session must not be lost at the end
@@ -135,7 +135,7 @@ def cmd_record_demo(args: argparse.Namespace) -> int:
 
     enter = " (press Enter to start and to stop)" if args.trigger == "enter" else ""
     if args.source == "rmi":
-        from cowlift_drake.hardware.record import record_demo_rmi
+        from cowlift_drake.devices.record_demo import record_demo_rmi
 
         if not args.robot:
             raise CowliftError("record-demo --source rmi: --robot HOST is required (the "
@@ -257,19 +257,19 @@ def cmd_run_hardware(args: argparse.Namespace) -> int:
     starts from its own pick pose, where the robot (and the partner) must be."""
     # Imported here, not at the top: the controller's modules load Drake's systems, which
     # ``cowlift --help`` and the other commands' start-up would pay for.
-    from cowlift_drake.commands import write_csv_atomic, write_json_atomic
     from cowlift_drake.execution import EXIT_PROTECTIVE_STOP
-    from cowlift_drake.hardware.config import hardware_config
-    from cowlift_drake.hardware.run import (
+    from cowlift_drake.link.config import hardware_config
+    from cowlift_drake.link.run import (
         FAULT_COLUMNS,
         refuse_simulation_only,
         run_hardware_transport,
         summarize_hardware,
     )
     from cowlift_drake.modes import parse_mode
+    from cowlift_drake.outputs.run_log import LOG_COLUMNS
+    from cowlift_drake.outputs.run_report import write_run_outputs
+    from cowlift_drake.outputs.trajectory_csv import write_csv_atomic, write_json_atomic
     from cowlift_drake.planning.transport import TransportPlanner
-    from cowlift_drake.report import write_run_outputs
-    from cowlift_drake.run_log import LOG_COLUMNS
 
     scenario = load_scenario_arg(args)
     refuse_simulation_only(scenario)
@@ -294,8 +294,8 @@ def cmd_run_hardware(args: argparse.Namespace) -> int:
                             enabled=False if args.quiet else None)
     try:
         if getattr(args, "gripper", False):
-            from cowlift_drake.hardware.gripper_link import GripperLink
-            from cowlift_drake.hardware.run import run_gripper_transport
+            from cowlift_drake.link.gripper import GripperLink
+            from cowlift_drake.link.run import run_gripper_transport
 
             run = run_gripper_transport(
                 scenario, planned, args.mode, GripperLink(hardware_config(scenario)),

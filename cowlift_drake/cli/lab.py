@@ -20,14 +20,14 @@ def quiet_liblsl(args: argparse.Namespace) -> None:
 
     if getattr(args, "debug", False) or "LSLAPICFG" in os.environ:
         return
-    from cowlift_drake.hardware.lsl import import_pylsl
+    from cowlift_drake.lab.lsl_outlets import import_pylsl
 
     import_pylsl().set_config_content("[log]\nlevel = -3\n")
 
 
 def cmd_record_lsl(args: argparse.Namespace) -> int:
     """Record the named LSL streams to ``--out`` until SIGINT/SIGTERM or ``--duration-s``."""
-    from cowlift_drake.hardware.lsl_record import record_xdf
+    from cowlift_drake.lab.lsl_record import record_xdf
 
     quiet_liblsl(args)
     if args.duration_s is not None and not args.duration_s > 0:
@@ -68,7 +68,7 @@ def cmd_session(args: argparse.Namespace) -> int:
 
 def add_lab_commands(sub, handlers: dict) -> None:
     """Add ``record-lsl`` and ``session`` to ``sub``."""
-    from cowlift_drake.hardware.lsl import MARKER_STREAM, ROBOT_STREAM
+    from cowlift_drake.lab.lsl_outlets import MARKER_STREAM, ROBOT_STREAM
 
     ses = sub.add_parser(
         "session", help="run a participant's lab session (protocol, markers over LSL)",

@@ -11,7 +11,7 @@ from cowlift_drake.errors import LimitViolationError
 
 
 def cmd_plan(args: argparse.Namespace) -> int:
-    from cowlift_drake.commands import save_trajectory_csv, write_json_atomic
+    from cowlift_drake.outputs.trajectory_csv import save_trajectory_csv, write_json_atomic
     from cowlift_drake.planning.transport import TransportPlanner
 
     scenario = load_scenario_arg(args)

@@ -32,11 +32,11 @@ from cowlift_drake.modes import MODE_NAMES, parse_mode
 def cmd_run(args: argparse.Namespace) -> int:
     # Imported here, not at the top: the simulation's modules load Drake's systems, which
     # ``cowlift --help`` and the other commands' start-up would pay for.
-    from cowlift_drake.commands import write_csv_atomic, write_json_atomic
     from cowlift_drake.execution import EXIT_PROTECTIVE_STOP, run_transport
+    from cowlift_drake.outputs.run_log import LOG_COLUMNS
+    from cowlift_drake.outputs.run_report import write_run_outputs
+    from cowlift_drake.outputs.trajectory_csv import write_csv_atomic, write_json_atomic
     from cowlift_drake.planning.transport import TransportPlanner
-    from cowlift_drake.report import write_run_outputs
-    from cowlift_drake.run_log import LOG_COLUMNS
 
     if args.graphviz is not None:
         return write_graphviz(args)

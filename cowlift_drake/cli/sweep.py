@@ -13,7 +13,7 @@ from cowlift_drake.cli._common import (
 
 
 def cmd_sweep(args: argparse.Namespace) -> int:
-    from cowlift_drake.study.sweep import run_sweep
+    from cowlift_drake.study.sweep.run import run_sweep
 
     result = run_on_engine(run_sweep, args, args.sweep, args.out, label="sweep")
     n_total = len(result.executed) + len(result.skipped)

@@ -14,7 +14,7 @@ the project, never a direct jump:
    planner's time limit, q_m in collision or outside the limits, a colliding timed path) raises
    :class:`ReturnRefused` and nothing moves,
 3. **executed** through the hardware path of the transports
-   (:func:`~cowlift_drake.hardware.run.run_hardware_transport`: the watchdog, the σ gate, the
+   (:func:`~cowlift_drake.link.run.run_hardware_transport`: the watchdog, the σ gate, the
    protective stop, the start check, the outbox) in the unscaled mode :data:`RETURN_MODE`.
 
 σ during the return: nobody holds the part, so the partner's force does not scale the speed.
@@ -84,8 +84,8 @@ def plan_return(planner: TransportPlanner, q_from: np.ndarray, index: int, *,
 
 def run_return(scenario, planned: PlannedTransport, *, robot_stream=None):
     """Execute a planned return on the robot bridge (step 3 of the module docstring); the
-    :class:`~cowlift_drake.hardware.run.HardwareRun` (``completed`` False: the robot did not
+    :class:`~cowlift_drake.link.run.HardwareRun` (``completed`` False: the robot did not
     reach the pick)."""
-    from cowlift_drake.hardware.run import run_hardware_transport
+    from cowlift_drake.link.run import run_hardware_transport
 
     return run_hardware_transport(scenario, planned, RETURN_MODE, robot_stream=robot_stream)

@@ -21,7 +21,7 @@ The participant's folder ``<out>/<participant>/`` holds:
 
 An interrupted session (Ctrl-C, a crash, a kill) resumes at the first step without ``done.json``;
 a completed step is never run or written again unless repeated on purpose. Every run pushes
-``session_start`` on the marker stream (:mod:`cowlift_drake.markers`), so a phase left open by
+``session_start`` on the marker stream (:mod:`cowlift_drake.lab.markers`), so a phase left open by
 the interruption is dropped by the analysis.
 
 Terminal input (confirmations and the questionnaire) is read line by line from a text stream
@@ -169,7 +169,7 @@ class Session:
             simulate: bool = False) -> int:
         """Run every undone step (after moving ``repeat`` aside, if given); 0 when all steps
         are complete."""
-        from cowlift_drake.hardware.lsl import MarkerOutlet, RobotOutlet, local_clock
+        from cowlift_drake.lab.lsl_outlets import MarkerOutlet, RobotOutlet, local_clock
 
         state = self._load_or_create_state()
         order = state["order"]
@@ -305,7 +305,7 @@ class Session:
         return self._scenario
 
     def _teaching(self, folder: Path) -> list[str]:
-        from cowlift_drake.demo import load_demo, save_demo
+        from cowlift_drake.dmp.demo import load_demo, save_demo
         from cowlift_drake.planning.transport import TransportPlanner
 
         scenario = self.scenario()
@@ -326,8 +326,8 @@ class Session:
         return ["demo.csv", "teaching.json"]
 
     def _record_demo(self, scenario):
-        from cowlift_drake.hardware.config import hardware_config
-        from cowlift_drake.hardware.record import RecorderParams, record_demo
+        from cowlift_drake.devices.record_demo import RecorderParams, record_demo
+        from cowlift_drake.link.config import hardware_config
         from cowlift_drake.workcell import build_workcell_model
 
         model = build_workcell_model(scenario.directives, packages=scenario.packages)
@@ -348,7 +348,7 @@ class Session:
 
     def _planner(self):
         """The transport planner of the participant's demonstration (built once)."""
-        from cowlift_drake.demo import load_demo
+        from cowlift_drake.dmp.demo import load_demo
         from cowlift_drake.planning.transport import TransportPlanner
 
         if self._transport_planner is None:
@@ -367,7 +367,7 @@ class Session:
         return self._plans[planner]
 
     def _transport(self, step: Step, steps: list[Step], folder: Path) -> list[str]:
-        from cowlift_drake.run_log import LOG_COLUMNS
+        from cowlift_drake.outputs.run_log import LOG_COLUMNS
         from cowlift_drake.systems.robot_stream import RobotStreamPublisher
 
         scenario = self.scenario()
@@ -392,7 +392,7 @@ class Session:
         _, t0 = self.markers.push("transport_start", mode=step.mode, trial=step.trial)
         try:
             if self.hardware:
-                from cowlift_drake.hardware.run import run_hardware_transport, summarize_hardware
+                from cowlift_drake.link.run import run_hardware_transport, summarize_hardware
 
                 run = run_hardware_transport(scenario, planned, step.mode, robot_stream=stream)
                 summary = summarize_hardware(run, scenario)
@@ -431,15 +431,15 @@ class Session:
         robot is already there). Raises :class:`~cowlift_drake.lab.return_motion.ReturnRefused`
         (no collision-free path: nothing moved) or :class:`SessionError` (the return did not
         complete); the step stays undone, the session resumable."""
-        from cowlift_drake.hardware.config import hardware_config
-        from cowlift_drake.hardware.run import robot_offset, summarize_hardware
         from cowlift_drake.lab.return_motion import (
             RETURN_MODE,
             ReturnRefused,
             plan_return,
             run_return,
         )
-        from cowlift_drake.run_log import LOG_COLUMNS
+        from cowlift_drake.link.config import hardware_config
+        from cowlift_drake.link.run import robot_offset, summarize_hardware
+        from cowlift_drake.outputs.run_log import LOG_COLUMNS
         from cowlift_drake.systems.robot_stream import RobotStreamPublisher
 
         scenario = self.scenario()

@@ -26,7 +26,7 @@ import numpy as np
 
 from cowlift_drake.analysis.synthetic import LINE_HZ, PhysioExampleSpec
 from cowlift_drake.fileio import atomic_open
-from cowlift_drake.hardware.lsl import import_pylsl, stream_info
+from cowlift_drake.lab.lsl_outlets import import_pylsl, stream_info
 from cowlift_drake.modes import mode_label
 
 EEG_CHANNELS = ("F3", "F4", "P3", "P4")

@@ -41,7 +41,7 @@ class BatchedFrameKinematics:
 
     Build with :meth:`build`; call :meth:`evaluate` with q (N × n) and optionally q̇, q̈.
     (Plain numpy for planning; the station's LeafSystem with pose and velocity output ports is
-    :class:`cowlift_drake.station_systems.FrameKinematics`.)
+    :class:`cowlift_drake.station.systems.FrameKinematics`.)
     """
 
     def __init__(self, programs: list[list[tuple]], num_positions: int):

@@ -23,8 +23,8 @@ from dataclasses import dataclass, field
 import numpy as np
 from pydrake.math import RigidTransform, RollPitchYaw
 
-from cowlift_drake.demo import Demo, check_joint_limits, load_demo
-from cowlift_drake.dmp import Dmp
+from cowlift_drake.dmp.demo import Demo, check_joint_limits, load_demo
+from cowlift_drake.dmp.primitive import Dmp
 from cowlift_drake.errors import CowliftError, PlanningError, ScenarioError
 from cowlift_drake.modes import PLANNERS  # ("dmp", "bitrrt")
 from cowlift_drake.planning.collision import (

@@ -92,7 +92,7 @@ class UserConfig:
     ``bump_sharpness`` (path shape; ``null`` = the cohort's), ``demo_duration_s`` (how long the
     demonstration takes, s).
 
-    Timing preference of the simulated partner (:class:`~cowlift_drake.systems.human.HumanParams`
+    Timing preference of the simulated partner (:class:`~cowlift_drake.systems.partner.human.HumanParams`
     fields; ``null`` = the base scenario's ``human``): ``pace`` (preferred progress rate relative
     to the planned timing), ``ready_time_s`` (getting ready at the start, s),
     ``placement_pace`` (relative rate at the fixture).

@@ -7,7 +7,7 @@
   low-path user marked), with least-squares lines over the other users.
 - ``speed_override_<user>_<transport>_<mode>.png``: speed override σ and aligned wrench ρ of one
   scaled run over time (the paper's speed-override figure), via
-  :func:`cowlift_drake.report.plot_speed_override`.
+  :func:`cowlift_drake.outputs.run_report.plot_speed_override`.
 - ``durations.png``: transport duration per mode (runs and mean ± std), with the paper's values.
 """
 
@@ -19,7 +19,7 @@ from pathlib import Path
 import numpy as np
 
 from cowlift_drake.modes import MODES, get_mode, planner_of
-from cowlift_drake.report import agg_pyplot, plot_speed_override, save_figure
+from cowlift_drake.outputs.run_report import agg_pyplot, plot_speed_override, save_figure
 from cowlift_drake.study import indexes as ix
 from cowlift_drake.study.config import RunKey, StudyConfig
 from cowlift_drake.study.config import transport_names as study_transports

@@ -401,7 +401,7 @@ def _write_item(out_dir: Path, item, handle) -> None:
     """Client side: write one result item of a task (atomic files), then report it."""
     kind = item[0]
     if kind == "demo":
-        from cowlift_drake.demo import save_demo
+        from cowlift_drake.dmp.demo import save_demo
 
         _, user, demo = item
         path = demo_path(out_dir, user)

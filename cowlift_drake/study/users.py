@@ -6,14 +6,14 @@ cohort's :class:`~.config.PreferenceModel`:
 - arm length ``L_arm = arm_length_ratio · H`` (m);
 - preferred top of the TCP path ``z_top`` (m, world; see :class:`~.config.PreferenceModel`)
   and path shape (``toward_base_m``, ``bump_sharpness``);
-- timing preference: the base scenario's :class:`~cowlift_drake.systems.human.HumanParams` with
+- timing preference: the base scenario's :class:`~cowlift_drake.systems.partner.human.HumanParams` with
   the user's ``pace``, ``ready_time_s``, ``placement_pace`` and
   ``max_lead_m = lead_per_arm_length · L_arm``, and a seed per run.
 
 The user teaches by hand-guiding the TCP (without the part) from a few centimetres off the
 teaching start pose to a few centimetres off the goal pose along their preferred path; the
 joint-space demo comes from IK of that path with hand-guiding noise
-(:func:`cowlift_drake.teaching.synthesize_demo`). The lift over the straight line is
+(:func:`cowlift_drake.dmp.teaching.synthesize_demo`). The lift over the straight line is
 ``z_top − (z_start + z_goal)/2``, clipped to the model's ``[min_lift_m, max_lift_m]``.
 """
 
@@ -25,10 +25,10 @@ from dataclasses import dataclass
 import numpy as np
 from pydrake.math import RigidTransform
 
-from cowlift_drake.demo import Demo
+from cowlift_drake.dmp.demo import Demo
+from cowlift_drake.dmp.teaching import TeachingStyle, synthesize_demo
 from cowlift_drake.study.config import PreferenceModel, StudyConfig, UserConfig, derive_seed
-from cowlift_drake.systems.human import HumanParams
-from cowlift_drake.teaching import TeachingStyle, synthesize_demo
+from cowlift_drake.systems.partner.human import HumanParams
 from cowlift_drake.workcell import WorkcellModel
 
 

@@ -17,7 +17,7 @@ from cowlift_drake.systems.force_scaling import (
 )
 from cowlift_drake.systems.frame_path import frame_position_path
 from cowlift_drake.systems.ft_sensor import FtSensorModel, FtSensorParams
-from cowlift_drake.systems.human import HumanParams, SimulatedHuman
+from cowlift_drake.systems.partner.human import HumanParams, SimulatedHuman
 from cowlift_drake.systems.scaled_trajectory import ScaledTrajectorySource
 from cowlift_drake.systems.wrench_compensation import (
     CalibrationError,

@@ -20,7 +20,7 @@ Ports:
 - outputs ``position`` (n, rad) and ``velocity`` (n, rad/s), only with ``online=True``: the online
   rollout's state; ``phase`` (1) its canonical-system phase x.
 
-References: the DMP of :mod:`cowlift_drake.dmp` — Ijspeert et al., "Dynamical Movement
+References: the DMP of :mod:`cowlift_drake.dmp.primitive` — Ijspeert et al., "Dynamical Movement
 Primitives: Learning Attractor Models for Motor Behaviors," Neural Computation 25(2), 2013,
 doi:10.1162/NECO_a_00393; its robust formulation, Pastor et al., ICRA 2009,
 doi:10.1109/ROBOT.2009.5152385.
@@ -32,7 +32,7 @@ import numpy as np
 from pydrake.common.value import Value
 from pydrake.systems.framework import BasicVector, Context, LeafSystem
 
-from cowlift_drake.dmp import Dmp, DmpState
+from cowlift_drake.dmp.primitive import Dmp, DmpState
 from cowlift_drake.errors import DmpError
 
 #: Where the DMP path is cut before its goal (rad, max-norm): the rollout's last millimetres
@@ -66,7 +66,7 @@ def generate_path(dmp: Dmp, start: np.ndarray, goal: np.ndarray, *, path_dt_s: f
 
 
 class DmpGenerator(LeafSystem):
-    """A learned :class:`~cowlift_drake.dmp.Dmp` producing paths (see the module docstring).
+    """A learned :class:`~cowlift_drake.dmp.primitive.Dmp` producing paths (see the module docstring).
 
     .. pydrake_system::
 

@@ -1,7 +1,7 @@
 """The world path of a plant frame along a joint trajectory (forward kinematics, sampled).
 
 :class:`~cowlift_drake.systems.scaled_trajectory.ScaledTrajectorySource` (``tcp_path``) and
-:class:`~cowlift_drake.systems.human.SimulatedHuman` (``handle_path``) need the TCP's and the
+:class:`~cowlift_drake.systems.partner.human.SimulatedHuman` (``handle_path``) need the TCP's and the
 part handle's position ``p(s)`` as functions of the robot trajectory's nominal time; this builds
 them once, before execution.
 """

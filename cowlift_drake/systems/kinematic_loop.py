@@ -37,7 +37,7 @@ from pydrake.trajectories import PiecewisePolynomial, Trajectory
 from cowlift_drake.errors import CowliftError
 from cowlift_drake.systems.force_scaling import ForceProjectionSigmoid, ForceScalingParams
 from cowlift_drake.systems.ft_sensor import FtSensorModel, FtSensorParams
-from cowlift_drake.systems.human import HumanParams, SimulatedHuman
+from cowlift_drake.systems.partner.human import HumanParams, SimulatedHuman
 from cowlift_drake.systems.scaled_trajectory import ScaledTrajectorySource
 from cowlift_drake.systems.wrench_compensation import WrenchCompensation
 

@@ -22,7 +22,7 @@ named inputs go through a (C++) ``Multiplexer`` into one 9-vector
 ``[σ, ρ, ω_x, ω_y, ω_z, v_x, v_y, v_z, s/T]``, read by one ``Eval`` per tick (instead of four),
 no state is written (the session-5 counter cost two more calls), the event's status object is
 made once, and the sink gets a tuple of those numbers. The sink stamps the sample (the LSL outlet of
-:mod:`cowlift_drake.hardware.lsl` with ``pylsl.local_clock()`` at the call: the moment the
+:mod:`cowlift_drake.lab.lsl_outlets` with ``pylsl.local_clock()`` at the call: the moment the
 controller acts, buffered and pushed in chunks); it must be cheap.
 """
 

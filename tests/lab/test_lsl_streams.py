@@ -12,8 +12,8 @@ import pytest
 
 from cowlift_drake.errors import CowliftError
 from cowlift_drake.execution import run_transport
-from cowlift_drake.hardware.lsl import MarkerOutlet, RobotOutlet, lsl_clock_reader
-from cowlift_drake.markers import MarkerError, format_marker, pair_phases, parse_marker
+from cowlift_drake.lab.lsl_outlets import MarkerOutlet, RobotOutlet, lsl_clock_reader
+from cowlift_drake.lab.markers import MarkerError, format_marker, pair_phases, parse_marker
 from cowlift_drake.paths import DEFAULT_SCENARIO
 from cowlift_drake.planning.transport import TransportPlanner
 from cowlift_drake.scenario import load_scenario

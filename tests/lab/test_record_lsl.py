@@ -14,8 +14,8 @@ import numpy as np
 import pylsl
 import pyxdf
 
-from cowlift_drake.hardware.lsl import MarkerOutlet, stream_info
-from cowlift_drake.hardware.xdf import chunk, samples_content, varlen
+from cowlift_drake.lab.lsl_outlets import MarkerOutlet, stream_info
+from cowlift_drake.lab.xdf_writer import chunk, samples_content, varlen
 from tests.lab.lsl_helpers import unique
 
 ROOT = Path(__file__).resolve().parents[2]
@@ -120,7 +120,7 @@ def test_recorder_stops_on_sigterm(tmp_path):
 
 
 def test_record_xdf_stops_after_its_duration(tmp_path):
-    from cowlift_drake.hardware.lsl_record import record_xdf
+    from cowlift_drake.lab.lsl_record import record_xdf
 
     name = unique("cowlift-markers")
     markers = MarkerOutlet(name, source_id=name)

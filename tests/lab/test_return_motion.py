@@ -66,14 +66,14 @@ def test_session_refuses_the_return_and_stays_resumable(tmp_path):
     from drake import lcmt_iiwa_command
     from pydrake.lcm import DrakeLcm
 
-    from cowlift_drake.demo import load_demo, save_demo
-    from cowlift_drake.hardware.config import hardware_config
-    from cowlift_drake.hardware.protocol import encode_status
+    from cowlift_drake.dmp.demo import load_demo, save_demo
     from cowlift_drake.lab.protocol import load_protocol
     from cowlift_drake.lab.session import Session, Terminal
-    from tests.hardware.procs import scenario_file, unique_url
+    from cowlift_drake.link.config import hardware_config
+    from cowlift_drake.link.protocol import encode_status
     from tests.lab.lsl_helpers import open_inlet, pull_all
     from tests.lab.session_helpers import write_protocol
+    from tests.procs import scenario_file, unique_url
 
     url = unique_url()
     scenario_path = scenario_file(tmp_path, url)

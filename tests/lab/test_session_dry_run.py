@@ -24,7 +24,7 @@ import numpy as np
 import pytest
 
 from cowlift_drake.analysis.physio import PhysioConfig, analyze_physio, load_study
-from cowlift_drake.analysis.xdf import XdfStreams, load_xdf_study
+from cowlift_drake.analysis.xdf.reader import XdfStreams, load_xdf_study
 from cowlift_drake.modes import mode_label
 from tests.lab.session_helpers import answers, cli, drive, write_protocol
 
@@ -243,7 +243,7 @@ def _interrupted_runs(args, steps: Path, folder: Path) -> dict:
 
 def _analyse_resumed_recording(xdf: Path, names: dict, folder: Path, tmp_path: Path) -> None:
     """The XDF of runs 1-3 is analysed and says what it left out (the CLI prints these notes
-    and writes them into the report: tests/analysis/test_xdf_input.py); the phases are the run
+    and writes them into the report: tests/analysis/xdf/test_xdf_input.py); the phases are the run
     logs' (within one EEG sample); dmp_t2 gives the CSV pipeline's values on run 3's signals
     (the only run not killed, so the only one with CSV files)."""
     study = load_xdf_study([xdf], XdfStreams(marker_stream=names["markers"],

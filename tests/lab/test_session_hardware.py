@@ -18,7 +18,8 @@ import pytest
 from cowlift_drake.paths import DEFAULT_SCENARIO
 from cowlift_drake.planning.transport import TransportPlanner
 from cowlift_drake.scenario import load_scenario
-from tests.hardware.procs import (
+from tests.lab.session_helpers import cli, drive, write_protocol
+from tests.procs import (
     REALTIME_PRIORITY,
     hardware_cli,
     relaxed_scenario_file,
@@ -27,7 +28,6 @@ from tests.hardware.procs import (
     wait,
     wait_for_status,
 )
-from tests.lab.session_helpers import cli, drive, write_protocol
 
 
 @pytest.mark.slow

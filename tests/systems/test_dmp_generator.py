@@ -6,8 +6,8 @@ from pydrake.systems.analysis import Simulator
 from pydrake.systems.framework import DiagramBuilder
 from pydrake.systems.primitives import ConstantVectorSource
 
-from cowlift_drake.demo import minimum_jerk_demo
-from cowlift_drake.dmp import Dmp
+from cowlift_drake.dmp.demo import minimum_jerk_demo
+from cowlift_drake.dmp.primitive import Dmp
 from cowlift_drake.errors import DmpError
 from cowlift_drake.systems.dmp_generator import DmpGenerator, generate_path
 
