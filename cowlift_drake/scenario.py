@@ -53,6 +53,12 @@ from cowlift_drake.params import (
     ProtectiveStopParams,
 )
 from cowlift_drake.schema import MIN_STEP, Overrides, Range, check_ranges, load_typed_yaml
+from cowlift_drake.workcell import (
+    ROBOT_INSTANCE,
+    add_packages,
+    directive_model_instances,
+    package_name,
+)
 
 #: The hard cap must exceed the nominal TCP speed by at least this fraction:
 #: ``limits.tcp_speed_cap_m_s ≥ limits.tcp_speed_m_s × (1 + MIN_CAP_MARGIN_FRACTION)``. The
@@ -658,7 +664,6 @@ MAX_DIRECTIVES_DEPTH = 20
 def _resolve_packages(scenario: Scenario) -> PackageMap:
     """Make ``packages`` absolute and check them; the package map the directives resolve with
     (the shipped ``cowlift_models`` and the user's packages)."""
-    from cowlift_drake.workcell import add_packages, package_name
 
     package_map = PackageMap.MakeEmpty()
     add_packages(package_map)
@@ -798,7 +803,6 @@ def _check_robot_instance(scenario: Scenario) -> None:
     planner moves (:data:`cowlift_drake.workcell.ROBOT_INSTANCE`): otherwise the plan and the
     station would drive different models. Checked from the directives alone (no model file is
     parsed); frames inside the models are checked when the planner builds the workcell."""
-    from cowlift_drake.workcell import ROBOT_INSTANCE, directive_model_instances
 
     name = scenario.robot_model_instance
     instances = directive_model_instances(scenario.directives, scenario.packages)

@@ -28,12 +28,13 @@ def _package_imports(path: Path) -> set[str]:
 
 @pytest.mark.parametrize("module", sorted(VOCABULARY))
 def test_vocabulary_imports_only_vocabulary(module):
-    path = PACKAGE / (module.removeprefix("cowlift_drake.") + ".py")
+    path = PACKAGE / (module.removeprefix("cowlift_drake.").replace(".", "/") + ".py")
     assert _package_imports(path) <= VOCABULARY - {module}
 
 
 def test_station_modules_do_not_import_each_other():
-    assert "cowlift_drake.station.simulated" not in _package_imports(PACKAGE / "hardware" / "station.py")
+    assert "cowlift_drake.station.simulated" not in _package_imports(
+        PACKAGE / "link" / "station.py")
 
 
 def test_the_mode_table():

@@ -43,11 +43,18 @@ from cowlift_drake.calibration.fit import AXES, FtCalibration, check_residuals, 
 from cowlift_drake.errors import CowliftError, PlanningError
 from cowlift_drake.execution import make_simulator, payload_in_sensor_frame
 from cowlift_drake.fileio import write_text_atomic
+from cowlift_drake.planning.collision import check_trajectory, describe_collision
 from cowlift_drake.planning.timing import TimedPath, TimingReport
-from cowlift_drake.planning.transport import TransportPlanner, TransportQuery
+from cowlift_drake.planning.transport import (
+    PlannedTransport,
+    TransportPlanner,
+    TransportQuery,
+    require_collision_free_report,
+)
 from cowlift_drake.scenario import Scenario
 from cowlift_drake.station.ports import FT_SENSOR_FRAME, station_frame
 from cowlift_drake.station.simulated import MakeStation, set_initial_configuration
+from cowlift_drake.workcell import build_workcell_model
 
 #: Points of the straight joint-space line between two poses, before the timing.
 LINE_POINTS = 50
@@ -150,7 +157,6 @@ def plan_poses(planner: TransportPlanner, *, base: np.ndarray | None = None,
                 f"{math.degrees(q[j]):.1f}° is outside [{math.degrees(lo[j]):.1f}, "
                 f"{math.degrees(hi[j]):.1f}]°")
         if not planner.checker.CheckConfigCollisionFree(q):
-            from cowlift_drake.planning.collision import describe_collision
             raise PlanningError(
                 f"calibration pose {k + 1} (wrist offsets {list(offset)}°) is in collision: "
                 f"{describe_collision(planner.checker, q)}")
@@ -326,11 +332,6 @@ def as_planned_transport(planner: TransportPlanner, motion: CalibrationTrajector
     """The calibration motion as a :class:`~cowlift_drake.planning.transport.PlannedTransport`
     of the ``dmp`` planner (what ``cowlift run --hardware``'s loop executes), collision-checked
     along the joined trajectory; raises :class:`PlanningError` if it collides."""
-    from cowlift_drake.planning.collision import check_trajectory
-    from cowlift_drake.planning.transport import (
-        PlannedTransport,
-        require_collision_free_report,
-    )
 
     traj = motion.trajectory
     q0, q1 = traj.value(traj.start_time()).ravel(), traj.value(traj.end_time()).ravel()
@@ -400,7 +401,6 @@ def fit_record(record: StaticRecord, rotation: str = "rpy") -> FtCalibration:
 def model_payload(scenario: Scenario) -> tuple[float, np.ndarray]:
     """The payload the compensation uses: the measured one of ``wrench_compensation`` where
     set, else the robot model's gripper + part (mass kg, centre of mass in S, m)."""
-    from cowlift_drake.workcell import build_workcell_model
 
     comp = scenario.wrench_compensation
     model = build_workcell_model(scenario.directives, packages=scenario.packages)

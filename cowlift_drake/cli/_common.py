@@ -30,6 +30,7 @@ def add_set_argument(p, what: str = "scenario") -> None:
 
 def load_scenario_arg(args, extra: list[str] | None = None):
     """``load_scenario(args.scenario, overrides=args.overrides + extra)``."""
+    # Deferred to the command: `cowlift --help` and the other commands do not load it.
     from cowlift_drake.scenario import load_scenario
 
     overrides = [*getattr(args, "overrides", []), *(extra or [])]

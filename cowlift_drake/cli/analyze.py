@@ -96,6 +96,7 @@ def cmd_analyze(args) -> int:
             raise CowliftError("analyze physio: give study folders or --xdf FILE..., not both "
                                "or neither")
         if args.xdf:
+            # Deferred to the command: `cowlift --help` and the other commands do not load it.
             from cowlift_drake.analysis.xdf.reader import XdfStreams, load_xdf_study
 
             study = load_xdf_study(args.xdf, XdfStreams(

@@ -31,6 +31,7 @@ def _wrist_offsets(text: str) -> list[list[float]]:
 
 def add_calibrate_parser(subparsers, handlers: dict) -> None:
     """Add ``calibrate-ft`` to ``subparsers`` and register its handler."""
+    # Deferred to the command: `cowlift --help` and the other commands do not load it.
     from cowlift_drake.calibration.defaults import (
         CHECK_FORCE_RMS_N,
         CHECK_TORQUE_RMS_NM,
@@ -75,6 +76,7 @@ def add_calibrate_parser(subparsers, handlers: dict) -> None:
 
 
 def cmd_calibrate_ft(args: argparse.Namespace) -> int:
+    # Deferred to the command: `cowlift --help` and the other commands do not load it.
     from cowlift_drake.calibration.fit import AXES
     from cowlift_drake.calibration.procedure import (
         DEFAULT_WRIST_OFFSETS_DEG,
@@ -102,12 +104,14 @@ def cmd_calibrate_ft(args: argparse.Namespace) -> int:
         if len(args.base_deg) != n:
             raise CowliftError(f"--base-deg: expected {n} joint values, got {len(args.base_deg)}")
         base = np.radians(args.base_deg)
+    # Deferred to the command: `cowlift --help` and the other commands do not load it.
     from cowlift_drake.calibration.defaults import (
         HARDWARE_JOINT_SPEED_FRACTION,
         HARDWARE_TCP_SPEED_FRACTION,
     )
 
     if args.hardware:   # refuse before planning the poses if the robot is not at the base
+        # Deferred to the command: `cowlift --help` and the other commands do not load it.
         from cowlift_drake.calibration.hardware_run import require_robot_at
 
         require_robot_at(scenario, base if base is not None else planner.demo.q[
@@ -119,6 +123,7 @@ def cmd_calibrate_ft(args: argparse.Namespace) -> int:
                       tcp_speed_fraction=HARDWARE_TCP_SPEED_FRACTION if args.hardware else 1.0)
     say = (lambda *a: None) if args.quiet else (lambda *a: print(*a, file=sys.stderr))
     if args.hardware:
+        # Deferred to the command: `cowlift --help` and the other commands do not load it.
         from cowlift_drake.calibration.hardware_run import record_hardware
         from cowlift_drake.link.run import refuse_simulation_only
 

@@ -12,6 +12,7 @@ N_BASIS_RANGE = (2, 1000)
 def cmd_dmp(args: argparse.Namespace) -> int:
     import numpy as np
 
+    # Deferred to the command: `cowlift --help` and the other commands do not load it.
     from cowlift_drake.dmp.demo import CRX25IA_JOINT_LIMITS_RAD, load_demo
     from cowlift_drake.dmp.primitive import Dmp
     from cowlift_drake.errors import DemoError, DmpError

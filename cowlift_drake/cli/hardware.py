@@ -41,6 +41,7 @@ _FIELD_FLAGS = {"lcm_url": "hardware.lcm_url", "status_period_s": "hardware.stat
 
 def _scenario_with_overrides(args: argparse.Namespace):
     """The scenario with ``--set`` and then the shorthand flags (``--lcm-url`` ...) applied."""
+    # Deferred to the command: `cowlift --help` and the other commands do not load it.
     from cowlift_drake.link.config import hardware_config
 
     flags = [f"{key}={json.dumps(getattr(args, name))}" for name, key in _FIELD_FLAGS.items()
@@ -51,6 +52,7 @@ def _scenario_with_overrides(args: argparse.Namespace):
 
 
 def cmd_driver_sim(args: argparse.Namespace) -> int:
+    # Deferred to the command: `cowlift --help` and the other commands do not load it.
     from cowlift_drake.devices.driver_sim import (
         DriverSim,
         WireFaults,
@@ -72,6 +74,7 @@ def cmd_driver_sim(args: argparse.Namespace) -> int:
                            lead_in_s=args.lead_in, tail_s=args.tail)
         what = f"hand-guiding {args.hand_guide}"
     else:
+        # Deferred to the command: `cowlift --help` and the other commands do not load it.
         from cowlift_drake.planning.transport import TransportPlanner
 
         (index,) = transport_indices(args.transport, len(scenario.transports))
@@ -95,6 +98,7 @@ def cmd_driver_sim(args: argparse.Namespace) -> int:
     if args.report:
         write_report(args.report, report)
     if args.log:
+        # Deferred to the command: `cowlift --help` and the other commands do not load it.
         from cowlift_drake.devices.driver_sim import log_columns
         from cowlift_drake.outputs.trajectory_csv import write_csv_atomic
 
@@ -111,6 +115,7 @@ def cmd_driver_sim(args: argparse.Namespace) -> int:
 
 
 def cmd_record_demo(args: argparse.Namespace) -> int:
+    # Deferred to the command: `cowlift --help` and the other commands do not load it.
     from cowlift_drake.devices.record_demo import RecorderParams, record_demo
     from cowlift_drake.dmp.demo import save_demo
     from cowlift_drake.link.config import hardware_config
@@ -135,6 +140,7 @@ def cmd_record_demo(args: argparse.Namespace) -> int:
 
     enter = " (press Enter to start and to stop)" if args.trigger == "enter" else ""
     if args.source == "rmi":
+        # Deferred to the command: `cowlift --help` and the other commands do not load it.
         from cowlift_drake.devices.record_demo import record_demo_rmi
 
         if not args.robot:
@@ -294,6 +300,7 @@ def cmd_run_hardware(args: argparse.Namespace) -> int:
                             enabled=False if args.quiet else None)
     try:
         if getattr(args, "gripper", False):
+            # Deferred to the command: `cowlift --help` and the other commands do not load it.
             from cowlift_drake.link.gripper import GripperLink
             from cowlift_drake.link.run import run_gripper_transport
 

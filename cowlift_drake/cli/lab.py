@@ -20,6 +20,7 @@ def quiet_liblsl(args: argparse.Namespace) -> None:
 
     if getattr(args, "debug", False) or "LSLAPICFG" in os.environ:
         return
+    # Deferred to the command: `cowlift --help` and the other commands do not load it.
     from cowlift_drake.lab.lsl_outlets import import_pylsl
 
     import_pylsl().set_config_content("[log]\nlevel = -3\n")
@@ -27,6 +28,7 @@ def quiet_liblsl(args: argparse.Namespace) -> None:
 
 def cmd_record_lsl(args: argparse.Namespace) -> int:
     """Record the named LSL streams to ``--out`` until SIGINT/SIGTERM or ``--duration-s``."""
+    # Deferred to the command: `cowlift --help` and the other commands do not load it.
     from cowlift_drake.lab.lsl_record import record_xdf
 
     quiet_liblsl(args)
@@ -52,6 +54,7 @@ def cmd_record_lsl(args: argparse.Namespace) -> int:
 
 def cmd_session(args: argparse.Namespace) -> int:
     """Run (or resume) a participant's session."""
+    # Deferred to the command: `cowlift --help` and the other commands do not load it.
     from cowlift_drake.lab.protocol import load_protocol
     from cowlift_drake.lab.session import Session
 
@@ -68,6 +71,7 @@ def cmd_session(args: argparse.Namespace) -> int:
 
 def add_lab_commands(sub, handlers: dict) -> None:
     """Add ``record-lsl`` and ``session`` to ``sub``."""
+    # Deferred to the command: `cowlift --help` and the other commands do not load it.
     from cowlift_drake.lab.lsl_outlets import MARKER_STREAM, ROBOT_STREAM
 
     ses = sub.add_parser(

@@ -11,6 +11,7 @@ from cowlift_drake.errors import LimitViolationError
 
 
 def cmd_plan(args: argparse.Namespace) -> int:
+    # Deferred to the command: `cowlift --help` and the other commands do not load it.
     from cowlift_drake.outputs.trajectory_csv import save_trajectory_csv, write_json_atomic
     from cowlift_drake.planning.transport import TransportPlanner
 

@@ -87,6 +87,7 @@ def write_graphviz(args: argparse.Namespace) -> int:
     """``--graphviz FILE``: plan the first selected transport, build its loop
     (:func:`~cowlift_drake.execution.build_transport_diagram`, with the LCM station if
     ``--hardware``) and write ``diagram.GetGraphvizString()`` to FILE; nothing is simulated."""
+    # Deferred to the command: `cowlift --help` and the other commands do not load it.
     from cowlift_drake.execution import build_transport_diagram
     from cowlift_drake.planning.transport import TransportPlanner
 

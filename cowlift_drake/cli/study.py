@@ -14,6 +14,7 @@ from cowlift_drake.cli._common import (
 
 
 def cmd_study(args: argparse.Namespace) -> int:
+    # Deferred to the command: `cowlift --help` and the other commands do not load it.
     from cowlift_drake.study.runner import run_study
 
     result = run_on_engine(run_study, args, args.study, args.out, users=args.users)

@@ -13,6 +13,7 @@ from cowlift_drake.cli._common import (
 
 
 def cmd_sweep(args: argparse.Namespace) -> int:
+    # Deferred to the command: `cowlift --help` and the other commands do not load it.
     from cowlift_drake.study.sweep.run import run_sweep
 
     result = run_on_engine(run_sweep, args, args.sweep, args.out, label="sweep")

@@ -29,10 +29,11 @@ import numpy as np
 from drake import lcmt_iiwa_status
 from pydrake.lcm import DrakeLcm, DrakeLcmInterface
 
+from cowlift_drake.devices.fanuc.rmi import RmiClient, RmiError
 from cowlift_drake.dmp.demo import Demo
 from cowlift_drake.errors import CowliftError
 from cowlift_drake.link.config import HardwareConfig
-from cowlift_drake.link.protocol import decode_status
+from cowlift_drake.link.protocol import decode_status, from_wire
 
 TRIGGERS = ("motion", "enter")
 
@@ -253,8 +254,6 @@ def record_demo_rmi(
     Raises :class:`RecordingError` if the controller does not answer (``timeout_s`` per reply)
     or nothing was recorded; ``max_duration_s`` (wall clock) bounds the session.
     """
-    from cowlift_drake.devices.fanuc.rmi import RmiClient, RmiError
-    from cowlift_drake.link.protocol import from_wire
 
     if not (period_s > 0 and resample_s > 0):
         raise RecordingError("record-demo: the RMI period and the resample period must be > 0")

@@ -36,6 +36,8 @@ import numpy as np
 
 from cowlift_drake.errors import PlanningError
 from cowlift_drake.lab.protocol import SessionError
+from cowlift_drake.link.run import run_hardware_transport
+from cowlift_drake.planning.ompl_setup import BiTRRTConfig, plan_bitrrt
 from cowlift_drake.planning.transport import PlannedTransport, TransportPlanner, TransportQuery
 
 #: The mode the return runs in: BiTRRT's path at its nominal timing (σ ≡ 1, unscaled).
@@ -58,7 +60,6 @@ def plan_return(planner: TransportPlanner, q_from: np.ndarray, index: int, *,
     """
     import dataclasses
 
-    from cowlift_drake.planning.ompl_setup import BiTRRTConfig, plan_bitrrt
 
     target = planner.query(index)
     q_from = np.asarray(q_from, float).ravel()
@@ -86,6 +87,5 @@ def run_return(scenario, planned: PlannedTransport, *, robot_stream=None):
     """Execute a planned return on the robot bridge (step 3 of the module docstring); the
     :class:`~cowlift_drake.link.run.HardwareRun` (``completed`` False: the robot did not
     reach the pick)."""
-    from cowlift_drake.link.run import run_hardware_transport
 
     return run_hardware_transport(scenario, planned, RETURN_MODE, robot_stream=robot_stream)

@@ -42,7 +42,11 @@ from typing import TextIO
 
 import numpy as np
 
+from cowlift_drake.devices.record_demo import RecorderParams, record_demo
+from cowlift_drake.dmp.demo import load_demo, save_demo
+from cowlift_drake.execution import run_transport
 from cowlift_drake.fileio import write_csv_atomic, write_json_atomic
+from cowlift_drake.lab.lsl_outlets import MarkerOutlet, RobotOutlet, local_clock
 from cowlift_drake.lab.protocol import SessionError, SessionProtocol
 from cowlift_drake.lab.questionnaire_entry import (
     COLUMNS,
@@ -50,7 +54,16 @@ from cowlift_drake.lab.questionnaire_entry import (
     ask_ranking,
     template_rows,
 )
+from cowlift_drake.lab.return_motion import RETURN_MODE, ReturnRefused, plan_return, run_return
+from cowlift_drake.lab.simulated_physio import SyntheticPhysioStreamer
+from cowlift_drake.link.config import hardware_config
+from cowlift_drake.link.run import robot_offset, run_hardware_transport, summarize_hardware
 from cowlift_drake.modes import MODE_NAMES, mode_label, planner_of
+from cowlift_drake.outputs.run_log import LOG_COLUMNS
+from cowlift_drake.planning.transport import TransportPlanner
+from cowlift_drake.scenario import load_scenario
+from cowlift_drake.systems.robot_stream import RobotStreamPublisher
+from cowlift_drake.workcell import build_workcell_model
 
 PARTICIPANT_ID = re.compile(r"[A-Za-z0-9][A-Za-z0-9_-]{0,63}")
 SESSION_FILE = "session.json"
@@ -169,7 +182,6 @@ class Session:
             simulate: bool = False) -> int:
         """Run every undone step (after moving ``repeat`` aside, if given); 0 when all steps
         are complete."""
-        from cowlift_drake.lab.lsl_outlets import MarkerOutlet, RobotOutlet, local_clock
 
         state = self._load_or_create_state()
         order = state["order"]
@@ -194,7 +206,6 @@ class Session:
         if lsl.robot_stream:
             self.robot = RobotOutlet(lsl.robot_stream, source_id=f"{lsl.robot_stream}")
         if simulate:
-            from cowlift_drake.lab.simulated_physio import SyntheticPhysioStreamer
 
             sim = self.protocol.simulate
             self.physio = SyntheticPhysioStreamer(
@@ -299,14 +310,11 @@ class Session:
     def scenario(self):
         """The protocol's scenario (loaded once, with the overrides)."""
         if self._scenario is None:
-            from cowlift_drake.scenario import load_scenario
 
             self._scenario = load_scenario(self.protocol.scenario, overrides=self.overrides)
         return self._scenario
 
     def _teaching(self, folder: Path) -> list[str]:
-        from cowlift_drake.dmp.demo import load_demo, save_demo
-        from cowlift_drake.planning.transport import TransportPlanner
 
         scenario = self.scenario()
         self._confirm("step teaching: one kinesthetic demonstration of the transport")
@@ -326,9 +334,6 @@ class Session:
         return ["demo.csv", "teaching.json"]
 
     def _record_demo(self, scenario):
-        from cowlift_drake.devices.record_demo import RecorderParams, record_demo
-        from cowlift_drake.link.config import hardware_config
-        from cowlift_drake.workcell import build_workcell_model
 
         model = build_workcell_model(scenario.directives, packages=scenario.packages)
         n = model.plant.num_positions(model.robot)
@@ -348,8 +353,6 @@ class Session:
 
     def _planner(self):
         """The transport planner of the participant's demonstration (built once)."""
-        from cowlift_drake.dmp.demo import load_demo
-        from cowlift_drake.planning.transport import TransportPlanner
 
         if self._transport_planner is None:
             demo_file = self.step_dir("teaching") / "demo.csv"
@@ -367,8 +370,6 @@ class Session:
         return self._plans[planner]
 
     def _transport(self, step: Step, steps: list[Step], folder: Path) -> list[str]:
-        from cowlift_drake.outputs.run_log import LOG_COLUMNS
-        from cowlift_drake.systems.robot_stream import RobotStreamPublisher
 
         scenario = self.scenario()
         planned = self._plan(step.mode)
@@ -392,12 +393,10 @@ class Session:
         _, t0 = self.markers.push("transport_start", mode=step.mode, trial=step.trial)
         try:
             if self.hardware:
-                from cowlift_drake.link.run import run_hardware_transport, summarize_hardware
 
                 run = run_hardware_transport(scenario, planned, step.mode, robot_stream=stream)
                 summary = summarize_hardware(run, scenario)
             else:
-                from cowlift_drake.execution import run_transport
 
                 run = run_transport(scenario, planned, step.mode, robot_stream=stream)
                 summary = run.summary
@@ -431,16 +430,6 @@ class Session:
         robot is already there). Raises :class:`~cowlift_drake.lab.return_motion.ReturnRefused`
         (no collision-free path: nothing moved) or :class:`SessionError` (the return did not
         complete); the step stays undone, the session resumable."""
-        from cowlift_drake.lab.return_motion import (
-            RETURN_MODE,
-            ReturnRefused,
-            plan_return,
-            run_return,
-        )
-        from cowlift_drake.link.config import hardware_config
-        from cowlift_drake.link.run import robot_offset, summarize_hardware
-        from cowlift_drake.outputs.run_log import LOG_COLUMNS
-        from cowlift_drake.systems.robot_stream import RobotStreamPublisher
 
         scenario = self.scenario()
         q0 = planned.timed.trajectory.value(0).ravel()

@@ -26,7 +26,14 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from cowlift_drake.errors import CowliftError, ScenarioError
-from cowlift_drake.execution import Progress, TransportRun, make_simulator
+from cowlift_drake.execution import (
+    Progress,
+    TransportRun,
+    advance_until_done,
+    build_transport_diagram,
+    make_simulator,
+    summarize,
+)
 from cowlift_drake.link.config import hardware_config
 from cowlift_drake.link.gripper_protocol import GraspRefused  # noqa: F401  (re-exported)
 from cowlift_drake.link.protocol import BRIDGE_END, decode_ft, decode_status
@@ -168,7 +175,6 @@ def run_hardware_transport(
     ``robot_stream``: an optional publisher of the loop's state (the lab session's LSL robot
     stream, see :func:`~cowlift_drake.execution.build_transport_diagram`).
     """
-    from cowlift_drake.execution import advance_until_done, build_transport_diagram
 
     refuse_simulation_only(scenario)
     cfg = hardware_config(scenario)
@@ -370,7 +376,6 @@ def run_gripper_transport(
 def summarize_hardware(run: HardwareRun, scenario: Scenario) -> dict:
     """The simulated run's summary (:func:`cowlift_drake.execution.summarize`) plus hardware
     fields: fault counts by cause, message counters and command period jitter (ms)."""
-    from cowlift_drake.execution import summarize
 
     summary = summarize(run, scenario)
     by_cause: dict[str, int] = {}

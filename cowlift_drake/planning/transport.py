@@ -36,6 +36,7 @@ from cowlift_drake.planning.collision import (
 )
 from cowlift_drake.planning.ik import solve_tcp_ik
 from cowlift_drake.planning.kinematics import BatchedFrameKinematics
+from cowlift_drake.planning.ompl_setup import BiTRRTConfig, plan_bitrrt
 from cowlift_drake.planning.timing import SpeedLimits, TimedPath, speed_limits_from_plant, time_path
 from cowlift_drake.scenario import PoseConfig, Scenario
 from cowlift_drake.systems.dmp_generator import generate_path
@@ -282,7 +283,6 @@ class TransportPlanner:
         return planned
 
     def _bitrrt_path(self, query: TransportQuery, seed: int | None, config):
-        from cowlift_drake.planning.ompl_setup import BiTRRTConfig, plan_bitrrt
 
         config = dataclasses.replace(config or BiTRRTConfig())  # never mutate the caller's
         if seed is not None:

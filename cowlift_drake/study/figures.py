@@ -21,6 +21,7 @@ import numpy as np
 from cowlift_drake.modes import MODES, get_mode, planner_of
 from cowlift_drake.outputs.run_report import agg_pyplot, plot_speed_override, save_figure
 from cowlift_drake.study import indexes as ix
+from cowlift_drake.study.analysis import MODE_LABEL, PAPER_TIME_S
 from cowlift_drake.study.config import RunKey, StudyConfig
 from cowlift_drake.study.config import transport_names as study_transports
 from cowlift_drake.study.store import OK, log_path, read_log
@@ -135,7 +136,6 @@ def plot_height_ratio(study: StudyConfig, idx: dict, path: Path) -> None:
 
 
 def plot_durations(idx: dict, records: list[dict], path: Path) -> None:
-    from cowlift_drake.study.analysis import MODE_LABEL, PAPER_TIME_S
 
     plt = agg_pyplot()
     modes = idx["modes"]

@@ -18,9 +18,10 @@ from cowlift_drake.study.analysis import (
     write_tables,
     write_text_atomic,
 )
-from cowlift_drake.study.config import StudyConfig
+from cowlift_drake.study.config import StudyConfig, mode_order
 from cowlift_drake.study.figures import write_figures
 from cowlift_drake.study.store import OK
+from cowlift_drake.study.users import make_user
 
 
 def _f(x, fmt=".3f") -> str:
@@ -29,7 +30,6 @@ def _f(x, fmt=".3f") -> str:
 
 def write_report(study: StudyConfig, scenario, records: list[dict], idx: dict,
                  figures: dict[str, str], out_dir: Path) -> Path:
-    from cowlift_drake.study.users import make_user
 
     lines: list[str] = []
     add = lines.append
@@ -54,7 +54,6 @@ def write_report(study: StudyConfig, scenario, records: list[dict], idx: dict,
     add("| user | sex | height [cm] | arm [m] | preferred top z [m] | pace | ready [s] | "
         "placement pace | mode order |")
     add("|---|---|---|---|---|---|---|---|---|")
-    from cowlift_drake.study.config import mode_order
 
     for cfg in study.users:
         u = make_user(study, cfg, scenario.human)

@@ -37,13 +37,17 @@ from pathlib import Path
 
 import numpy as np
 
+from cowlift_drake.dmp.demo import save_demo
 from cowlift_drake.errors import CowliftError
+from cowlift_drake.execution import run_transport
 from cowlift_drake.fileio import write_json_atomic, write_npz_atomic
 from cowlift_drake.modes import parse_mode, planner_of
+from cowlift_drake.planning.transport import TransportPlanner
 from cowlift_drake.study.config import RunKey, StudyConfig, derive_seed, load_study, mode_order
 from cowlift_drake.study.config import run_keys as all_run_keys
 from cowlift_drake.study.config import transport_names as study_transports
 from cowlift_drake.study.engine import TaskFunction, open_engine
+from cowlift_drake.study.indexes import sigma_phases
 from cowlift_drake.study.report import write_outputs
 from cowlift_drake.study.store import (
     FAILED,
@@ -58,6 +62,8 @@ from cowlift_drake.study.store import (
     study_meta_path,
     variability_path,
 )
+from cowlift_drake.study.users import make_user, teach_demo
+from cowlift_drake.workcell import build_workcell_model
 
 #: Log columns kept per run (``runs/.../*.npz``).
 LOG_KEEP = ("t_s", "progress", "sigma", "sigma_law", "rho_N", "tcp_x_m", "tcp_y_m", "tcp_z_m",
@@ -159,7 +165,6 @@ def _record(key: RunKey, study: StudyConfig, user, order: list[str]) -> dict:
 
 def _measure(run, planner) -> dict:
     """The run's deterministic measurements (SI units)."""
-    from cowlift_drake.study.indexes import sigma_phases
 
     s = run.summary
     log = run.log
@@ -180,9 +185,6 @@ def _measure(run, planner) -> dict:
 def build_planner(study: StudyConfig, scenario, user) -> tuple[object, object]:
     """Teach ``user``'s demo in the scenario's workcell and build the transport planner with
     it: ``(demo, planner)`` (raises if the user cannot teach)."""
-    from cowlift_drake.planning.transport import TransportPlanner
-    from cowlift_drake.study.users import teach_demo
-    from cowlift_drake.workcell import build_workcell_model
 
     model = build_workcell_model(scenario.directives, packages=scenario.packages)
     demo = teach_demo(user, model, study)
@@ -198,7 +200,6 @@ def execute_run(scenario, planner, rec: dict, human, dmp_plans: dict | None = No
 
     ``dmp_plans``: a cache of DMP plans by transport (a DMP plan does not depend on a seed).
     """
-    from cowlift_drake.execution import run_transport
 
     wall0 = time.perf_counter()
     stage = "planning"
@@ -231,7 +232,6 @@ def _user_task_items(task: dict):
     Yields ``("demo", user, demo)`` then ``("run", key, record, log)`` per run (``log`` None
     for a failed run); never raises for a failing run.
     """
-    from cowlift_drake.study.users import make_user
 
     study, scenario = task["study"], task["scenario"]
     keys = [RunKey(**k) for k in task["keys"]]
@@ -258,7 +258,6 @@ def _variability_task_items(task: dict):
     """Worker: ``n_plans`` plans of one query per planner (DMP with the variability user's
     demo, BiTRRT with seeds derived from ``(seed, "variability", k)``); yields
     ``("variability", planner, k, record)``."""
-    from cowlift_drake.study.users import make_user
 
     study, scenario = task["study"], task["scenario"]
     user = make_user(study, study.user(task["user"]), scenario.human)
@@ -401,7 +400,6 @@ def _write_item(out_dir: Path, item, handle) -> None:
     """Client side: write one result item of a task (atomic files), then report it."""
     kind = item[0]
     if kind == "demo":
-        from cowlift_drake.dmp.demo import save_demo
 
         _, user, demo = item
         path = demo_path(out_dir, user)

@@ -27,6 +27,7 @@ def _window(text: str) -> tuple[float, float]:
 
 def _scenario_with_overrides(args: argparse.Namespace):
     """The scenario with ``--set`` and then the shorthand flags applied, validated."""
+    # Deferred to the command: `cowlift --help` and the other commands do not load it.
     from cowlift_drake.link.config import hardware_config
 
     flags = [f"{key}={json.dumps(getattr(args, name))}" for name, key in _FIELD_FLAGS.items()
@@ -39,6 +40,7 @@ def _scenario_with_overrides(args: argparse.Namespace):
 def cmd_fake_fanuc(args: argparse.Namespace) -> int:
     import numpy as np
 
+    # Deferred to the command: `cowlift --help` and the other commands do not load it.
     from cowlift_drake.devices.fanuc.fake import FakeFanuc, FakeOptions
     from cowlift_drake.fileio import write_json_atomic
     from cowlift_drake.link.config import hardware_config
@@ -68,6 +70,7 @@ def cmd_fake_fanuc(args: argparse.Namespace) -> int:
         q_start = q_start + np.r_[args.start_offset, np.zeros(len(q_start) - 1)]
     hand_guide = None
     if args.hand_guide is not None:   # RMI reports a scripted hand-guided motion
+        # Deferred to the command: `cowlift --help` and the other commands do not load it.
         from cowlift_drake.devices.driver_sim import hand_guide_trajectory
         from cowlift_drake.dmp.demo import load_demo
 
@@ -79,6 +82,7 @@ def cmd_fake_fanuc(args: argparse.Namespace) -> int:
     if args.wrench_channel is not None:   # the simulated wrist wrench, for an FT double
         from pydrake.lcm import DrakeLcm
 
+        # Deferred to the command: `cowlift --help` and the other commands do not load it.
         from cowlift_drake.link.protocol import encode_ft
 
         lcm = DrakeLcm(cfg.resolved_url())
@@ -122,6 +126,7 @@ def _install(obj) -> None:
 
 
 def cmd_fanuc_bridge(args: argparse.Namespace) -> int:
+    # Deferred to the command: `cowlift --help` and the other commands do not load it.
     from cowlift_drake.devices.fanuc.bridge import FanucBridge, write_report
     from cowlift_drake.link.config import robot_state_publish_channel
 

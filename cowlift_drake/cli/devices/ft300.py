@@ -35,6 +35,7 @@ def _numbers(n: int):
 
 
 def cmd_ft300_bridge(args: argparse.Namespace) -> int:
+    # Deferred to the command: `cowlift --help` and the other commands do not load it.
     from cowlift_drake.devices.robotiq.ft300_bridge import (
         Ft300Bridge,
         PortMissing,
@@ -79,6 +80,7 @@ def cmd_ft300_bridge(args: argparse.Namespace) -> int:
 
 
 def cmd_fake_ft300(args: argparse.Namespace) -> int:
+    # Deferred to the command: `cowlift --help` and the other commands do not load it.
     from cowlift_drake.devices.robotiq.ft300_fake import (
         ConstantWrench,
         Ft300Faults,
@@ -125,6 +127,7 @@ def cmd_fake_ft300(args: argparse.Namespace) -> int:
     if args.report:
         from dataclasses import asdict
 
+        # Deferred to the command: `cowlift --help` and the other commands do not load it.
         from cowlift_drake.fileio import write_json_atomic
 
         write_json_atomic(args.report, asdict(counts))

@@ -22,6 +22,7 @@ def _stop_on_signals(obj) -> None:
 
 
 def cmd_gripper_bridge(args: argparse.Namespace) -> int:
+    # Deferred to the command: `cowlift --help` and the other commands do not load it.
     from cowlift_drake.devices.robotiq.gripper_bridge import GripperBridge
     from cowlift_drake.fileio import write_json_atomic
     from cowlift_drake.link.config import hardware_config
@@ -45,6 +46,7 @@ def cmd_gripper_bridge(args: argparse.Namespace) -> int:
 
 
 def cmd_gripper_sim(args: argparse.Namespace) -> int:
+    # Deferred to the command: `cowlift --help` and the other commands do not load it.
     from cowlift_drake.devices.robotiq.gripper_fake import (
         GripperServer,
         GripperSimParams,

@@ -96,6 +96,8 @@ from cowlift_drake.devices.robotiq.ft300 import (
 )
 from cowlift_drake.errors import CowliftError
 from cowlift_drake.link.protocol import decode_ft
+from cowlift_drake.link.realtime import realtime_loop
+from cowlift_drake.link.streams import UdpmReceiver
 
 LOGGER = logging.getLogger("cowlift_drake.devices.robotiq.ft300_fake")
 
@@ -229,7 +231,6 @@ class LcmWrench:
     newest message."""
 
     def __init__(self, url: str, channel: str):
-        from cowlift_drake.link.streams import UdpmReceiver
 
         try:
             self._rx = UdpmReceiver(url, [channel])
@@ -362,7 +363,6 @@ class Ft300Sim:
     def run(self, duration_s: float | None = None, realtime_priority: int = 0) -> SimCounts:
         """Serve until :meth:`stop` (or ``duration_s``); with ``realtime_priority`` > 0 at
         ``SCHED_FIFO`` (a sensor's firmware is not delayed by the host's other processes)."""
-        from cowlift_drake.link.realtime import realtime_loop
 
         with realtime_loop(realtime_priority):
             return self._serve(duration_s)

@@ -31,8 +31,10 @@ from collections.abc import Callable
 from dataclasses import dataclass, field
 from pathlib import Path
 
+from cowlift_drake.dmp.demo import load_demo
 from cowlift_drake.fileio import write_json_atomic, write_npz_atomic
 from cowlift_drake.modes import parse_mode
+from cowlift_drake.planning.transport import TransportPlanner
 from cowlift_drake.study.config import derive_seed
 from cowlift_drake.study.engine import TaskFunction, open_engine
 from cowlift_drake.study.runner import StudyProgress, build_planner, execute_run, failure_record
@@ -48,6 +50,7 @@ from cowlift_drake.study.sweep.config import (
     point_scenario,
 )
 from cowlift_drake.study.sweep.report import write_sweep_outputs
+from cowlift_drake.study.users import make_user
 
 SWEEP_FILE = "sweep.json"
 
@@ -170,12 +173,10 @@ def _sweep_task_items(task: dict):
     """Worker: one run of one point (teach the user's demo or take the scenario's, plan,
     simulate, measure); yields ``("sweep_run", record, log)``; never raises for a failing run.
     """
-    from cowlift_drake.planning.transport import TransportPlanner
 
     rec, scenario, study = dict(task["record"]), task["scenario"], task["study"]
     try:
         if study is not None:
-            from cowlift_drake.study.users import make_user
 
             user = make_user(study, study.user(rec["user"]), scenario.human)
             if task["human_overrides"]:  # the point's partner wins over the user's timing
@@ -239,7 +240,6 @@ def human_overrides(point: Point) -> dict:
 
 
 def _scenario_demo(scenario, cache: dict):
-    from cowlift_drake.dmp.demo import load_demo
 
     path = Path(scenario.demo_path)
     if path not in cache:
