@@ -43,7 +43,6 @@ sys.path.insert(0, str(REPO))
 from cowlift_drake.errors import PlanningError  # noqa: E402
 from cowlift_drake.planning.ompl_setup import (  # noqa: E402
     BiTRRTConfig,
-    checker_from_directives,
     plan_bitrrt,
     plan_rrtconnect,
 )
@@ -60,12 +59,9 @@ def workcell_checker():
 
 
 def narrow_passage_checker():
-    return checker_from_directives(
-        TEST_DATA / "narrow_passage.dmd.yaml",
-        robot_model_names=["xyz_sphere"],
-        package_paths={"cowlift_test_data": TEST_DATA},
-        edge_step_size=0.005,
-    )
+    from tests.planning.narrow_passage import narrow_passage_checker as scene
+
+    return scene()
 
 
 def random_free(checker, rng, accept: Callable[[np.ndarray], bool] = lambda q: True):

@@ -37,6 +37,33 @@ def load_scenario_arg(args, extra: list[str] | None = None):
     return load_scenario(args.scenario, overrides=overrides or None)
 
 
+def time_window(text: str) -> tuple[float, float]:
+    """An ``AT:FOR`` option (seconds) → ``(at, for)``: a fault window of a test double."""
+    import argparse
+
+    try:
+        at, length = (float(x) for x in text.split(":"))
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"expected AT:FOR in seconds, got {text!r}") from None
+    return at, length
+
+
+def hardware_scenario(args, field_flags: dict[str, str]):
+    """The scenario with ``--set`` and then the shorthand flags applied (``field_flags``: option
+    destination → scenario field, e.g. ``lcm_url`` → ``hardware.lcm_url``), its ``hardware``
+    section validated."""
+    import json
+
+    # Deferred to the command: `cowlift --help` and the other commands do not load it.
+    from cowlift_drake.link.config import hardware_config
+
+    flags = [f"{key}={json.dumps(getattr(args, name))}" for name, key in field_flags.items()
+             if getattr(args, name, None) not in (None, "")]
+    scenario = load_scenario_arg(args, flags)
+    hardware_config(scenario)
+    return scenario
+
+
 def transport_indices(arg: int | None, n: int) -> list[int]:
     """The 0-based transports selected by ``--transport`` (1-based; ``None``: all ``n``)."""
     if arg is None:

@@ -5,7 +5,6 @@ through ``cowlift run``: :mod:`.run` imports this module, never the other way ro
 from __future__ import annotations
 
 import argparse
-import json
 import math
 import sys
 from pathlib import Path
@@ -15,21 +14,13 @@ import numpy as np
 from cowlift_drake.cli._common import (
     TransportProgress,
     add_scenario_arguments,
+    hardware_scenario,
     load_scenario_arg,
     print_summary,
+    time_window,
     transport_indices,
 )
 from cowlift_drake.errors import CowliftError
-
-
-def _window(text: str) -> tuple[float, float]:
-    """``AT:FOR`` (seconds) → ``(at, for)``."""
-    try:
-        at, length = (float(x) for x in text.split(":"))
-    except ValueError:
-        raise argparse.ArgumentTypeError(f"expected AT:FOR in seconds, got {text!r}") from None
-    return at, length
-
 
 #: Flags that are shorthands for ``--set hardware.<field>=...`` / ``simulation.<field>``.
 _FIELD_FLAGS = {"lcm_url": "hardware.lcm_url", "status_period_s": "hardware.status_period_s",
@@ -38,17 +29,6 @@ _FIELD_FLAGS = {"lcm_url": "hardware.lcm_url", "status_period_s": "hardware.stat
                 "realtime_priority": "hardware.realtime_priority",
                 "controller_period": "simulation.controller_period_s"}
 
-
-def _scenario_with_overrides(args: argparse.Namespace):
-    """The scenario with ``--set`` and then the shorthand flags (``--lcm-url`` ...) applied."""
-    # Deferred to the command: `cowlift --help` and the other commands do not load it.
-    from cowlift_drake.link.config import hardware_config
-
-    flags = [f"{key}={json.dumps(getattr(args, name))}" for name, key in _FIELD_FLAGS.items()
-             if getattr(args, name, None) not in (None, "")]
-    scenario = load_scenario_arg(args, flags)
-    hardware_config(scenario)
-    return scenario
 
 
 def cmd_driver_sim(args: argparse.Namespace) -> int:
@@ -63,7 +43,7 @@ def cmd_driver_sim(args: argparse.Namespace) -> int:
     from cowlift_drake.modes import parse_mode
     from cowlift_drake.systems.partner.human import HumanParams
 
-    scenario = _scenario_with_overrides(args)
+    scenario = hardware_scenario(args, _FIELD_FLAGS)
     faults = WireFaults(
         drop_status_ratio=args.drop_status, drop_seed=args.drop_seed,
         stall_status=args.stall_status, nan_ft=args.nan_ft, wrong_joints=args.wrong_joints,
@@ -123,7 +103,7 @@ def cmd_record_demo(args: argparse.Namespace) -> int:
 
     if args.out.is_dir():  # before the session: a teaching session must not be lost at the end
         raise CowliftError(f"--out {args.out}: is a directory, expected the demonstration CSV")
-    scenario = _scenario_with_overrides(args)
+    scenario = hardware_scenario(args, _FIELD_FLAGS)
     cfg = hardware_config(scenario)
     model = build_workcell_model(scenario.directives, packages=scenario.packages)
     plant = model.plant
@@ -213,10 +193,10 @@ def add_hardware_commands(subparsers, handlers: dict) -> None:
     g.add_argument("--drop-status", type=float, default=0.0, metavar="RATIO",
                    help="drop this fraction of the status messages")
     g.add_argument("--drop-seed", type=int, default=0, help="seed of the drops (0)")
-    g.add_argument("--stall-status", type=_window, metavar="AT:FOR",
+    g.add_argument("--stall-status", type=time_window, metavar="AT:FOR",
                    help="publish no status during [AT, AT+FOR)")
-    g.add_argument("--nan-ft", type=_window, metavar="AT:FOR", help="NaN FT readings")
-    g.add_argument("--wrong-joints", type=_window, metavar="AT:FOR",
+    g.add_argument("--nan-ft", type=time_window, metavar="AT:FOR", help="NaN FT readings")
+    g.add_argument("--wrong-joints", type=time_window, metavar="AT:FOR",
                    help="status with a wrong joint count")
     g.add_argument("--wrong-joint-count", type=int, default=7, help="that joint count (7)")
     p.add_argument("--report", type=Path, help="write a JSON report here at exit")

@@ -18,12 +18,12 @@ from cowlift_drake.planning.collision import check_trajectory, make_collision_ch
 from cowlift_drake.planning.ik import solve_tcp_ik
 from cowlift_drake.planning.ompl_setup import (
     BiTRRTConfig,
-    checker_from_directives,
     clearance_objective,
     make_problem,
     plan_bitrrt,
 )
 from cowlift_drake.workcell import build_workcell_model
+from tests.planning.narrow_passage import narrow_passage_checker
 
 DATA = Path(__file__).resolve().parents[1] / "data"
 # Through the 0.2 m window of the narrow-passage scene (wall at x = 0).
@@ -33,12 +33,7 @@ Q_BEHIND_WALL = np.array([0.6, 0.8, 0.7])
 
 @pytest.fixture(scope="module")
 def checker():
-    return checker_from_directives(
-        DATA / "narrow_passage.dmd.yaml",
-        robot_model_names=["xyz_sphere"],
-        package_paths={"cowlift_test_data": DATA},
-        edge_step_size=0.005,
-    )
+    return narrow_passage_checker()
 
 
 def _disc_world() -> tuple[ob.SpaceInformation, og.SimpleSetup]:

@@ -18,7 +18,6 @@ from cowlift_drake.planning.ompl_setup import (
     BiTRRTConfig,
     InvalidQueryError,
     NoPathFoundError,
-    checker_from_directives,
     clearance_objective,
     interpolate_path,
     make_problem,
@@ -26,6 +25,7 @@ from cowlift_drake.planning.ompl_setup import (
     plan_rrtconnect,
     verify_path,
 )
+from tests.planning.narrow_passage import narrow_passage_checker
 
 DATA = Path(__file__).resolve().parents[1] / "data"
 REPO = Path(__file__).resolve().parents[2]
@@ -35,12 +35,7 @@ Q_B = np.array([0.6, 0.8, 0.7])
 
 @pytest.fixture(scope="module")
 def checker():
-    return checker_from_directives(
-        DATA / "narrow_passage.dmd.yaml",
-        robot_model_names=["xyz_sphere"],
-        package_paths={"cowlift_test_data": DATA},
-        edge_step_size=0.005,
-    )
+    return narrow_passage_checker()
 
 
 def test_problem_uses_model_limits_and_drake_checks(checker):

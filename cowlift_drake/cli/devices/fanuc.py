@@ -9,32 +9,18 @@ import math
 import sys
 from pathlib import Path
 
-from cowlift_drake.cli._common import add_scenario_arguments, load_scenario_arg, transport_indices
+from cowlift_drake.cli._common import (
+    add_scenario_arguments,
+    hardware_scenario,
+    time_window,
+    transport_indices,
+)
 from cowlift_drake.errors import CowliftError
 
 #: Flags that are shorthands for ``--set hardware.<field>=...``.
 _FIELD_FLAGS = {"lcm_url": "hardware.lcm_url", "status_period_s": "hardware.status_period_s"}
 
 
-def _window(text: str) -> tuple[float, float]:
-    """``AT:FOR`` (seconds) → ``(at, for)``."""
-    try:
-        at, length = (float(x) for x in text.split(":"))
-    except ValueError:
-        raise argparse.ArgumentTypeError(f"expected AT:FOR in seconds, got {text!r}") from None
-    return at, length
-
-
-def _scenario_with_overrides(args: argparse.Namespace):
-    """The scenario with ``--set`` and then the shorthand flags applied, validated."""
-    # Deferred to the command: `cowlift --help` and the other commands do not load it.
-    from cowlift_drake.link.config import hardware_config
-
-    flags = [f"{key}={json.dumps(getattr(args, name))}" for name, key in _FIELD_FLAGS.items()
-             if getattr(args, name, None) not in (None, "")]
-    scenario = load_scenario_arg(args, flags)
-    hardware_config(scenario)
-    return scenario
 
 
 def cmd_fake_fanuc(args: argparse.Namespace) -> int:
@@ -47,7 +33,7 @@ def cmd_fake_fanuc(args: argparse.Namespace) -> int:
     from cowlift_drake.modes import parse_mode
     from cowlift_drake.planning.transport import TransportPlanner
 
-    scenario = _scenario_with_overrides(args)
+    scenario = hardware_scenario(args, _FIELD_FLAGS)
     cfg = hardware_config(scenario)
     (index,) = transport_indices(args.transport, len(scenario.transports))
     planner_name, _ = parse_mode(args.mode)
@@ -130,7 +116,7 @@ def cmd_fanuc_bridge(args: argparse.Namespace) -> int:
     from cowlift_drake.devices.fanuc.bridge import FanucBridge, write_report
     from cowlift_drake.link.config import robot_state_publish_channel
 
-    scenario = _scenario_with_overrides(args)
+    scenario = hardware_scenario(args, _FIELD_FLAGS)
     bridge = FanucBridge(scenario, args.robot, port=args.port, rmi_port=args.rmi_port)
     _install(bridge)
     cfg = bridge.config
@@ -203,9 +189,9 @@ def add_fanuc_commands(subparsers, handlers: dict) -> None:
                    "the v3 status")
     p.add_argument("--coast", type=float, default=0.1, help="coasting time when commands "
                    "stop (s, 0.1)")
-    p.add_argument("--estop", type=_window, metavar="AT:FOR", help="E-stop window (s of "
+    p.add_argument("--estop", type=time_window, metavar="AT:FOR", help="E-stop window (s of "
                    "motion)")
-    p.add_argument("--contact-stop", type=_window, metavar="AT:FOR",
+    p.add_argument("--contact-stop", type=time_window, metavar="AT:FOR",
                    help="contact-stop window (s of motion)")
     p.add_argument("--table-scale", type=float, default=1.0, metavar="F",
                    help="report threshold tables F times the limits checked (1; > 1: a "

@@ -9,16 +9,12 @@ import signal
 import sys
 from pathlib import Path
 
-from cowlift_drake.cli._common import add_scenario_arguments, load_scenario_arg
+from cowlift_drake.cli._common import (
+    add_scenario_arguments,
+    load_scenario_arg,
+    time_window,
+)
 from cowlift_drake.errors import CowliftError
-
-
-def _window(text: str) -> tuple[float, float]:
-    try:
-        at, length = (float(x) for x in text.split(":"))
-    except ValueError:
-        raise argparse.ArgumentTypeError(f"expected AT:FOR in seconds, got {text!r}") from None
-    return at, length
 
 
 def _numbers(n: int):
@@ -187,10 +183,10 @@ def add_ft300_commands(subparsers, handlers: dict) -> None:
     g.add_argument("--garbage-every", type=int, default=0, metavar="N")
     g.add_argument("--burst-ms", type=float, default=0.0,
                    help="release output every this many ms (16 = a default latency timer)")
-    g.add_argument("--stall", type=_window, action="append", default=[], metavar="AT:FOR")
-    g.add_argument("--saturate", type=_window, action="append", default=[], metavar="AT:FOR",
+    g.add_argument("--stall", type=time_window, action="append", default=[], metavar="AT:FOR")
+    g.add_argument("--saturate", type=time_window, action="append", default=[], metavar="AT:FOR",
                    help="Fx at +32767 counts (the range limit)")
-    g.add_argument("--saturate-negative", type=_window, action="append", default=[],
+    g.add_argument("--saturate-negative", type=time_window, action="append", default=[],
                    metavar="AT:FOR", help="Fx at -32767 counts")
     g.add_argument("--hangup", type=float, action="append", default=[], metavar="AT")
     p.add_argument("--realtime-priority", type=int, default=0, metavar="P",
