@@ -32,7 +32,8 @@ import numpy as np
 
 from cowlift_drake.errors import ScenarioError
 from cowlift_drake.modes import MODE_NAMES
-from cowlift_drake.scenario import Scenario, load_scenario, resolve_path
+from cowlift_drake.scenario import Scenario, load_scenario
+from cowlift_drake.scenario_files import resolve_path
 from cowlift_drake.schema import load_typed_yaml
 
 #: The paper's four modes, in its table order (:data:`cowlift_drake.modes.MODE_NAMES`).
