@@ -37,6 +37,8 @@ def add_analyze_parser(subparsers, handlers: dict | None = None) -> None:
                       help="XDF recordings: EEG, EDA and the markers (the files of one "
                            "participant are the segments of one session, e.g. run-001, "
                            "run-002)")
+    phys.add_argument("--bids", type=Path, metavar="BIDS_ROOT",
+                      help="a BIDS dataset written by cowlift export-bids")
     phys.add_argument("--eeg-stream", default=None,
                       help="XDF: the EEG stream's name (default: the stream of type EEG)")
     phys.add_argument("--eda-stream", default=None,
@@ -92,10 +94,14 @@ def cmd_analyze(args) -> int:
             signals=tuple(s.strip() for s in args.signals.split(",") if s.strip()),
             eda_channel=args.eda_channel, eeg_channels=channels,
             welch_window_s=args.welch_window_s, welch_overlap=args.welch_overlap)
-        if bool(args.inputs) == bool(args.xdf):
-            raise CowliftError("analyze physio: give study folders or --xdf FILE..., not both "
-                               "or neither")
-        if args.xdf:
+        if sum(map(bool, (args.inputs, args.xdf, args.bids))) != 1:
+            raise CowliftError("analyze physio: give study folders, --xdf FILE... or --bids "
+                               "BIDS_ROOT (one of them)")
+        if args.bids:
+            from cowlift_drake.analysis.bids import load_bids_study
+
+            study = load_bids_study(args.bids)
+        elif args.xdf:
             from cowlift_drake.analysis.xdf import XdfStreams, load_xdf_study
 
             study = load_xdf_study(args.xdf, XdfStreams(

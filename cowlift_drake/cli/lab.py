@@ -66,8 +66,21 @@ def cmd_session(args: argparse.Namespace) -> int:
     return session.run(repeat=args.repeat, reason=args.reason, simulate=not args.hardware)
 
 
+def cmd_export_bids(args: argparse.Namespace) -> int:
+    """Export session folders and their XDF recordings as one BIDS dataset."""
+    from cowlift_drake.analysis.xdf import XdfStreams
+    from cowlift_drake.lab.bids_export import export_bids
+
+    summary = export_bids(args.sessions, args.xdf, args.out, XdfStreams(
+        eeg_stream=args.eeg_stream, eda_stream=args.eda_stream,
+        marker_stream=args.marker_stream or None), robot_stream=args.robot_stream or None,
+        progress=print)
+    print(f"wrote {len(summary.files)} files for {len(summary.participants)} participant(s)")
+    return 0
+
+
 def add_lab_commands(sub, handlers: dict) -> None:
-    """Add ``record-lsl`` and ``session`` to ``sub``."""
+    """Add ``record-lsl``, ``session`` and ``export-bids`` to ``sub``."""
     from cowlift_drake.hardware.lsl import MARKER_STREAM, ROBOT_STREAM
 
     ses = sub.add_parser(
@@ -103,6 +116,24 @@ def add_lab_commands(sub, handlers: dict) -> None:
                      help="wait this long for every stream to appear (default 30)")
     rec.set_defaults(stream_default=[MARKER_STREAM, ROBOT_STREAM])
     handlers["record-lsl"] = _record_lsl_with_defaults
+
+    bids = sub.add_parser(
+        "export-bids", help="export sessions and their XDF recordings as one BIDS dataset",
+        description="Write one EEG-BIDS dataset (docs/session.md, 'Sharing the data') from "
+                    "participants' session folders and the XDF recordings of their sessions "
+                    "(matched by the participant of the session_start marker).")
+    bids.add_argument("sessions", nargs="+", type=Path, metavar="SESSION_DIR",
+                      help="participant folders of cowlift session (<out>/<participant>)")
+    bids.add_argument("--xdf", nargs="+", type=Path, required=True, metavar="FILE",
+                      help="the sessions' XDF recordings")
+    bids.add_argument("--out", type=Path, required=True, metavar="BIDS_ROOT")
+    bids.add_argument("--eeg-stream", default=None, help="default: the stream of type EEG")
+    bids.add_argument("--eda-stream", default=None, help="default: the stream of type EDA")
+    bids.add_argument("--marker-stream", default=MARKER_STREAM,
+                      help=f"default {MARKER_STREAM}; '' = the stream of type Markers")
+    bids.add_argument("--robot-stream", default="",
+                      help="default: the stream of type Robot")
+    handlers["export-bids"] = cmd_export_bids
 
 
 def _record_lsl_with_defaults(args: argparse.Namespace) -> int:

@@ -39,7 +39,6 @@ import gzip
 import io
 import json
 import re
-import tempfile
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -50,6 +49,7 @@ from cowlift_drake.analysis.recording import Recording
 from cowlift_drake.analysis.xdf import XdfStreams, load_xdf_study
 from cowlift_drake.errors import CowliftError
 from cowlift_drake.markers import KINDS, MarkerError, parse_marker
+from cowlift_drake.modes import mode_label
 
 TASK = "cowl"
 SESSION = "01"
@@ -182,15 +182,18 @@ def _write_eeg(eeg: Recording, bids_path, files: list[Path]) -> None:
     mne_bids = _import("mne_bids")
     names = list(eeg.channels)
     data_uv = np.vstack([eeg.channel_in(n, "voltage") for n in names])
-    with tempfile.TemporaryDirectory() as tmp:
-        pybv.write_brainvision(data=data_uv, sfreq=eeg.sampling_rate_hz, ch_names=names,
-                               fname_base="raw", folder_out=tmp, unit="µV", resolution=1.0,
-                               fmt="binary_float32", overwrite=True)
-        raw = mne.io.read_raw_brainvision(Path(tmp) / "raw.vhdr", verbose="error")
-        raw.set_channel_types(dict.fromkeys(names, "eeg"), verbose="error")
-        raw.info["line_freq"] = 50.0
-        mne_bids.write_raw_bids(raw, bids_path, format="BrainVision", overwrite=True,
-                                verbose="error")
+    info = mne.create_info(names, eeg.sampling_rate_hz, "eeg")
+    info["line_freq"] = 50.0
+    raw = mne.io.RawArray(data_uv * 1e-6, info, verbose="error")
+    mne_bids.write_raw_bids(raw, bids_path, format="BrainVision", allow_preload=True,
+                            overwrite=True, verbose="error")
+    # mne-bids stores data_V·1e6/0.1 as float32 (pybv's default resolution 0.1 µV), which
+    # rounds; the files are written again with resolution 1 µV: the streams' float32 µV values
+    # exactly (pybv takes volts; x·1e-6·1e6 is within an ulp of x in float64)
+    vhdr = bids_path.copy().update(suffix="eeg", extension=".vhdr").fpath
+    pybv.write_brainvision(data=data_uv * 1e-6, sfreq=eeg.sampling_rate_hz, ch_names=names,
+                           fname_base=vhdr.stem, folder_out=vhdr.parent, unit="µV",
+                           resolution=1.0, fmt="binary_float32", overwrite=True)
     for suffix, ext in (("eeg", ".vhdr"), ("eeg", ".eeg"), ("eeg", ".vmrk"),
                         ("channels", ".tsv")):
         files.append(bids_path.copy().update(suffix=suffix, extension=ext).fpath)
@@ -227,7 +230,7 @@ def _events(phases, markers: list[tuple[float, str]], t0: float, t1: float) -> l
         kind = m.kind if m is not None else "marker"
         if kind in ("rest_start", "rest_end", "transport_start", "transport_end"):
             continue   # the phases' rows carry them
-        mode = m.fields.get("mode", "n/a") if m is not None else "n/a"
+        mode = mode_label(m.fields.get("mode", "n/a")) if m is not None else "n/a"
         trial = m.fields.get("trial", "n/a") if m is not None else "n/a"
         rows.append((t, [_num(t - t0), "0.0", kind, mode, trial, text.replace("\t", " ")]))
     rows.sort(key=lambda r: r[0])
