@@ -4,7 +4,9 @@
   paper's "comparison between aligned wrench and speed override" figure.
 - ``tcp_path.png``: the executed TCP path, top view (x–y) and side view (arc length–z), with the
   planned path.
-- ``replay.html``: a self-contained Meshcat replay of the simulation (if recorded).
+- ``replay.html``: a self-contained Meshcat replay of the simulation (if recorded), framed on the
+  cell from the partner's side, with the partner's hand and force, the planned and executed TCP
+  paths and σ on screen (:mod:`cowlift_drake.replay_scene`).
 """
 
 from __future__ import annotations
@@ -89,5 +91,11 @@ def write_run_outputs(folder: Path, run, planner, meshcat=None) -> None:
     planned_xyz = planner.tcp_positions(run.planned.path) if planner is not None else None
     plot_tcp_path(run.log, planned_xyz, folder / "tcp_path.png", title)
     if meshcat is not None:
-        html = meshcat.StaticHtml()
+        overlay = ""
+        if planner is not None:   # the camera, hand, force, paths and σ (replay_scene.py)
+            from cowlift_drake.replay_scene import dress_replay, sigma_overlay, with_overlay
+
+            dress_replay(meshcat, run, planner)
+            overlay = sigma_overlay(run.log["t_s"], run.log["sigma"])
+        html = with_overlay(meshcat.StaticHtml(), overlay) if overlay else meshcat.StaticHtml()
         write_text_atomic(folder / "replay.html", html, suffix=".html")

@@ -53,6 +53,7 @@ def dry_run(tmp_path_factory):
     ses = cli("session", str(protocol), "--participant", "P01", "--simulate")
     out, err = ses.communicate(answers(1), timeout=300)
     assert ses.returncode == 0, err
+    assert "session P01: complete" in out
     rec.send_signal(signal.SIGINT)
     _, rerr = rec.communicate(timeout=60)
     assert rec.returncode == 0, rerr
