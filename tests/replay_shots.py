@@ -28,12 +28,8 @@ def chromium() -> str:
     return found
 
 
-def screenshot(html: Path, png: Path, *, at_s: float, hide=(), size=(800, 600),
-               budget_ms: int = 20000) -> np.ndarray:
-    """Render ``html`` paused at ``at_s`` s with the scene paths ``hide`` hidden into ``png``;
-    returns the image as an H×W×3 uint8 array."""
-    from PIL import Image
-
+def _render(html: Path, output: list[str], *, at_s: float, hide=(), size=(800, 600),
+            budget_ms: int = 20000) -> str:
     hiding = "".join(f"viewer.set_property({json.dumps(p)}, 'visible', false);" for p in hide)
     script = f"""<script>
 (function wait() {{
@@ -49,11 +45,25 @@ def screenshot(html: Path, png: Path, *, at_s: float, hide=(), size=(800, 600),
     with tempfile.TemporaryDirectory() as tmp:
         page = Path(tmp) / "page.html"
         page.write_text(text[:at] + script + text[at + len("</body>"):], encoding="utf-8")
-        subprocess.run([chromium(), *FLAGS, f"--user-data-dir={tmp}/profile",
-                        f"--window-size={size[0]},{size[1]}", f"--virtual-time-budget={budget_ms}",
-                        f"--screenshot={png}", page.as_uri()],
-                       capture_output=True, timeout=180, check=True)
+        done = subprocess.run([chromium(), *FLAGS, f"--user-data-dir={tmp}/profile",
+                               f"--window-size={size[0]},{size[1]}",
+                               f"--virtual-time-budget={budget_ms}", *output, page.as_uri()],
+                              capture_output=True, text=True, timeout=180, check=True)
+    return done.stdout
+
+
+def screenshot(html: Path, png: Path, *, at_s: float, hide=(), size=(800, 600)) -> np.ndarray:
+    """Render ``html`` paused at ``at_s`` s with the scene paths ``hide`` hidden into ``png``;
+    returns the image as an H×W×3 uint8 array."""
+    from PIL import Image
+
+    _render(html, [f"--screenshot={png}"], at_s=at_s, hide=hide, size=size)
     return np.asarray(Image.open(png).convert("RGB"))
+
+
+def dom(html: Path, *, at_s: float) -> str:
+    """The page's DOM (``--dump-dom``) once it is paused at ``at_s`` s."""
+    return _render(html, ["--dump-dom"], at_s=at_s)
 
 
 def coverage(shown: np.ndarray, hidden: np.ndarray, threshold: int = 24) -> tuple[float, tuple]:
