@@ -21,6 +21,12 @@ def cmd_study(args: argparse.Namespace) -> int:
     print(f"study: {len(result.executed)} runs done now, {len(result.skipped)} already done "
           f"({n_total} in all), {len(result.failed)} failed now; "
           f"{result.wall_time_s:.0f} s wall time")
+    if args.replays and not result.failed:
+        from cowlift_drake.study.replays import write_mode_replays
+
+        replays = write_mode_replays(args.study, args.out, progress=print,
+                                     scenario_overrides=args.overrides or None)
+        print(f"replays: {', '.join(i['link'] for i in replays.values())}")
     if (Path(args.out) / "report.md").is_file():
         print(f"report: {Path(args.out) / 'report.md'}")
     return 1 if result.failed else 0
@@ -39,4 +45,7 @@ def add_study_parser(subparsers, handlers: dict) -> None:
     p.add_argument("--users", nargs="+", metavar="USER",
                    help="run only these users (the variability plans are then skipped)")
     add_resume_arguments(p)
+    p.add_argument("--replays", action="store_true",
+                   help="also write one Meshcat replay per mode (replays/<mode>/replay.html, "
+                        "linked from report.md)")
     handlers["study"] = cmd_study

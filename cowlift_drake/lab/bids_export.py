@@ -333,7 +333,7 @@ def export_bids(sessions: Sequence[Path | str], xdf_files: Sequence[Path | str],
         if not recs:
             raise BidsExportError(f"{folder}: participant {subject} has no recording among "
                                   "the --xdf files (matched by the session_start marker)")
-        eegs = sorted((r for r in recs if any(parse_unit_is_voltage(r, c) for c in r.channels)),
+        eegs = sorted((r for r in recs if any(is_eeg_channel(r, c) for c in r.channels)),
                       key=lambda r: r.start_s)
         edas = [r for r in recs if r not in eegs]
         say(f"sub-{subject}: {len(eegs)} run(s)")
@@ -371,7 +371,7 @@ def export_bids(sessions: Sequence[Path | str], xdf_files: Sequence[Path | str],
         participants.append([f"sub-{subject}", ",".join(info["order"]), str(info["seed"])])
         summary.participants.append(subject)
     _write_tsv(root / "participants.tsv", ("participant_id", "mode_order", "seed"),
-               participants, files)
+               _merged_participants(root / "participants.tsv", participants), files)
     _write_json(root / "participants.json", {
         "participant_id": {"Description": "BIDS label of the participant (cowlift session "
                                           "--participant)"},
@@ -393,7 +393,20 @@ def export_bids(sessions: Sequence[Path | str], xdf_files: Sequence[Path | str],
     return summary
 
 
-def parse_unit_is_voltage(rec: Recording, channel: str) -> bool:
+def _merged_participants(path: Path, rows: list[list[str]]) -> list[list[str]]:
+    """``rows`` and the rows of an earlier export's ``participants.tsv`` for participants not
+    exported now (a dataset grows participant by participant), sorted by id."""
+    by_id = {}
+    if path.is_file():
+        with open(path, newline="", encoding="utf-8") as f:
+            for r in csv.DictReader(f, delimiter="\t"):
+                by_id[r["participant_id"]] = [r["participant_id"], r.get("mode_order", "n/a"),
+                                              r.get("seed", "n/a")]
+    by_id.update({r[0]: r for r in rows})
+    return [by_id[k] for k in sorted(by_id)]
+
+
+def is_eeg_channel(rec: Recording, channel: str) -> bool:
     """Whether ``channel`` of ``rec`` is an EEG channel (a voltage unit, or unitless µV)."""
     from cowlift_drake.analysis.recording import parse_unit
 

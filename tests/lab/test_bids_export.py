@@ -152,3 +152,19 @@ def test_export_refuses_a_folder_that_is_not_a_session(tmp_path):
     assert err.strip().splitlines() == [
         f"cowlift export-bids: error: {tmp_path}: not a session folder (no readable "
         "session.json)"]
+
+
+@pytest.mark.slow
+def test_a_later_export_keeps_the_participants_exported_before(dry_run, exported, tmp_path):
+    folder, xdf, names = dry_run
+    root = tmp_path / "bids"
+    shutil.copytree(exported, root)
+    with open(root / "participants.tsv", "a", encoding="utf-8") as f:
+        f.write("sub-P00\tbitrrt,dmp\t2025\n")   # a participant of an earlier export
+    proc = cli("export-bids", str(folder), "--xdf", str(xdf), "--out", str(root),
+               "--marker-stream", names["markers"], "--robot-stream", names["robot"], stdin=None)
+    _, err = proc.communicate(timeout=300)
+    assert proc.returncode == 0, err
+    with open(root / "participants.tsv", newline="") as f:
+        rows = list(csv.DictReader(f, delimiter="\t"))
+    assert [r["participant_id"] for r in rows] == ["sub-P00", "sub-P01"]
