@@ -208,6 +208,7 @@ def _write_eeg(eeg: Recording, bids_path, files: list[Path]) -> None:
         "EEGReference": "n/a",
         "PowerLineFrequency": 50,
         "SoftwareFilters": "n/a",
+        "MISCChannelCount": 0,
         "RecordingClockStart_s": eeg.start_s,
     })
     side.write_text(json.dumps(meta, indent=2) + "\n", encoding="utf-8")
@@ -270,8 +271,8 @@ def _write_physio(rec_rows: np.ndarray, rate_hz: float, start_s: float, columns:
     stem = f"{base.name}_recording-{label}_physio"
     rows = ([_num(v) for v in row] for row in rec_rows)
     _write_tsv(base.parent / f"{stem}.tsv.gz", None, rows, files)
-    meta = {"SamplingFrequency": rate_hz, "StartTime": start_s, "Columns": columns,
-            "PhysioType": "generic"}
+    meta = {"TaskName": TASK, "SamplingFrequency": rate_hz, "StartTime": start_s,
+            "Columns": columns, "PhysioType": "generic"}
     for c, u in zip(columns, units, strict=True):
         meta[c] = {"Description": COLUMN_DESCRIPTIONS.get(c, f"channel {c} of the LSL stream")}
         if u:
