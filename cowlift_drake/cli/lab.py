@@ -61,9 +61,22 @@ def cmd_session(args: argparse.Namespace) -> int:
     if (args.repeat is None) != (args.reason is None):
         raise CowliftError("--repeat STEP and --reason TEXT go together")
     protocol = load_protocol(args.session, out=args.out)
+    if args.bids is not None:   # the session records itself and ends with the BIDS export
+        from cowlift_drake.lab.session_recording import run_recorded, with_recorder_wait
+
+        protocol = with_recorder_wait(protocol)
+    elif args.record_stream:
+        raise CowliftError("--record-stream NAME goes with --bids BIDS_ROOT")
     session = Session(protocol, args.participant, hardware=args.hardware,
                       scenario_overrides=args.overrides or None)
-    return session.run(repeat=args.repeat, reason=args.reason, simulate=not args.hardware)
+
+    def run() -> int:
+        return session.run(repeat=args.repeat, reason=args.reason, simulate=not args.hardware)
+
+    if args.bids is None:
+        return run()
+    return run_recorded(session, simulate=not args.hardware, bids_root=args.bids,
+                        record_streams=args.record_stream or (), run=run)
 
 
 def cmd_export_bids(args: argparse.Namespace) -> int:
@@ -98,6 +111,12 @@ def add_lab_commands(sub, handlers: dict) -> None:
     ses.add_argument("--reason", metavar="TEXT", help="why the step is repeated (logged)")
     ses.add_argument("--out", type=Path, metavar="DIR",
                      help="participants' folders (default: the session file's 'out')")
+    ses.add_argument("--bids", type=Path, metavar="BIDS_ROOT",
+                     help="record the session's streams (<participant>/recordings/run-<k>.xdf) "
+                          "and export the participant to this EEG-BIDS dataset at the end")
+    ses.add_argument("--record-stream", action="append", metavar="NAME",
+                     help="with --bids: one more stream to record (the lab's EEG and EDA "
+                          "devices on --hardware; repeatable)")
     add_set_argument(ses)
     handlers["session"] = cmd_session
 

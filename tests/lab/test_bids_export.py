@@ -1,6 +1,6 @@
 """Issue 26, the data in the field's standard: a dry-run session (``cowlift session
---simulate``, recorded by ``cowlift record-lsl``) exported with ``cowlift export-bids`` passes the
-official BIDS validator (bids-validator-deno) with 0 errors and only the warnings listed in
+--simulate --bids ROOT``: it records its streams and exports itself; ``cowlift export-bids`` does
+the same from the folder and the XDF file) passes the official BIDS validator (bids-validator-deno) with 0 errors and only the warnings listed in
 docs/session.md; pybids finds every file by its entities; ``analyze physio --bids`` gives the
 XDF analysis's per-phase results (1e-9)."""
 
@@ -10,7 +10,6 @@ import csv
 import json
 import re
 import shutil
-import signal
 import subprocess
 import sys
 from pathlib import Path
@@ -43,33 +42,25 @@ def documented_warnings() -> set[str]:
 
 @pytest.fixture(scope="module")
 def dry_run(tmp_path_factory):
-    """One simulated participant's session recorded to XDF: (session folder, xdf, names)."""
+    """One simulated participant's session with ``--bids``: it records its own streams (an
+    in-process recorder) and ends with the export; (session folder, xdf, names, BIDS root)."""
     tmp = tmp_path_factory.mktemp("bids")
-    protocol, names = write_protocol(tmp, modes=("dmp_v",), wait_s=60.0)
-    xdf = tmp / "P01.xdf"
-    rec = cli("record-lsl", "--out", str(xdf), *[a for n in names.values()
-                                                 for a in ("--stream", n)],
-              "--resolve-timeout-s", "90")
-    ses = cli("session", str(protocol), "--participant", "P01", "--simulate")
+    protocol, names = write_protocol(tmp, modes=("dmp_v",))
+    root = tmp / "bids"
+    ses = cli("session", str(protocol), "--participant", "P01", "--simulate", "--bids",
+              str(root))
     out, err = ses.communicate(answers(1), timeout=300)
     assert ses.returncode == 0, err
-    assert "session P01: complete" in out
-    rec.send_signal(signal.SIGINT)
-    _, rerr = rec.communicate(timeout=60)
-    assert rec.returncode == 0, rerr
-    return tmp / "participants" / "P01", xdf, names
+    folder = tmp / "participants" / "P01"
+    xdf = folder / "recordings" / "run-1.xdf"
+    assert "session P01: complete" in out and f"recorded {xdf}" in out
+    assert f"wrote {root} (1 participant(s))" in out
+    return folder, xdf, names, root
 
 
 @pytest.fixture(scope="module")
-def exported(dry_run, tmp_path_factory):
-    folder, xdf, names = dry_run
-    root = tmp_path_factory.mktemp("out") / "bids"
-    proc = cli("export-bids", str(folder), "--xdf", str(xdf), "--out", str(root),
-               "--marker-stream", names["markers"], "--robot-stream", names["robot"], stdin=None)
-    out, err = proc.communicate(timeout=300)
-    assert proc.returncode == 0, err
-    assert "participant(s)" in out
-    return root
+def exported(dry_run):
+    return dry_run[3]
 
 
 @pytest.mark.slow
@@ -120,7 +111,7 @@ def test_pybids_finds_every_file_by_its_entities(exported):
 
 @pytest.mark.slow
 def test_bids_analysis_equals_the_xdf_analysis(dry_run, exported, tmp_path):
-    _, xdf, names = dry_run
+    _, xdf, names, _ = dry_run
     from_xdf = analyze_physio(load_xdf_study([xdf], XdfStreams(
         marker_stream=names["markers"])), ANALYSIS)
     from_bids = analyze_physio(load_bids_study(exported), ANALYSIS)
@@ -155,8 +146,10 @@ def test_export_refuses_a_folder_that_is_not_a_session(tmp_path):
 
 
 @pytest.mark.slow
-def test_a_later_export_keeps_the_participants_exported_before(dry_run, exported, tmp_path):
-    folder, xdf, names = dry_run
+def test_export_bids_cli_keeps_the_participants_exported_before(dry_run, exported, tmp_path):
+    """``cowlift export-bids`` of the session's folder and recording into a dataset that holds
+    another participant: both are listed."""
+    folder, xdf, names, _ = dry_run
     root = tmp_path / "bids"
     shutil.copytree(exported, root)
     with open(root / "participants.tsv", "a", encoding="utf-8") as f:
