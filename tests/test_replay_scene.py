@@ -7,6 +7,7 @@ the image), shows the partner's hand, the force arrow and the paths (pixels that
 from __future__ import annotations
 
 import csv
+import os
 import re
 import subprocess
 import sys
@@ -27,7 +28,7 @@ def replay(tmp_path_factory):
     done = subprocess.run([sys.executable, "-m", "cowlift_drake.cli", "run",
                            str(DEFAULT_SCENARIO), "--mode", "dmp_v", "--transport", "1",
                            "--out", str(out), "--quiet"], capture_output=True, text=True,
-                          timeout=600, cwd=ROOT, env={"PYTHONPATH": str(ROOT), "PATH": "/usr/bin:/bin"})
+                          timeout=600, cwd=ROOT, env=dict(os.environ, PYTHONPATH=str(ROOT)))
     assert done.returncode == 0, done.stderr
     folder = next(out.glob("*_dmp_v"))
     return folder / "replay.html", folder / "log.csv"
