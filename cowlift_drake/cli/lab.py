@@ -64,13 +64,41 @@ def cmd_session(args: argparse.Namespace) -> int:
     if (args.repeat is None) != (args.reason is None):
         raise CowliftError("--repeat STEP and --reason TEXT go together")
     protocol = load_protocol(args.session, out=args.out)
+    if args.bids is not None:   # the session records itself and ends with the BIDS export
+        # Deferred to the command: `cowlift --help` and the other commands do not load it.
+        from cowlift_drake.lab.session_recording import run_recorded, with_recorder_wait
+
+        protocol = with_recorder_wait(protocol)
+    elif args.record_stream:
+        raise CowliftError("--record-stream NAME goes with --bids BIDS_ROOT")
     session = Session(protocol, args.participant, hardware=args.hardware,
                       scenario_overrides=args.overrides or None)
-    return session.run(repeat=args.repeat, reason=args.reason, simulate=not args.hardware)
+
+    def run() -> int:
+        return session.run(repeat=args.repeat, reason=args.reason, simulate=not args.hardware)
+
+    if args.bids is None:
+        return run()
+    return run_recorded(session, simulate=not args.hardware, bids_root=args.bids,
+                        record_streams=args.record_stream or (), run=run)
+
+
+def cmd_export_bids(args: argparse.Namespace) -> int:
+    """Export session folders and their XDF recordings as one BIDS dataset."""
+    # Deferred to the command: `cowlift --help` and the other commands do not load it.
+    from cowlift_drake.analysis.xdf.reader import XdfStreams
+    from cowlift_drake.lab.bids_export import export_bids
+
+    summary = export_bids(args.sessions, args.xdf, args.out, XdfStreams(
+        eeg_stream=args.eeg_stream, eda_stream=args.eda_stream,
+        marker_stream=args.marker_stream or None), robot_stream=args.robot_stream or None,
+        progress=print)
+    print(f"wrote {len(summary.files)} files for {len(summary.participants)} participant(s)")
+    return 0
 
 
 def add_lab_commands(sub, handlers: dict) -> None:
-    """Add ``record-lsl`` and ``session`` to ``sub``."""
+    """Add ``record-lsl``, ``session`` and ``export-bids`` to ``sub``."""
     # Deferred to the command: `cowlift --help` and the other commands do not load it.
     from cowlift_drake.lab.lsl_outlets import MARKER_STREAM, ROBOT_STREAM
 
@@ -89,6 +117,12 @@ def add_lab_commands(sub, handlers: dict) -> None:
     ses.add_argument("--reason", metavar="TEXT", help="why the step is repeated (logged)")
     ses.add_argument("--out", type=Path, metavar="DIR",
                      help="participants' folders (default: the session file's 'out')")
+    ses.add_argument("--bids", type=Path, metavar="BIDS_ROOT",
+                     help="record the session's streams (<participant>/recordings/run-<k>.xdf) "
+                          "and export the participant to this EEG-BIDS dataset at the end")
+    ses.add_argument("--record-stream", action="append", metavar="NAME",
+                     help="with --bids: one more stream to record (the lab's EEG and EDA "
+                          "devices on --hardware; repeatable)")
     add_set_argument(ses)
     handlers["session"] = cmd_session
 
@@ -107,6 +141,24 @@ def add_lab_commands(sub, handlers: dict) -> None:
                      help="wait this long for every stream to appear (default 30)")
     rec.set_defaults(stream_default=[MARKER_STREAM, ROBOT_STREAM])
     handlers["record-lsl"] = _record_lsl_with_defaults
+
+    bids = sub.add_parser(
+        "export-bids", help="export sessions and their XDF recordings as one BIDS dataset",
+        description="Write one EEG-BIDS dataset (docs/session.md, 'Sharing the data') from "
+                    "participants' session folders and the XDF recordings of their sessions "
+                    "(matched by the participant of the session_start marker).")
+    bids.add_argument("sessions", nargs="+", type=Path, metavar="SESSION_DIR",
+                      help="participant folders of cowlift session (<out>/<participant>)")
+    bids.add_argument("--xdf", nargs="+", type=Path, required=True, metavar="FILE",
+                      help="the sessions' XDF recordings")
+    bids.add_argument("--out", type=Path, required=True, metavar="BIDS_ROOT")
+    bids.add_argument("--eeg-stream", default=None, help="default: the stream of type EEG")
+    bids.add_argument("--eda-stream", default=None, help="default: the stream of type EDA")
+    bids.add_argument("--marker-stream", default=MARKER_STREAM,
+                      help=f"default {MARKER_STREAM}; '' = the stream of type Markers")
+    bids.add_argument("--robot-stream", default="",
+                      help="default: the stream of type Robot")
+    handlers["export-bids"] = cmd_export_bids
 
 
 def _record_lsl_with_defaults(args: argparse.Namespace) -> int:
