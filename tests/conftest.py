@@ -33,6 +33,10 @@ from pathlib import Path
 
 import pytest
 
+# ``planner`` and ``planned`` (the first transport of the module's own ``scenario`` fixture),
+# for every module that defines ``scenario``: tests/fixtures.py.
+from tests.fixtures import planned, planner  # noqa: F401
+
 TESTS = Path(__file__).resolve().parent
 GROUPS = {"devices": "realtime", "link": "realtime", "calibration": "realtime",
           "lab": "realtime", "study": "study"}

@@ -16,6 +16,7 @@ from contextlib import contextmanager
 from pathlib import Path
 
 import numpy as np
+import pytest
 
 from cowlift_drake.paths import DEFAULT_SCENARIO
 
@@ -234,6 +235,13 @@ SCENARIO = str(DEFAULT_SCENARIO)
 #: The default scenario at the loop period (:data:`LOOP_PERIOD_S`): what the multi-process
 #: tests give their peers (``driver-sim``, ``fake-fanuc``, the bridges) and load in-process.
 LOOP_SCENARIO = _loop_scenario_file()
+
+
+@pytest.fixture(scope="module", name="scenario")
+def loop_scenario_fixture():
+    """A process-test module's ``scenario`` fixture: :func:`loop_scenario` (the module imports
+    this name; pytest registers it as ``scenario``)."""
+    return loop_scenario()
 
 
 def loop_scenario(period_s: float = LOOP_PERIOD_S):

@@ -16,7 +16,6 @@ from pydrake.systems.framework import LeafSystem
 from cowlift_drake.errors import CowliftError, PlanningError
 from cowlift_drake.execution import build_transport_diagram, parse_mode, run_transport
 from cowlift_drake.paths import DEFAULT_SCENARIO
-from cowlift_drake.planning.transport import TransportPlanner
 from cowlift_drake.scenario import load_scenario
 from cowlift_drake.systems.partner.human import HumanParams
 
@@ -28,15 +27,6 @@ PATH_TOL_RAD = 5e-3
 def scenario():
     return load_scenario(DEFAULT_SCENARIO)
 
-
-@pytest.fixture(scope="module")
-def planner(scenario):
-    return TransportPlanner(scenario)
-
-
-@pytest.fixture(scope="module")
-def planned(planner):
-    return planner.plan(0, "dmp")
 
 
 @pytest.fixture(scope="module")

@@ -19,7 +19,6 @@ from hypothesis import strategies as st
 from benchmarks.safety_margin import robot_effort_limits, saturation_onset_s
 from cowlift_drake.execution import EXIT_PROTECTIVE_STOP, run_transport
 from cowlift_drake.paths import DEFAULT_SCENARIO
-from cowlift_drake.planning.transport import TransportPlanner
 from cowlift_drake.scenario import load_scenario
 from cowlift_drake.systems.partner.scripted import ForceScript, ScriptedPartner
 
@@ -34,15 +33,6 @@ def scenario():
     return dataclasses.replace(s, simulation=dataclasses.replace(
         s.simulation, duration_limit_s=6.0))
 
-
-@pytest.fixture(scope="module")
-def planner(scenario):
-    return TransportPlanner(scenario)
-
-
-@pytest.fixture(scope="module")
-def planned(planner):
-    return planner.plan(0, "dmp")
 
 
 def _errors(log):

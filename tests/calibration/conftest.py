@@ -1,5 +1,5 @@
-"""The hardware tests' shared fixtures (``scenario``, ``planned``: :mod:`tests.hardware_fixtures`)."""
+"""The hardware tests' shared fixtures (:mod:`tests.fixtures`)."""
 
-from tests.hardware_fixtures import planned, scenario
+from tests.fixtures import planned, planner, scenario
 
-__all__ = ["planned", "scenario"]
+__all__ = ["planned", "planner", "scenario"]

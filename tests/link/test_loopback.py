@@ -23,7 +23,7 @@ from tests.procs import (
     REALTIME_PRIORITY,
     driver_sim_cli,
     hold_ramp_s,
-    loop_scenario,
+    loop_scenario_fixture,  # noqa: F401 (the module's scenario)
     path_distance,
     read_json,
     read_run,
@@ -33,12 +33,6 @@ from tests.procs import (
     wait,
     wait_for_status,
 )
-
-
-@pytest.fixture(scope="module")
-def scenario():
-    """The default scenario at the loop period."""
-    return loop_scenario()
 
 
 @pytest.fixture(scope="module")

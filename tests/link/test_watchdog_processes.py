@@ -24,7 +24,7 @@ from tests.procs import (
     REALTIME_PRIORITY,
     driver_sim_cli,
     hold_ramp_s,
-    loop_scenario,
+    loop_scenario_fixture,  # noqa: F401 (the module's scenario)
     read_json,
     scenario_file,
     spawned,
@@ -32,12 +32,6 @@ from tests.procs import (
     wait,
     wait_for_status,
 )
-
-
-@pytest.fixture(scope="module")
-def scenario():
-    """The default scenario at the loop period (``procs.LOOP_PERIOD_S``)."""
-    return loop_scenario()
 
 
 def _driver(url, tmp_path):

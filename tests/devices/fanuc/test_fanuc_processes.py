@@ -31,6 +31,7 @@ from tests.procs import (
     fake_fanuc_ports,
     hardware_cli,
     loop_scenario,
+    loop_scenario_fixture,  # noqa: F401 (the module's scenario)
     path_distance,
     read_json,
     read_run,
@@ -46,11 +47,6 @@ from tests.procs import (
 P_US, P_MS = round(LOOP_PERIOD_S * 1e6), round(LOOP_PERIOD_S * 1e3)
 OTHER_MS = 4 if P_MS == 8 else 8
 
-
-@pytest.fixture(scope="module")
-def scenario():
-    """The default scenario at the loop period."""
-    return loop_scenario()
 
 
 def _start_fake(tmp_path, *extra):
