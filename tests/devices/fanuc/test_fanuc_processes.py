@@ -11,6 +11,7 @@ import contextlib
 import itertools
 import json
 import math
+import os
 import subprocess
 import time
 from contextlib import contextmanager
@@ -699,14 +700,19 @@ def _ft_stream(tmp_path, url, link_name="ttyFT300"):
     return double, bridge, link
 
 
+#: The four-process cases: (stream period ms, version). Every process runs at the case's
+#: period (the bridge refuses a controller side at another one), so the cases do not depend on
+#: the loop period. The suite runs both versions at 8 ms and the loop period's v4;
+#: ``COWLIFT_TEST_FANUC_4MS=1`` adds (4 ms, v3) and (4 ms, v4). Why not by default: on this
+#: 2-core VM (``timeit sum(range(10**6))`` 38–48 ms) fake-fanuc at 4 ms misses deadlines often
+#: enough beside the FT 300 double and its bridge (v3) that the late periods trip the protective
+#: stop (5 runs of 5 in session 8); the figures of the opt-in runs are in the closing notes.
+FOUR_PROCESS_CASES = sorted({(P_MS, 4), (8, 3), (8, 4)}
+                            | ({(4, 3), (4, 4)} if os.environ.get("COWLIFT_TEST_FANUC_4MS") else set()))
+
+
 @pytest.mark.slow
-# The fake streams at 4 ms only where the controller side runs at 4 ms too (COWLIFT_TEST_LOOP_MS=4):
-# with the controller at 8 ms and the stream at 4 ms the gate plays each command for two
-# periods and the measured TCP speed alternates, which trips the overspeed stop (seen once of
-# once; the closing note of session 9). (4 ms, v3) is left out: on this 2-core VM fake-fanuc
-# misses its 4 ms deadlines often enough with the FT 300 double and its bridge beside it that
-# the late periods trip the protective stop (5 runs of 5).
-@pytest.mark.parametrize(("period_ms", "version"), sorted({(P_MS, 4), (8, 3), (8, 4)}))
+@pytest.mark.parametrize(("period_ms", "version"), FOUR_PROCESS_CASES)
 def test_transport_1_in_mode_dmp_through_fake_fanuc_in_fanucs_frames(
         scenario, period_ms, version, tmp_path):
     """Four processes as on a cell: fake-fanuc (poses in FANUC's frames; version 3 or 4
