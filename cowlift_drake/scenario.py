@@ -46,6 +46,7 @@ from cowlift_drake.hardware.config import (
     validate_hardware_config,
 )
 from cowlift_drake.iso import ISO_10218_REDUCED_SPEED_M_S
+from cowlift_drake.obstacles import ObstacleConfig, obstacle_directives
 from cowlift_drake.params import (
     ForceScalingParams,
     FtSensorParams,
@@ -65,6 +66,33 @@ _ACCELERATION_BOUND_RTOL = 1e-9
 
 
 @dataclass
+class RepairConfig:
+    """The nearest collision-free path to a colliding DMP path (docs/planning.md).
+
+    ``enabled``: repair (true) or refuse (false) a DMP path that collides or comes within
+    ``collision.env_padding_m``. ``margin_m``: extra clearance (m) beyond the padding the
+    optimizer asks for at its check points (the dense re-check decides). ``n_knots``: knots of
+    the displacement spline; ``check_stride``: every k-th DMP sample is a check point.
+    ``max_joint_deviation_rad``: bound of each joint's displacement from the DMP path (rad).
+    ``weight_joint`` (1/rad²), ``weight_tcp`` (1/m²), ``weight_height`` (1/m²) and
+    ``weight_smooth`` (1/rad²): the cost's weights (see the module). ``max_iterations`` of the
+    sequential QP and ``time_limit_s`` of the whole repair (s).
+    """
+
+    enabled: bool = True
+    margin_m: float = 0.01
+    n_knots: int = 24
+    check_stride: int = 6
+    max_joint_deviation_rad: float = 1.5
+    weight_joint: float = 1.0
+    weight_tcp: float = 20.0
+    weight_height: float = 40.0
+    weight_smooth: float = 50.0
+    max_iterations: int = 40
+    time_limit_s: float = 5.0
+
+
+@dataclass
 class DmpConfig:
     """DMP parameters (see :mod:`cowlift_drake.dmp`).
 
@@ -79,6 +107,9 @@ class DmpConfig:
     formulation: str = "robust"
     smoothing_window_s: float | None = None
     path_dt_s: float = 0.01
+    #: Repair of a colliding DMP path (:mod:`cowlift_drake.planning.repair`); only used when the
+    #: DMP path collides, so a cell whose DMP paths are free plans exactly as without it.
+    repair: RepairConfig = field(default_factory=RepairConfig)
 
 
 @dataclass
@@ -256,6 +287,9 @@ class Scenario:
     demo: str = ""
     dmp: DmpConfig = field(default_factory=DmpConfig)
     transports: list[TransportConfig] = field(default_factory=list)
+    #: Boxes, cylinders and spheres welded to the world (:mod:`cowlift_drake.obstacles`),
+    #: appended to ``directives`` by :func:`load_scenario`.
+    obstacles: list[ObstacleConfig] = field(default_factory=list)
     limits: LimitsConfig = field(default_factory=LimitsConfig)
     collision: CollisionConfig = field(default_factory=CollisionConfig)
     driver: DriverConfig = field(default_factory=DriverConfig)
@@ -346,6 +380,17 @@ FIELD_RANGES: dict[str, Range] = {
     "dmp.smoothing_window_s": Range(lo=0.0, hi=2.0,
                                     why="a longer window smooths the motion itself away"),
     "dmp.path_dt_s": _period(0.1, "a coarser rollout loses the path's shape"),
+    # dmp.repair (m, count, rad, weights, s)
+    "dmp.repair.margin_m": Range(lo=0.0, hi=0.2),
+    "dmp.repair.n_knots": Range(lo=4, hi=200, integer=True),
+    "dmp.repair.check_stride": Range(lo=1, hi=50, integer=True),
+    "dmp.repair.max_joint_deviation_rad": Range(lo=0.0, hi=math.pi, lo_strict=True),
+    "dmp.repair.weight_joint": _NONNEG,
+    "dmp.repair.weight_tcp": _NONNEG,
+    "dmp.repair.weight_height": _NONNEG,
+    "dmp.repair.weight_smooth": _POS,
+    "dmp.repair.max_iterations": Range(lo=1, hi=1000, integer=True),
+    "dmp.repair.time_limit_s": Range(lo=0.0, hi=600.0, lo_strict=True),
     # transports: poses (m, degrees) and joint configurations (degrees; joint limits are the
     # robot model's, checked by the planner)
     "transports[].pick.xyz": Range(length=3),
@@ -782,6 +827,10 @@ def load_scenario(filename: str | Path, *, overrides: Overrides | None = None) -
     scenario.source = str(path)
     if not scenario.directives:
         raise ScenarioError(f"{path}: directives: expected at least one model directive")
+    try:
+        scenario.directives = scenario.directives + obstacle_directives(scenario.obstacles)
+    except ValueError as exc:
+        raise ScenarioError(f"{path}: {exc}") from None
     _resolve_directive_files(scenario)
     try:
         check_ranges(scenario.simulation, FIELD_RANGES, "simulation")
