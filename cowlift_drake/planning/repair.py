@@ -300,3 +300,39 @@ def _penalty_qp(H, g, A_rows, lbs, Gq, q_lo, q_hi, lo, hi, x_now):
     if not result.is_success():
         return x_now, False
     return result.GetSolution(x), True
+
+
+def repair_if_colliding(checker: SceneGraphCollisionChecker, tcp: BatchedFrameKinematics | None,
+                        tcp_positions, q_dmp: np.ndarray, config, *, lower: np.ndarray,
+                        upper: np.ndarray) -> tuple[np.ndarray, dict]:
+    """``(path, info)``: the DMP path itself when repair is off or the path is free by the
+    checker (``info`` empty: the plan is exactly the unrepaired one), else the repaired path
+    (or, if no repair was found, the DMP path) with ``info["repair"]`` = {``repaired``, the
+    :class:`~cowlift_drake.planning.deviation.PathDeviation` fields, ``worst_distance_m``,
+    ``repair_time_s``, ``iterations``, ``reason``, ``dmp_path``}."""
+    from cowlift_drake.planning.collision import check_trajectory
+    from cowlift_drake.planning.deviation import path_deviation
+
+    if not config.enabled:
+        return q_dmp, {}
+    if check_trajectory(checker, q_dmp, compute_clearance=False).collision_free:
+        return q_dmp, {}
+    result = repair_path(checker, tcp, tcp_positions, q_dmp, config, lower=lower, upper=upper)
+    path = result.path if result.success else q_dmp
+    dev = path_deviation(np.asarray(tcp_positions(result.path)), result.path,
+                         np.asarray(tcp_positions(q_dmp)), q_dmp)
+    info = {"repaired": bool(result.success), **dev.as_dict(),
+            "worst_distance_m": result.worst_distance_m, "repair_time_s": result.time_s,
+            "iterations": result.iterations, "reason": result.reason,
+            "dmp_path": q_dmp, "attempt_path": result.path}
+    return path, {"repair": info}
+
+
+def describe_failed_repair(info: dict) -> str:
+    """One line on a failed repair: how far its best attempt got."""
+    d = info["worst_distance_m"]
+    where = (f"{-d * 1e3:.1f} mm inside the padding" if d < 0
+             else f"free at its check points but not between them")
+    return (f"no repair found within dmp.repair's bounds: the best attempt stays {where} "
+            f"({info['reason'] or 'stopped'}; {info['iterations']} iterations, "
+            f"{info['repair_time_s']:.2f} s)")

@@ -260,6 +260,7 @@ class TransportPlanner:
         info: dict = {}
         if planner == "dmp":
             path = self.dmp_path(query.q_start, query.q_goal)
+            path, info = self._repair(path)
         else:
             path, info = self._bitrrt_path(query, seed, bitrrt_config)
         return self.finish(query, planner, path, t0, info, require_collision_free)
@@ -278,8 +279,17 @@ class TransportPlanner:
             planning_time_s=time.perf_counter() - t0, info=info,
         )
         if require_collision_free:
-            require_collision_free_report(report, query.name)
+            require_collision_free_report(report, query.name, failed_repair_note(info))
         return planned
+
+    def _repair(self, path: np.ndarray) -> tuple[np.ndarray, dict]:
+        """A colliding DMP path repaired (:mod:`cowlift_drake.planning.repair`); a free one, or
+        any with ``dmp.repair.enabled: false``, unchanged."""
+        from cowlift_drake.planning.repair import repair_if_colliding
+
+        return repair_if_colliding(
+            self.checker, self.tcp_kinematics, self.tcp_positions, path, self.scenario.dmp.repair,
+            lower=self.plant.GetPositionLowerLimits(), upper=self.plant.GetPositionUpperLimits())
 
     def _bitrrt_path(self, query: TransportQuery, seed: int | None, config):
         from cowlift_drake.planning.ompl_setup import BiTRRTConfig, plan_bitrrt
@@ -310,9 +320,19 @@ class TransportPlanner:
         return float(np.linalg.norm(np.diff(p, axis=0), axis=1).sum())
 
 
-def require_collision_free_report(report: CollisionReport, name: str) -> None:
-    """Refuse a colliding plan (CollisionError naming the transport)."""
+def require_collision_free_report(report: CollisionReport, name: str, note: str = "") -> None:
+    """Refuse a colliding plan (CollisionError naming the transport; ``note`` appended)."""
     try:
         require_collision_free(report)
     except PlanningError as exc:
-        raise type(exc)(f"transport {name!r}: {exc}") from None
+        raise type(exc)(f"transport {name!r}: {exc}" + (f"; {note}" if note else "")) from None
+
+
+def failed_repair_note(info: dict) -> str:
+    """How far a failed DMP repair got ("" when none was tried or it succeeded)."""
+    rep = info.get("repair")
+    if not rep or rep["repaired"]:
+        return ""
+    from cowlift_drake.planning.repair import describe_failed_repair
+
+    return describe_failed_repair(rep)
