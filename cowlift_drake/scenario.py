@@ -76,19 +76,22 @@ class RepairConfig:
     ``max_joint_deviation_rad``: bound of each joint's displacement from the DMP path (rad).
     ``weight_joint`` (1/rad²), ``weight_tcp`` (1/m²), ``weight_height`` (1/m²) and
     ``weight_smooth`` (1/rad²): the cost's weights (see the module). ``max_iterations`` of the
-    sequential QP and ``time_limit_s`` of the whole repair (s).
+    sequential QP, ``refine_iterations`` steps it may take after its first collision-free point
+    (each brings the path closer to the DMP path; fewer plan faster), and ``time_limit_s`` of
+    the whole repair (s).
     """
 
     enabled: bool = True
     margin_m: float = 0.01
-    n_knots: int = 24
-    check_stride: int = 6
+    n_knots: int = 16
+    check_stride: int = 12
     max_joint_deviation_rad: float = 1.5
     weight_joint: float = 1.0
     weight_tcp: float = 20.0
     weight_height: float = 40.0
     weight_smooth: float = 50.0
     max_iterations: int = 40
+    refine_iterations: int = 3
     time_limit_s: float = 5.0
 
 
@@ -390,6 +393,7 @@ FIELD_RANGES: dict[str, Range] = {
     "dmp.repair.weight_height": _NONNEG,
     "dmp.repair.weight_smooth": _POS,
     "dmp.repair.max_iterations": Range(lo=1, hi=1000, integer=True),
+    "dmp.repair.refine_iterations": Range(lo=0, hi=1000, integer=True),
     "dmp.repair.time_limit_s": Range(lo=0.0, hi=600.0, lo_strict=True),
     # transports: poses (m, degrees) and joint configurations (degrees; joint limits are the
     # robot model's, checked by the planner)

@@ -35,25 +35,29 @@ import numpy as np
 from pydrake.common import Parallelism
 from pydrake.planning import SceneGraphCollisionChecker
 from pydrake.solvers import ClarabelSolver, MathematicalProgram
+from scipy import sparse
 from scipy.interpolate import BSpline
 
 from cowlift_drake.planning.kinematics import BatchedFrameKinematics
 
-#: Pairs farther than the margin plus this (m) are not linearized.
-INFLUENCE_EXTRA_M = 0.08
 #: Pairs within this (m) of their bound enter the QP as constraints.
 ACTIVE_M = 0.04
 #: At most this many pairs (the closest) per check point enter the QP.
 MAX_PAIRS = 3
+#: The dense pass checks every this-many DMP samples (a DMP path's samples are ~0.003 rad
+#: apart, so 3 keeps the pass within the checker's 0.01 rad edge step).
+DENSE_STRIDE = 3
 #: Price (per m of linearized violation) of the ℓ₁ penalty in each QP.
 PENALTY = 1e3
 _SOLVER = ClarabelSolver()
 #: Initial trust region (rad per knot value and step).
-TRUST_RADIUS_RAD = 0.3
+TRUST_RADIUS_RAD = 0.15
 #: A violation below this (m) counts as satisfied at the check points.
-VIOLATION_TOL_M = 1e-4
+VIOLATION_TOL_M = 1e-3
 #: The SQP stops once feasible and a step moves no knot value by more than this (rad).
 STEP_TOL_RAD = 3e-3
+#: ... or once feasible and a step lowers the merit by less than this fraction.
+MERIT_RTOL = 0.1
 DEBUG = False
 
 
@@ -135,7 +139,7 @@ def repair_path(checker: SceneGraphCollisionChecker, tcp: BatchedFrameKinematics
     N, n = q_dmp.shape
     m = int(config.n_knots)
     B = spline_basis(arc_parameter(q_dmp), m)
-    clear = _Clearance(checker, float(config.margin_m) + INFLUENCE_EXTRA_M)
+    clear = _Clearance(checker, float(config.margin_m) + ACTIVE_M)
     margin = float(config.margin_m)
     stride = int(config.check_stride)
     checks = sorted(set(range(0, N, stride)) | {N - 1})
@@ -163,16 +167,26 @@ def repair_path(checker: SceneGraphCollisionChecker, tcp: BatchedFrameKinematics
     reason = ""
     deadline = t0 + float(config.time_limit_s)
 
+    w_tcp = np.array([config.weight_tcp, config.weight_tcp,
+                      config.weight_tcp + config.weight_height])
+
     def evaluate(dl: np.ndarray, idx: list[int]):
+        """(q, clearance rows, worst violation, merit) at the check points ``idx``; merit =
+        the true cost + PENALTY × the summed violations (the ℓ₁ merit of the SQP)."""
         q = q_dmp[idx] + B[idx] @ dl
         rows = [clear.at(qj) for qj in q]
-        viol = max((bound(j) - (r[0].min() if r[0].size else math.inf)
-                    for j, r in zip(idx, rows, strict=True)), default=-math.inf)
-        return q, rows, viol
+        v = np.array([bound(j) - (r[0].min() if r[0].size else math.inf)
+                      for j, r in zip(idx, rows, strict=True)])
+        x = dl.reshape(-1)
+        dp = np.asarray(tcp_positions(q)) - p_dmp[idx]
+        cost = x @ H_fixed @ x + float(np.sum(dp ** 2 * w_tcp)) / len(idx)
+        merit = cost + PENALTY * float(np.sum(np.maximum(v - VIOLATION_TOL_M, 0.0)))
+        return q, rows, float(v.max()) if v.size else -math.inf, merit
 
+    feasible_steps = 0  # accepted steps since the first feasible point
     for _outer in range(6):
         idx = list(checks)
-        q, rows, viol = evaluate(delta, idx)
+        q, rows, viol, merit = evaluate(delta, idx)
         while iterations < config.max_iterations:
             if time.perf_counter() > deadline:
                 reason = f"time limit {config.time_limit_s:g} s reached"
@@ -181,19 +195,18 @@ def repair_path(checker: SceneGraphCollisionChecker, tcp: BatchedFrameKinematics
             Bc = B[idx]
             # TCP position Jacobians at the check points (3 × n each).
             p_now, Jp = _tcp_jacobians(tcp, tcp_positions, q)
-            # Quadratic cost ½ xᵀHx + gᵀx in x = vec(Δ_new) (row-major: knot k, joint i).
-            H = 2.0 * H_fixed.copy()
-            g = np.zeros(m * n)
+            # Quadratic cost ½ xᵀHx + gᵀx in x = vec(Δ_new) (row-major: knot k, joint i), the
+            # TCP residual r_j = p_now,j − p_dmp,j + Jp_j B_j (x − x_now) weighted by w.
             w = np.array([1.0, 1.0, 1.0]) * config.weight_tcp
             w[2] += config.weight_height
             w = w / len(idx)
             x_now = delta.reshape(-1)
-            for jj, j in enumerate(idx):
-                # p ≈ p_now + Jp B_j (x − x_now); r = p − p_dmp.
-                G = np.kron(Bc[jj][None, :], Jp[jj])  # 3 × mn
-                r0 = p_now[jj] - p_dmp[j] - G @ x_now
-                H += 2.0 * G.T @ (w[:, None] * G)
-                g += 2.0 * G.T @ (w * r0)
+            shift = Bc @ delta  # (C, n): the current displacement at the check points
+            r0 = p_now - p_dmp[idx] - np.einsum("jai,ji->ja", Jp, shift)
+            M = np.einsum("jai,a,jab->jib", Jp, w, Jp)
+            H = 2.0 * H_fixed + 2.0 * np.einsum("jk,jl,jib->kilb", Bc, Bc, M).reshape(m * n,
+                                                                                         m * n)
+            g = 2.0 * (Bc.T @ np.einsum("jai,a,ja->ji", Jp, w, r0)).reshape(-1)
             A_rows, lbs = [], []
             for jj, j in enumerate(idx):
                 d, J = rows[jj]
@@ -202,11 +215,10 @@ def repair_path(checker: SceneGraphCollisionChecker, tcp: BatchedFrameKinematics
                     continue
                 near = near[np.argsort(d[near])[:MAX_PAIRS]]
                 d, J = d[near], J[near]
-                G = np.kron(Bc[jj][None, :], J)  # pairs × mn
-                A_rows.append(G)
-                lbs.append(bound(j) - d + G @ x_now)
+                A_rows.append((Bc[jj][None, :, None] * J[:, None, :]).reshape(len(d), m * n))
+                lbs.append(bound(j) - d + J @ shift[jj])
             # Joint limits at the check points.
-            Gq = np.kron(Bc, np.eye(n))
+            Gq = sparse.kron(sparse.csr_matrix(Bc), sparse.eye(n), format="csc")
             lo = np.maximum(x_now - radius, -dev)
             hi = np.minimum(x_now + radius, dev)
             ts = time.perf_counter()
@@ -217,18 +229,23 @@ def repair_path(checker: SceneGraphCollisionChecker, tcp: BatchedFrameKinematics
                 print(f"it {iterations} rows {sum(len(a) for a in A_rows)} viol {viol:.4f} "
                       f"r {radius:.3f} ok {ok} {time.perf_counter() - ts:.3f}s")
             cand = x_new.reshape(m, n)
-            q_c, rows_c, viol_c = evaluate(cand, idx)
+            q_c, rows_c, viol_c, merit_c = evaluate(cand, idx)
             step = float(np.max(np.abs(x_new - x_now)))
-            if viol_c <= max(viol, VIOLATION_TOL_M) or viol_c < viol:
-                delta, q, rows, viol = cand, q_c, rows_c, viol_c
-                radius = min(2.0 * radius, TRUST_RADIUS_RAD) if viol_c > VIOLATION_TOL_M \
-                    else radius
-                if viol < best[0]:
+            if merit_c < merit:
+                gain = merit - merit_c
+                delta, q, rows, viol, merit = cand, q_c, rows_c, viol_c, merit_c
+                if viol < best[0] or viol <= VIOLATION_TOL_M:
                     best = (viol, delta.copy())
-                if viol <= VIOLATION_TOL_M and step < STEP_TOL_RAD:
-                    break
+                if viol <= VIOLATION_TOL_M:
+                    feasible_steps += 1
+                    if (step < STEP_TOL_RAD or gain < MERIT_RTOL * merit
+                            or feasible_steps > config.refine_iterations):
+                        break
+                radius = min(2.0 * radius, TRUST_RADIUS_RAD)
             else:
                 radius *= 0.5
+                if viol <= VIOLATION_TOL_M and radius < STEP_TOL_RAD:
+                    break  # feasible, and no better point nearby
                 if radius < 1e-4:
                     reason = "the trust region shrank to nothing (no feasible descent)"
                     break
@@ -239,9 +256,10 @@ def repair_path(checker: SceneGraphCollisionChecker, tcp: BatchedFrameKinematics
             break
         # Dense pass: every sample of the displaced path; colliding ones become check points.
         path = q_dmp + B @ delta
-        free = np.asarray(checker.CheckConfigsCollisionFree(path, parallelize=Parallelism(False)),
-                          bool)
-        bad = np.flatnonzero(~free)
+        dense = np.unique(np.r_[np.arange(0, N, DENSE_STRIDE), N - 1])
+        free = np.asarray(checker.CheckConfigsCollisionFree(path[dense],
+                                                            parallelize=Parallelism(False)), bool)
+        bad = dense[~free]
         if bad.size == 0:
             worst = min((float(r[0].min()) for r in rows if r[0].size), default=clear.influence)
             return RepairResult(path=path, success=True, worst_distance_m=worst,
@@ -294,8 +312,9 @@ def _penalty_qp(H, g, A_rows, lbs, Gq, q_lo, q_hi, lo, hi, x_now):
         t = prog.NewContinuousVariables(k, "t")
         prog.AddBoundingBoxConstraint(0.0, np.inf, t)
         prog.AddLinearCost(PENALTY * np.ones(k), t)
-        prog.AddLinearConstraint(np.hstack([A, np.eye(k)]), lb, np.full(k, np.inf),
-                                 np.concatenate([x, t]))
+        prog.AddLinearConstraint(sparse.hstack([sparse.csc_matrix(A), sparse.eye(k)],
+                                               format="csc"),
+                                 lb, np.full(k, np.inf), np.concatenate([x, t]))
     result = _SOLVER.Solve(prog)
     if not result.is_success():
         return x_now, False
