@@ -1,0 +1,150 @@
+"""Repair of a colliding DMP path (planning/repair.py) and scenario obstacles (obstacles.py)."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from cowlift_drake.errors import CollisionError, ScenarioError
+from cowlift_drake.paths import DEFAULT_SCENARIO
+from cowlift_drake.planning.collision import check_trajectory, make_collision_checker
+from cowlift_drake.planning.deviation import path_deviation
+from cowlift_drake.planning.repair import _Clearance
+from cowlift_drake.planning.transport import TransportPlanner
+from cowlift_drake.scenario import load_scenario
+
+# One obstacle each, all on transport 1 (section_1), start and goal free, the DMP path colliding:
+CELLS = {
+    # the lip's far end at the top of the arc
+    "top_of_arc": "[{name: top, shape: box, size: [0.1, 0.1, 0.1], xyz: [0.7, -0.2, 1.25]}]",
+    # a post beside the path, early on the way
+    "beside": "[{name: post, shape: cylinder, size: [0.05, 0.6], xyz: [0.8, 0.2, 1.1]}]",
+    # a box just above the lift-off from the pick (the DMP path meets it at ~22 %)
+    "near_pick": "[{name: near, shape: box, size: [0.12, 0.12, 0.12], xyz: [0.85, 0.45, 1.1]}]",
+}
+
+
+def _planner(obstacles: str, *more: str) -> TransportPlanner:
+    return TransportPlanner(load_scenario(DEFAULT_SCENARIO,
+                                          overrides=[f"obstacles={obstacles}", *more]))
+
+
+@pytest.fixture(scope="module")
+def default_planner():
+    return TransportPlanner(load_scenario(DEFAULT_SCENARIO))
+
+
+@pytest.mark.parametrize("cell", sorted(CELLS))
+def test_repair_bends_around_the_obstacle(cell, default_planner):
+    planner = _planner(CELLS[cell])
+    q = planner.query(0)
+    dmp = planner.dmp_path(q.q_start, q.q_goal)
+    assert not check_trajectory(planner.checker, dmp, compute_clearance=False).collision_free
+    planned = planner.plan(0, "dmp")  # refuses a colliding plan: this one is timed and free
+    rep = planned.info["repair"]
+    assert rep["repaired"]
+    assert planned.collision.collision_free
+    assert planned.collision.min_clearance_m >= planner.scenario.collision.env_padding_m
+    np.testing.assert_array_equal(planned.path[0], q.q_start)
+    np.testing.assert_array_equal(planned.path[-1], q.q_goal)
+    # An independent re-check at half the edge step, by a checker built anew.
+    recheck = make_collision_checker(planner.model, edge_step_size_rad=0.005,
+                                     env_padding_m=planner.scenario.collision.env_padding_m)
+    assert check_trajectory(recheck, planned.timed.trajectory).collision_free
+    dev = path_deviation(planner.tcp_positions(planned.path), planned.path,
+                         planner.tcp_positions(dmp), dmp)
+    assert dev.tcp_rms_m == pytest.approx(rep["tcp_rms_from_dmp_m"])
+    assert 0.0 < dev.tcp_rms_m < 0.15
+    assert abs(dev.mean_height_change_m) < 0.05
+    # BiTRRT's path in the same cell is far from the taught one; the repair stays close.
+    rrt = planner.plan(0, "bitrrt", seed=3)
+    dev_rrt = path_deviation(planner.tcp_positions(rrt.path), rrt.path,
+                             planner.tcp_positions(dmp), dmp)
+    assert dev.tcp_rms_m < 0.35 * dev_rrt.tcp_rms_m
+
+
+def test_no_repair_within_the_bounds_is_refused_with_the_best_attempt():
+    planner = _planner(CELLS["top_of_arc"], "dmp.repair.max_joint_deviation_rad=0.02")
+    with pytest.raises(CollisionError) as err:
+        planner.plan(0, "dmp")
+    text = str(err.value)
+    assert "transport 'section_1'" in text and "post" not in text
+    assert "no repair found within dmp.repair's bounds" in text
+    assert "mm inside the padding" in text
+    planned = planner.plan(0, "dmp", require_collision_free=False)
+    rep = planned.info["repair"]
+    assert not rep["repaired"] and rep["worst_distance_m"] < 0.0
+    np.testing.assert_array_equal(planned.path, rep["dmp_path"])  # the DMP path, unrepaired
+
+
+def test_repair_off_refuses_as_before():
+    planner = _planner(CELLS["top_of_arc"], "dmp.repair.enabled=false")
+    with pytest.raises(CollisionError) as err:
+        planner.plan(0, "dmp")
+    assert "repair" not in str(err.value)
+
+
+def test_default_cell_plans_are_unchanged(default_planner):
+    for i in range(3):
+        q = default_planner.query(i)
+        planned = default_planner.plan(i, "dmp")
+        assert "repair" not in planned.info
+        np.testing.assert_array_equal(planned.path, default_planner.dmp_path(q.q_start, q.q_goal))
+
+
+def test_clearance_jacobian_matches_finite_differences():
+    """The checker's distance Jacobian, sign-corrected inside the padding (Drake 1.51 flips it
+    there), is the derivative of the distance: checked at DMP samples outside the padding,
+    inside it and touching the obstacle."""
+    planner = _planner(CELLS["top_of_arc"])
+    q = planner.query(0)
+    dmp = planner.dmp_path(q.q_start, q.q_goal)
+    clear = _Clearance(planner.checker, 0.1)
+    plant = planner.checker.plant()
+    seen = set()
+    for j in range(430, 560, 8):
+        d, J = clear.at(dmp[j])
+        c = planner.checker.CalcRobotClearance(dmp[j], 0.1)
+        for k in range(len(d)):
+            other = plant.get_body(c.other_indices()[k])
+            if plant.GetModelInstanceName(other.model_instance()) != "top":
+                continue
+            key = (int(c.robot_indices()[k]), int(c.other_indices()[k]))
+            u = J[k] / np.linalg.norm(J[k])
+            eps = 1e-5
+            d2, _ = clear.at(dmp[j] + eps * u)
+            c2 = planner.checker.CalcRobotClearance(dmp[j] + eps * u, 0.1)
+            match = [d2[i] for i in range(len(d2))
+                     if (int(c2.robot_indices()[i]), int(c2.other_indices()[i])) == key]
+            fd = min(match, key=lambda x: abs(x - d[k])) - d[k]
+            assert fd / eps == pytest.approx(np.linalg.norm(J[k]), rel=0.05, abs=1e-3)
+            seen.add("outside" if d[k] > 0 else "inside" if d[k] > -0.05 else "touching")
+    assert {"outside", "inside"} <= seen
+
+
+@pytest.mark.parametrize(("value", "message"), [
+    ("[{shape: cone, size: [0.1], xyz: [1, 1, 1]}]", "obstacles[0].shape: expected one of"),
+    ("[{shape: cylinder, size: [0.1], xyz: [1, 1, 1]}]", "obstacles[0].size: expected 2"),
+    ("[{shape: sphere, size: [-0.1], xyz: [1, 1, 1]}]", "obstacles[0].size: expected 1"),
+    ("[{name: a, shape: sphere, size: [0.1], xyz: [2, 2, 1]}, "
+     "{name: a, shape: sphere, size: [0.1], xyz: [2, -2, 1]}]", "obstacles[1].name: 'a' is used"),
+    ("[{shape: sphere, size: [0.1], xyz: [1, 1]}]", "obstacles[0].xyz: expected 3"),
+])
+def test_bad_obstacles_are_one_line_errors(value, message):
+    with pytest.raises(ScenarioError) as err:
+        load_scenario(DEFAULT_SCENARIO, overrides=[f"obstacles={value}"])
+    text = str(err.value)
+    assert message in text and str(DEFAULT_SCENARIO) in text and "\n" not in text
+
+
+def test_obstacles_become_welded_models():
+    planner = _planner("[{name: ball, shape: sphere, size: [0.1], xyz: [2.0, 2.0, 0.5]}, "
+                       "{shape: box, size: [0.1, 0.2, 0.3], xyz: [-2.0, 2.0, 0.5], "
+                       "rpy_deg: [0, 0, 90]}]")
+    plant = planner.plant
+    ctx = plant.CreateDefaultContext()
+    for name, xyz in (("ball", [2.0, 2.0, 0.5]), ("obstacle_2", [-2.0, 2.0, 0.5])):
+        body = plant.GetBodyByName("body", plant.GetModelInstanceByName(name))
+        np.testing.assert_allclose(body.EvalPoseInWorld(ctx).translation(), xyz)
+    # A far obstacle leaves the default cell's path alone.
+    assert "repair" not in planner.plan(0, "dmp").info
