@@ -31,6 +31,7 @@ from cowlift_drake.errors import CowliftError, ScenarioError
 from cowlift_drake.paths import DEFAULT_SCENARIO
 from cowlift_drake.planning.collision import check_trajectory, make_collision_checker
 from cowlift_drake.planning.deviation import path_deviation
+from cowlift_drake.planning.dmp_coupling import coupled_path
 from cowlift_drake.planning.transport import TransportPlanner
 from cowlift_drake.scenario import load_scenario
 
@@ -66,6 +67,24 @@ def _lip_centres(planner: TransportPlanner, path: np.ndarray) -> np.ndarray:
     return np.asarray(out)
 
 
+def _coupling(planner: TransportPlanner, i: int, dmp: np.ndarray, tcp_dmp: np.ndarray) -> dict:
+    """The comparison approach: the DMP rollout with the obstacle coupling term
+    (planning/dmp_coupling.py), timed and checked by the same planner."""
+    q = planner.query(i)
+    t0, c0 = time.perf_counter(), time.process_time()
+    try:
+        path = coupled_path(planner.dmp, planner.checker, q.q_start, q.q_goal,
+                            path_dt_s=planner.scenario.dmp.path_dt_s)
+        planned = planner.finish(q, "dmp", path, t0, {})
+    except CowliftError as exc:
+        return {"ok": False, "planning_time_s": time.perf_counter() - t0,
+                "planning_cpu_s": time.process_time() - c0, "error": str(exc)}
+    return {"ok": True, "planning_time_s": time.perf_counter() - t0,
+            "planning_cpu_s": time.process_time() - c0,
+            **path_deviation(planner.tcp_positions(planned.path), planned.path, tcp_dmp,
+                             dmp).as_dict()}
+
+
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.split("\n")[0])
     ap.add_argument("--cells", type=int, default=30)
@@ -91,11 +110,12 @@ def main() -> None:
             continue
         cell = {"transport": i + 1, "obstacle": ob}
         tcp_dmp = planner.tcp_positions(dmp)
-        t0 = time.perf_counter()
+        t0, c0 = time.perf_counter(), time.process_time()
         try:
             planned = planner.plan(i, "dmp")
             cell["repair"] = {
                 "ok": True, "planning_time_s": time.perf_counter() - t0,
+                "planning_cpu_s": time.process_time() - c0,
                 **path_deviation(planner.tcp_positions(planned.path), planned.path, tcp_dmp,
                                  dmp).as_dict(),
                 "min_clearance_m": planned.collision.min_clearance_m,
@@ -106,7 +126,8 @@ def main() -> None:
                 check_trajectory(recheck, planned.timed.trajectory).collision_free)
         except CowliftError as exc:
             cell["repair"] = {"ok": False, "planning_time_s": time.perf_counter() - t0,
-                              "error": str(exc)}
+                              "planning_cpu_s": time.process_time() - c0, "error": str(exc)}
+        cell["coupling"] = _coupling(planner, i, dmp, tcp_dmp)
         t0 = time.perf_counter()
         try:
             rrt = planner.plan(i, "bitrrt", seed=len(cells))
@@ -119,10 +140,13 @@ def main() -> None:
             cell["bitrrt"] = {"ok": False, "planning_time_s": time.perf_counter() - t0,
                               "error": str(exc)}
         cells.append(cell)
-        r, b = cell["repair"], cell["bitrrt"]
+        r, b, cp = cell["repair"], cell["bitrrt"], cell["coupling"]
         print(f"cell {len(cells):2d} T{i + 1} {ob['name']:<5} repair "
               f"{'ok ' if r['ok'] else 'NO '} {r['planning_time_s']:5.2f} s "
-              f"rms {r.get('tcp_rms_from_dmp_m', math.nan):.3f} m | bitrrt "
+              f"rms {r.get('tcp_rms_from_dmp_m', math.nan):.3f} m "
+              f"dz {r.get('mean_tcp_height_change_m', math.nan):+.3f} m | coupling "
+              f"{'ok ' if cp['ok'] else 'NO '} rms {cp.get('tcp_rms_from_dmp_m', math.nan):.3f}"
+              f" m | bitrrt "
               f"{'ok ' if b['ok'] else 'NO '} {b['planning_time_s']:5.2f} s "
               f"rms {b.get('tcp_rms_from_dmp_m', math.nan):.3f} m", flush=True)
     summary = summarize(cells)
@@ -138,6 +162,8 @@ def summarize(cells: list[dict]) -> dict:
     both = [c for c in ok if c["bitrrt"]["ok"]]
     ratios = [c["repair"]["tcp_rms_from_dmp_m"] / c["bitrrt"]["tcp_rms_from_dmp_m"] for c in both]
     rt = [c["repair"]["planning_time_s"] for c in cells]
+    rc = [c["repair"]["planning_cpu_s"] for c in cells]
+    cp = [c for c in cells if c["coupling"]["ok"]]
     bt = [c["bitrrt"]["planning_time_s"] for c in cells]
     return {
         "cells": len(cells),
@@ -156,6 +182,15 @@ def summarize(cells: list[dict]) -> dict:
         "repair_time_p95_s": float(np.percentile(rt, 95)),
         "bitrrt_time_median_s": float(np.median(bt)),
         "bitrrt_time_p95_s": float(np.percentile(bt, 95)),
+        "repair_cpu_median_s": float(np.median(rc)),
+        "repair_cpu_p95_s": float(np.percentile(rc, 95)),
+        "repair_within_5cm_height": sum(abs(c["repair"]["mean_tcp_height_change_m"]) <= 0.05
+                                        for c in ok),
+        "coupling_success_fraction": len(cp) / len(cells),
+        "coupling_tcp_rms_median_m": float(np.median([c["coupling"]["tcp_rms_from_dmp_m"]
+                                                      for c in cp])) if cp else math.nan,
+        "coupling_time_median_s": float(np.median([c["coupling"]["planning_time_s"]
+                                                   for c in cells])),
         "recheck_collisions": sum(not c["repair"].get("recheck_free", True) for c in ok),
     }
 

@@ -73,7 +73,8 @@ class RepairConfig:
     ``collision.env_padding_m``. ``margin_m``: extra clearance (m) beyond the padding the
     optimizer asks for at its check points (the dense re-check decides). ``n_knots``: knots of
     the displacement spline; ``check_stride``: every k-th DMP sample is a check point.
-    ``max_joint_deviation_rad``: bound of each joint's displacement from the DMP path (rad).
+    ``max_joint_deviation_rad``: bound of each joint's displacement from the DMP path (rad);
+    ``max_mean_height_change_m``: bound of the change of the path's mean TCP height (m).
     ``weight_joint`` (1/rad²), ``weight_tcp`` (1/m²), ``weight_height`` (1/m²) and
     ``weight_smooth`` (1/rad²): the cost's weights (see the module). ``max_iterations`` of the
     sequential QP, ``refine_iterations`` steps it may take after its first collision-free point
@@ -86,6 +87,7 @@ class RepairConfig:
     n_knots: int = 16
     check_stride: int = 12
     max_joint_deviation_rad: float = 1.5
+    max_mean_height_change_m: float = 0.04
     weight_joint: float = 1.0
     weight_tcp: float = 20.0
     weight_height: float = 40.0
@@ -388,6 +390,7 @@ FIELD_RANGES: dict[str, Range] = {
     "dmp.repair.n_knots": Range(lo=4, hi=200, integer=True),
     "dmp.repair.check_stride": Range(lo=1, hi=50, integer=True),
     "dmp.repair.max_joint_deviation_rad": Range(lo=0.0, hi=math.pi, lo_strict=True),
+    "dmp.repair.max_mean_height_change_m": Range(lo=0.0, hi=2.0, lo_strict=True),
     "dmp.repair.weight_joint": _NONNEG,
     "dmp.repair.weight_tcp": _NONNEG,
     "dmp.repair.weight_height": _NONNEG,

@@ -217,6 +217,14 @@ def repair_path(checker: SceneGraphCollisionChecker, tcp: BatchedFrameKinematics
                 d, J = d[near], J[near]
                 A_rows.append((Bc[jj][None, :, None] * J[:, None, :]).reshape(len(d), m * n))
                 lbs.append(bound(j) - d + J @ shift[jj])
+            # Mean TCP height (weighted by the DMP path's TCP arc length) within ±h of the DMP
+            # path's: two linear rows ā·x ≷ ….
+            wz = _arc_weights(p_dmp, idx)
+            a = (Bc.T @ (wz[:, None] * Jp[:, 2, :])).reshape(-1)
+            z_gap = float(wz @ (p_now[:, 2] - p_dmp[idx, 2]))
+            h = float(config.max_mean_height_change_m)
+            A_rows.append(np.vstack([a, -a]))
+            lbs.append(np.array([-h - z_gap + a @ x_now, -h + z_gap - a @ x_now]))
             # Joint limits at the check points.
             Gq = sparse.kron(sparse.csr_matrix(Bc), sparse.eye(n), format="csc")
             lo = np.maximum(x_now - radius, -dev)
@@ -294,6 +302,15 @@ def _tcp_jacobians(tcp: BatchedFrameKinematics | None, tcp_positions, q: np.ndar
         dq[:, i] += eps
         J[:, :, i] = (np.asarray(tcp_positions(dq)) - p0) / eps
     return p0, J
+
+
+def _arc_weights(p: np.ndarray, idx: list[int]) -> np.ndarray:
+    """Weights (sum 1) of the check points ``idx`` in a mean over the TCP arc length of ``p``."""
+    s = np.concatenate([[0.0], np.cumsum(np.linalg.norm(np.diff(p, axis=0), axis=1))])
+    si = s[idx]
+    edges = np.concatenate([[si[0]], 0.5 * (si[1:] + si[:-1]), [si[-1]]])
+    w = np.diff(edges)
+    return w / w.sum() if w.sum() > 0 else np.full(len(idx), 1.0 / len(idx))
 
 
 def _penalty_qp(H, g, A_rows, lbs, Gq, q_lo, q_hi, lo, hi, x_now):
