@@ -148,3 +148,27 @@ def test_obstacles_become_welded_models():
         np.testing.assert_allclose(body.EvalPoseInWorld(ctx).translation(), xyz)
     # A far obstacle leaves the default cell's path alone.
     assert "repair" not in planner.plan(0, "dmp").info
+
+
+@pytest.mark.slow
+def test_repaired_transport_runs_closed_loop_in_dmp_v():
+    """A repaired transport in mode dmp_v, simulated with the scenario's default partner: it
+    completes within every limit (no protective stop) and the measured TCP path stays within
+    5 mm of the repaired plan's."""
+    from cowlift_drake.execution import run_transport
+
+    planner = _planner(CELLS["top_of_arc"])
+    planned = planner.plan(0, "dmp")
+    assert planned.info["repair"]["repaired"]
+    run = run_transport(planner.scenario, planned, "dmp_v")
+    s = run.summary
+    assert s["completed"] and s["protective_stops"] == 0, s
+    assert s["max_tcp_speed_m_s"] <= planner.scenario.limits.tcp_speed_m_s
+    # Distance of every logged TCP position to the plan's TCP path (densely sampled).
+    t = np.linspace(planned.timed.trajectory.start_time(), planned.timed.trajectory.end_time(),
+                    4000)
+    plan_tcp = planner.tcp_positions(np.asarray(planned.timed.trajectory.vector_values(t)).T)
+    measured = np.column_stack([run.log[k] for k in ("tcp_x_m", "tcp_y_m", "tcp_z_m")])
+    gap = np.min(np.linalg.norm(measured[:, None, :] - plan_tcp[None, ::4, :], axis=2), axis=1)
+    print(f"measured TCP path within {gap.max() * 1e3:.2f} mm of the plan")
+    assert gap.max() < 0.005, gap.max()
