@@ -10,7 +10,8 @@ and the knot values Δ ∈ R^{m×n} (rad) solve, by sequential quadratic program
 
     min  w_q/N Σ_j ‖q_j − q_d,j‖² + w_p/|C| Σ_{j∈C} ‖p(q_j) − p(q_d,j)‖²
              + w_z/|C| Σ_{j∈C} (z(q_j) − z(q_d,j))² + w_s Σ_k ‖Δ_{k+1} − 2Δ_k + Δ_{k−1}‖²
-    s.t. d_i(q_j) ≥ b_j        every pair i within reach at every check point j ∈ C,
+    s.t. d_i(q_j) ≥ b_j        the ≤ 3 closest pairs i at every check point j ∈ C,
+         |Σ_{j∈C} ω_j (z(q_j) − z(q_d,j))| ≤ h    (mean TCP height change, ω_j: TCP arc weights),
          q_lo ≤ q_j ≤ q_hi,    |Δ_k| ≤ Δ_max,
 
 with p(q) the TCP position (m), z its height, d_i the collision checker's signed distance of pair
@@ -18,8 +19,10 @@ i minus its padding (m, ``SceneGraphCollisionChecker.CalcRobotClearance``, with 
 ∂d_i/∂q) and b_j = the margin (m), or the DMP path's own distance at j when that is smaller but
 not negative (near the pick and the place the DMP path is already closer than the margin to the
 table and the fixture, and stays). Each SQP step linearizes p, z and d_i at the current path
-(d_i + ∂d_i/∂q · B_j δ ≥ b_j), adds a trust region |δ| ≤ r and solves the QP (Clarabel); a step
-that does not lower the worst violation halves r. Check points C are every ``check_stride``-th
+(d_i + ∂d_i/∂q · B_j δ ≥ b_j), adds a trust region |δ| ≤ r and solves the QP with an exact ℓ₁
+penalty on the linearized violations (Clarabel); a step is accepted if the ℓ₁ merit (true cost +
+PENALTY × violations) drops (r doubles), else r halves; once feasible, at most
+``refine_iterations`` more steps are taken. Check points C are every ``check_stride``-th
 DMP sample; after convergence every other sample is checked and a colliding one becomes a check
 point, until the dense path is free. The caller then times it and re-checks it with the dense
 trajectory checker (never trusting the optimizer).
@@ -58,7 +61,6 @@ VIOLATION_TOL_M = 1e-3
 STEP_TOL_RAD = 3e-3
 #: ... or once feasible and a step lowers the merit by less than this fraction.
 MERIT_RTOL = 0.1
-DEBUG = False
 
 
 @dataclass
@@ -180,7 +182,9 @@ def repair_path(checker: SceneGraphCollisionChecker, tcp: BatchedFrameKinematics
         x = dl.reshape(-1)
         dp = np.asarray(tcp_positions(q)) - p_dmp[idx]
         cost = x @ H_fixed @ x + float(np.sum(dp ** 2 * w_tcp)) / len(idx)
-        merit = cost + PENALTY * float(np.sum(np.maximum(v - VIOLATION_TOL_M, 0.0)))
+        dz = abs(float(_arc_weights(p_dmp, idx) @ dp[:, 2]))
+        merit = cost + PENALTY * (float(np.sum(np.maximum(v - VIOLATION_TOL_M, 0.0)))
+                                  + max(dz - float(config.max_mean_height_change_m), 0.0))
         return q, rows, float(v.max()) if v.size else -math.inf, merit
 
     feasible_steps = 0  # accepted steps since the first feasible point
@@ -229,13 +233,9 @@ def repair_path(checker: SceneGraphCollisionChecker, tcp: BatchedFrameKinematics
             Gq = sparse.kron(sparse.csr_matrix(Bc), sparse.eye(n), format="csc")
             lo = np.maximum(x_now - radius, -dev)
             hi = np.minimum(x_now + radius, dev)
-            ts = time.perf_counter()
             x_new, ok = _penalty_qp(H, g, A_rows, lbs, Gq,
                                     (lower[None, :] - q_dmp[idx]).reshape(-1),
                                     (upper[None, :] - q_dmp[idx]).reshape(-1), lo, hi, x_now)
-            if DEBUG:
-                print(f"it {iterations} rows {sum(len(a) for a in A_rows)} viol {viol:.4f} "
-                      f"r {radius:.3f} ok {ok} {time.perf_counter() - ts:.3f}s")
             cand = x_new.reshape(m, n)
             q_c, rows_c, viol_c, merit_c = evaluate(cand, idx)
             step = float(np.max(np.abs(x_new - x_now)))
@@ -368,7 +368,7 @@ def describe_failed_repair(info: dict) -> str:
     """One line on a failed repair: how far its best attempt got."""
     d = info["worst_distance_m"]
     where = (f"{-d * 1e3:.1f} mm inside the padding" if d < 0
-             else f"free at its check points but not between them")
+             else "free at its check points but not between them")
     return (f"no repair found within dmp.repair's bounds: the best attempt stays {where} "
             f"({info['reason'] or 'stopped'}; {info['iterations']} iterations, "
             f"{info['repair_time_s']:.2f} s)")
