@@ -233,7 +233,7 @@ def repair_path(checker: SceneGraphCollisionChecker, tcp: BatchedFrameKinematics
             Gq = sparse.kron(sparse.csr_matrix(Bc), sparse.eye(n), format="csc")
             lo = np.maximum(x_now - radius, -dev)
             hi = np.minimum(x_now + radius, dev)
-            x_new, ok = _penalty_qp(H, g, A_rows, lbs, Gq,
+            x_new, _ = _penalty_qp(H, g, A_rows, lbs, Gq,  # unsolved: x_now, rejected
                                     (lower[None, :] - q_dmp[idx]).reshape(-1),
                                     (upper[None, :] - q_dmp[idx]).reshape(-1), lo, hi, x_now)
             cand = x_new.reshape(m, n)
