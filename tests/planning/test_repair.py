@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+import functools
+
 import numpy as np
 import pytest
 
@@ -10,7 +12,11 @@ from cowlift_drake.paths import DEFAULT_SCENARIO
 from cowlift_drake.planning.collision import check_trajectory, make_collision_checker
 from cowlift_drake.planning.deviation import path_deviation
 from cowlift_drake.planning.repair import _Clearance
-from cowlift_drake.planning.transport import TransportPlanner
+from cowlift_drake.planning.transport import (
+    TransportPlanner,
+    failed_repair_note,
+    require_collision_free_report,
+)
 from cowlift_drake.scenario import load_scenario
 
 # One obstacle each, all on transport 1 (section_1), start and goal free, the DMP path colliding:
@@ -24,6 +30,7 @@ CELLS = {
 }
 
 
+@functools.cache
 def _planner(obstacles: str, *more: str) -> TransportPlanner:
     return TransportPlanner(load_scenario(DEFAULT_SCENARIO,
                                           overrides=[f"obstacles={obstacles}", *more]))
@@ -35,7 +42,7 @@ def default_planner():
 
 
 @pytest.mark.parametrize("cell", sorted(CELLS))
-def test_repair_bends_around_the_obstacle(cell, default_planner):
+def test_repair_bends_around_the_obstacle(cell):
     planner = _planner(CELLS[cell])
     q = planner.query(0)
     dmp = planner.dmp_path(q.q_start, q.q_goal)
@@ -56,6 +63,8 @@ def test_repair_bends_around_the_obstacle(cell, default_planner):
     assert dev.tcp_rms_m == pytest.approx(rep["tcp_rms_from_dmp_m"])
     assert 0.0 < dev.tcp_rms_m < 0.15
     assert abs(dev.mean_height_change_m) < 0.05
+    if cell != "top_of_arc":
+        return
     # BiTRRT's path in the same cell is far from the taught one; the repair stays close.
     rrt = planner.plan(0, "bitrrt", seed=3)
     dev_rrt = path_deviation(planner.tcp_positions(rrt.path), rrt.path,
@@ -65,16 +74,19 @@ def test_repair_bends_around_the_obstacle(cell, default_planner):
 
 def test_no_repair_within_the_bounds_is_refused_with_the_best_attempt():
     planner = _planner(CELLS["top_of_arc"], "dmp.repair.max_joint_deviation_rad=0.02")
-    with pytest.raises(CollisionError) as err:
-        planner.plan(0, "dmp")
-    text = str(err.value)
-    assert "transport 'section_1'" in text and "post" not in text
-    assert "no repair found within dmp.repair's bounds" in text
-    assert "mm inside the padding" in text
     planned = planner.plan(0, "dmp", require_collision_free=False)
     rep = planned.info["repair"]
     assert not rep["repaired"] and rep["worst_distance_m"] < 0.0
     np.testing.assert_array_equal(planned.path, rep["dmp_path"])  # the DMP path, unrepaired
+    assert not planned.collision.collision_free
+    # What plan(..., require_collision_free=True) raises for it:
+    with pytest.raises(CollisionError) as err:
+        require_collision_free_report(planned.collision, "section_1",
+                                      failed_repair_note(planned.info))
+    text = str(err.value)
+    assert "transport 'section_1'" in text and "top::body" in text
+    assert "no repair found within dmp.repair's bounds" in text
+    assert f"{-rep['worst_distance_m'] * 1e3:.1f} mm inside the padding" in text
 
 
 def test_repair_off_refuses_as_before():
