@@ -406,6 +406,11 @@ FIELD_RANGES: dict[str, Range] = {
     "transports[].place.rpy_deg": Range(length=3),
     "transports[].q_start_deg": Range(),
     "transports[].q_goal_deg": Range(),
+    # obstacles: shape sizes (m; the count per shape is checked by obstacles.check_obstacles),
+    # centre (m) and orientation (degrees) in world
+    "obstacles[].size": Range(lo=0.0, hi=20.0, lo_strict=True, why="a shape within the cell"),
+    "obstacles[].xyz": Range(length=3),
+    "obstacles[].rpy_deg": Range(length=3),
     # limits (m/s, m/s², fraction, rad/s²)
     "limits.tcp_speed_m_s": Range(lo=0.01, why="a slower transport takes minutes"),
     "limits.tcp_speed_cap_m_s": Range(lo=0.0, hi=ISO_10218_REDUCED_SPEED_M_S, lo_strict=True,
@@ -834,16 +839,14 @@ def load_scenario(filename: str | Path, *, overrides: Overrides | None = None) -
     scenario.source = str(path)
     if not scenario.directives:
         raise ScenarioError(f"{path}: directives: expected at least one model directive")
-    try:
-        scenario.directives = scenario.directives + obstacle_directives(scenario.obstacles)
-    except ValueError as exc:
-        raise ScenarioError(f"{path}: {exc}") from None
     _resolve_directive_files(scenario)
     try:
         check_ranges(scenario.simulation, FIELD_RANGES, "simulation")
         fold_legacy_time_step(scenario)
         validate_scenario(scenario)
         _check_robot_instance(scenario)
+        # Obstacles: checked after the ranges, appended as (absolute file://) directives.
+        scenario.directives = scenario.directives + obstacle_directives(scenario.obstacles)
     except ValueError as exc:
         raise ScenarioError(f"{path}: {exc}") from None
     return scenario

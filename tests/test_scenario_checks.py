@@ -18,6 +18,7 @@ import yaml
 from cowlift_drake import scenario as scenario_module
 from cowlift_drake.cli import main
 from cowlift_drake.errors import ScenarioError
+from cowlift_drake.obstacles import ObstacleConfig
 from cowlift_drake.paths import DEFAULT_SCENARIO
 from cowlift_drake.scenario import (
     FIELD_RANGES,
@@ -51,6 +52,8 @@ def base_raw() -> dict:
     raw["transports"][0]["place"]["xyz"] = [0.0, 0.0, 0.0]
     raw["transports"][0]["place"]["rpy_deg"] = [0.0, 0.0, 0.0]
     raw.setdefault("limits", {})["joint_acceleration_rad_s2"] = [5.0] * 6
+    raw["obstacles"] = [{"shape": "box", "size": [0.1, 0.1, 0.1], "xyz": [3.0, 3.0, 0.5],
+                         "rpy_deg": [0.0, 0.0, 0.0]}]   # a list of records: give it one
     return raw
 
 
@@ -62,6 +65,7 @@ def base_scenario() -> Scenario:
     t.pick.xyz, t.pick.rpy_deg = [0.0] * 3, [0.0] * 3
     t.place.xyz, t.place.rpy_deg = [0.0] * 3, [0.0] * 3
     s.limits.joint_acceleration_rad_s2 = [5.0] * 6
+    s.obstacles = [ObstacleConfig(xyz=[3.0, 3.0, 0.5])]     # a list of records: give it one
     s.wrench_compensation.payload_com_m = [0.0, 0.0, 0.1]   # optional list: give it items
     s.hardware.fanuc.world_offset_m = [0.0, 0.0, 0.370]      # (these too)
     s.hardware.fanuc.faceplate_rpy_deg = [180.0, -90.0, 0.0]
