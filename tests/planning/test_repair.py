@@ -137,7 +137,7 @@ def test_clearance_jacobian_matches_finite_differences():
 @pytest.mark.parametrize(("value", "message"), [
     ("[{shape: cone, size: [0.1], xyz: [1, 1, 1]}]", "obstacles[0].shape: expected one of"),
     ("[{shape: cylinder, size: [0.1], xyz: [1, 1, 1]}]", "obstacles[0].size: expected 2"),
-    ("[{shape: sphere, size: [-0.1], xyz: [1, 1, 1]}]", "obstacles[0].size: expected 1"),
+    ("[{shape: sphere, size: [-0.1], xyz: [1, 1, 1]}]", "obstacles[0].size[0]: "),
     ("[{name: a, shape: sphere, size: [0.1], xyz: [2, 2, 1]}, "
      "{name: a, shape: sphere, size: [0.1], xyz: [2, -2, 1]}]", "obstacles[1].name: 'a' is used"),
     ("[{shape: sphere, size: [0.1], xyz: [1, 1]}]", "obstacles[0].xyz: expected 3"),
