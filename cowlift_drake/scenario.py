@@ -74,7 +74,8 @@ class RepairConfig:
     optimizer asks for at its check points (the dense re-check decides). ``n_knots``: knots of
     the displacement spline; ``check_stride``: every k-th DMP sample is a check point.
     ``max_joint_deviation_rad``: bound of each joint's displacement from the DMP path (rad);
-    ``max_mean_height_change_m``: bound of the change of the path's mean TCP height (m).
+    ``max_mean_height_change_m``: bound of the change of the path's mean TCP height (m; a
+    collision-free repair beyond it is refused).
     ``weight_joint`` (1/rad²), ``weight_tcp`` (1/m²), ``weight_height`` (1/m²) and
     ``weight_smooth`` (1/rad²): the cost's weights (see the module). ``max_iterations`` of the
     sequential QP, ``refine_iterations`` steps it may take after its first collision-free point
@@ -87,7 +88,7 @@ class RepairConfig:
     n_knots: int = 16
     check_stride: int = 12
     max_joint_deviation_rad: float = 1.5
-    max_mean_height_change_m: float = 0.04
+    max_mean_height_change_m: float = 0.05
     weight_joint: float = 1.0
     weight_tcp: float = 20.0
     weight_height: float = 40.0

@@ -50,6 +50,9 @@ MAX_PAIRS = 3
 #: The dense pass checks every this-many DMP samples (a DMP path's samples are ~0.003 rad
 #: apart, so 3 keeps the pass within the checker's 0.01 rad edge step).
 DENSE_STRIDE = 3
+#: The optimizer aims at this fraction of ``max_mean_height_change_m`` (its mean over the check
+#: points approximates the reported mean over the TCP arc length, which must meet the bound).
+HEIGHT_AIM = 0.8
 #: Price (per m of linearized violation) of the ℓ₁ penalty in each QP.
 PENALTY = 1e3
 _SOLVER = ClarabelSolver()
@@ -184,7 +187,8 @@ def repair_path(checker: SceneGraphCollisionChecker, tcp: BatchedFrameKinematics
         cost = x @ H_fixed @ x + float(np.sum(dp ** 2 * w_tcp)) / len(idx)
         dz = abs(float(_arc_weights(p_dmp, idx) @ dp[:, 2]))
         merit = cost + PENALTY * (float(np.sum(np.maximum(v - VIOLATION_TOL_M, 0.0)))
-                                  + max(dz - float(config.max_mean_height_change_m), 0.0))
+                                  + max(dz - HEIGHT_AIM * float(config.max_mean_height_change_m),
+                                        0.0))
         return q, rows, float(v.max()) if v.size else -math.inf, merit
 
     feasible_steps = 0  # accepted steps since the first feasible point
@@ -226,7 +230,7 @@ def repair_path(checker: SceneGraphCollisionChecker, tcp: BatchedFrameKinematics
             wz = _arc_weights(p_dmp, idx)
             a = (Bc.T @ (wz[:, None] * Jp[:, 2, :])).reshape(-1)
             z_gap = float(wz @ (p_now[:, 2] - p_dmp[idx, 2]))
-            h = float(config.max_mean_height_change_m)
+            h = HEIGHT_AIM * float(config.max_mean_height_change_m)
             A_rows.append(np.vstack([a, -a]))
             lbs.append(np.array([-h - z_gap + a @ x_now, -h + z_gap - a @ x_now]))
             # Joint limits at the check points.
@@ -354,10 +358,16 @@ def repair_if_colliding(checker: SceneGraphCollisionChecker, tcp: BatchedFrameKi
     if check_trajectory(checker, q_dmp, compute_clearance=False).collision_free:
         return q_dmp, {}
     result = repair_path(checker, tcp, tcp_positions, q_dmp, config, lower=lower, upper=upper)
-    path = result.path if result.success else q_dmp
     dev = path_deviation(np.asarray(tcp_positions(result.path)), result.path,
                          np.asarray(tcp_positions(q_dmp)), q_dmp)
-    info = {"repaired": bool(result.success), **dev.as_dict(),
+    ok = result.success
+    if ok and abs(dev.mean_height_change_m) > config.max_mean_height_change_m:
+        ok = False  # collision-free, but outside the scenario's bound on the height profile
+        result.reason = (f"its mean TCP height changes by {dev.mean_height_change_m:+.3f} m, "
+                         f"beyond dmp.repair.max_mean_height_change_m = "
+                         f"{config.max_mean_height_change_m:g} m")
+    path = result.path if ok else q_dmp
+    info = {"repaired": bool(ok), **dev.as_dict(),
             "worst_distance_m": result.worst_distance_m, "repair_time_s": result.time_s,
             "iterations": result.iterations, "reason": result.reason,
             "dmp_path": q_dmp, "attempt_path": result.path}
@@ -368,6 +378,7 @@ def describe_failed_repair(info: dict) -> str:
     """One line on a failed repair: how far its best attempt got."""
     d = info["worst_distance_m"]
     where = (f"{-d * 1e3:.1f} mm inside the padding" if d < 0
+             else "collision-free" if info["reason"].startswith("its mean TCP height")
              else "free at its check points but not between them")
     return (f"no repair found within dmp.repair's bounds: the best attempt stays {where} "
             f"({info['reason'] or 'stopped'}; {info['iterations']} iterations, "
