@@ -184,3 +184,22 @@ def test_repaired_transport_runs_closed_loop_in_dmp_v():
     gap = np.min(np.linalg.norm(measured[:, None, :] - plan_tcp[None, ::4, :], axis=2), axis=1)
     print(f"measured TCP path within {gap.max() * 1e3:.2f} mm of the plan")
     assert gap.max() < 0.005, gap.max()
+
+
+def test_cowlift_plan_reports_the_repair(tmp_path, capsys):
+    import json
+
+    from cowlift_drake.cli import main
+
+    ob = CELLS["top_of_arc"]
+    assert main(["plan", str(DEFAULT_SCENARIO), "--transport", "1", "--set", f"obstacles={ob}",
+                 "--out", str(tmp_path)]) == 0
+    out = capsys.readouterr().out
+    assert "repaired" in out and "TCP rms/max from DMP [m]" in out
+    (row,) = json.loads((tmp_path / "plan_dmp.json").read_text())
+    assert row["repaired"] is True and row["collision_free"] is True
+    assert 0.0 < row["tcp_rms_from_dmp_m"] <= row["tcp_max_from_dmp_m"] < 0.3
+    assert 0.0 < row["joint_rms_from_dmp_rad"] <= row["joint_max_from_dmp_rad"]
+    assert abs(row["mean_tcp_height_change_m"]) <= 0.05
+    assert row["min_clearance_m"] >= 0.05 and row["planning_time_s"] > 0.0
+    assert (tmp_path / "section_1_dmp.csv").is_file()
