@@ -53,6 +53,9 @@ DENSE_STRIDE = 3
 #: The optimizer aims at this fraction of ``max_mean_height_change_m`` (its mean over the check
 #: points approximates the reported mean over the TCP arc length, which must meet the bound).
 HEIGHT_AIM = 0.8
+#: Price of the mean-height rows' violation in each QP (per m): above the clearance rows', so the
+#: steps turn sideways around an obstacle before they climb over it.
+HEIGHT_PENALTY = 1e3
 #: Price (per m of linearized violation) of the ℓ₁ penalty in each QP.
 PENALTY = 1e3
 _SOLVER = ClarabelSolver()
@@ -172,6 +175,7 @@ def repair_path(checker: SceneGraphCollisionChecker, tcp: BatchedFrameKinematics
     reason = ""
     deadline = t0 + float(config.time_limit_s)
 
+    z_mean_dmp = float(_arc_weights(p_dmp, list(range(N))) @ p_dmp[:, 2])  # over its arc
     w_tcp = np.array([config.weight_tcp, config.weight_tcp,
                       config.weight_tcp + config.weight_height])
 
@@ -185,7 +189,8 @@ def repair_path(checker: SceneGraphCollisionChecker, tcp: BatchedFrameKinematics
         x = dl.reshape(-1)
         dp = np.asarray(tcp_positions(q)) - p_dmp[idx]
         cost = x @ H_fixed @ x + float(np.sum(dp ** 2 * w_tcp)) / len(idx)
-        dz = abs(float(_arc_weights(p_dmp, idx) @ dp[:, 2]))
+        p_q = dp + p_dmp[idx]
+        dz = abs(float(_arc_weights(p_q, list(range(len(idx)))) @ p_q[:, 2]) - z_mean_dmp)
         merit = cost + PENALTY * (float(np.sum(np.maximum(v - VIOLATION_TOL_M, 0.0)))
                                   + max(dz - HEIGHT_AIM * float(config.max_mean_height_change_m),
                                         0.0))
@@ -227,17 +232,19 @@ def repair_path(checker: SceneGraphCollisionChecker, tcp: BatchedFrameKinematics
                 lbs.append(bound(j) - d + J @ shift[jj])
             # Mean TCP height (weighted by the DMP path's TCP arc length) within ±h of the DMP
             # path's: two linear rows ā·x ≷ ….
-            wz = _arc_weights(p_dmp, idx)
+            wz = _arc_weights(p_now, list(range(len(idx))))  # the current path's own arc
             a = (Bc.T @ (wz[:, None] * Jp[:, 2, :])).reshape(-1)
-            z_gap = float(wz @ (p_now[:, 2] - p_dmp[idx, 2]))
+            z_gap = float(wz @ p_now[:, 2]) - z_mean_dmp
             h = HEIGHT_AIM * float(config.max_mean_height_change_m)
             A_rows.append(np.vstack([a, -a]))
             lbs.append(np.array([-h - z_gap + a @ x_now, -h + z_gap - a @ x_now]))
+            prices = np.full(sum(len(r) for r in A_rows), PENALTY)
+            prices[-2:] = HEIGHT_PENALTY
             # Joint limits at the check points.
             Gq = sparse.kron(sparse.csr_matrix(Bc), sparse.eye(n), format="csc")
             lo = np.maximum(x_now - radius, -dev)
             hi = np.minimum(x_now + radius, dev)
-            x_new, _ = _penalty_qp(H, g, A_rows, lbs, Gq,  # unsolved: x_now, rejected
+            x_new, _ = _penalty_qp(H, g, A_rows, lbs, prices, Gq,  # unsolved: x_now, rejected
                                     (lower[None, :] - q_dmp[idx]).reshape(-1),
                                     (upper[None, :] - q_dmp[idx]).reshape(-1), lo, hi, x_now)
             cand = x_new.reshape(m, n)
@@ -317,10 +324,11 @@ def _arc_weights(p: np.ndarray, idx: list[int]) -> np.ndarray:
     return w / w.sum() if w.sum() > 0 else np.full(len(idx), 1.0 / len(idx))
 
 
-def _penalty_qp(H, g, A_rows, lbs, Gq, q_lo, q_hi, lo, hi, x_now):
+def _penalty_qp(H, g, A_rows, lbs, prices, Gq, q_lo, q_hi, lo, hi, x_now):
     """One SQP step: min ½xᵀHx + gᵀx + μ Σ t  s.t. A x + t ≥ lb, t ≥ 0, joint limits, box —
     the linearized clearance constraints with an exact ℓ₁ penalty (μ = :data:`PENALTY`), so the
-    step exists even where the linearization cannot be met inside the trust region."""
+    step exists even where the linearization cannot be met inside the trust region; ``prices``
+    per row)."""
     prog = MathematicalProgram()
     x = prog.NewContinuousVariables(len(x_now), "x")
     prog.AddQuadraticCost(H, g, x, is_convex=True)
@@ -332,7 +340,7 @@ def _penalty_qp(H, g, A_rows, lbs, Gq, q_lo, q_hi, lo, hi, x_now):
         k = A.shape[0]
         t = prog.NewContinuousVariables(k, "t")
         prog.AddBoundingBoxConstraint(0.0, np.inf, t)
-        prog.AddLinearCost(PENALTY * np.ones(k), t)
+        prog.AddLinearCost(np.asarray(prices, float), t)
         prog.AddLinearConstraint(sparse.hstack([sparse.csc_matrix(A), sparse.eye(k)],
                                                format="csc"),
                                  lb, np.full(k, np.inf), np.concatenate([x, t]))
