@@ -352,18 +352,19 @@ def _penalty_qp(H, g, A_rows, lbs, prices, Gq, q_lo, q_hi, lo, hi, x_now):
 
 def repair_if_colliding(checker: SceneGraphCollisionChecker, tcp: BatchedFrameKinematics | None,
                         tcp_positions, q_dmp: np.ndarray, config, *, lower: np.ndarray,
-                        upper: np.ndarray) -> tuple[np.ndarray, dict]:
+                        upper: np.ndarray, precheck: bool = True) -> tuple[np.ndarray, dict]:
     """``(path, info)``: the DMP path itself when repair is off or the path is free by the
     checker (``info`` empty: the plan is exactly the unrepaired one), else the repaired path
     (or, if no repair was found, the DMP path) with ``info["repair"]`` = {``repaired``, the
     :class:`~cowlift_drake.planning.deviation.PathDeviation` fields, ``worst_distance_m``,
-    ``repair_time_s``, ``iterations``, ``reason``, ``dmp_path``}."""
+    ``repair_time_s``, ``iterations``, ``reason``, ``dmp_path``}. ``precheck=False``: the caller
+    already found the path colliding (the planner's dense check of its timed plan)."""
     from cowlift_drake.planning.collision import check_trajectory
     from cowlift_drake.planning.deviation import path_deviation
 
     if not config.enabled:
         return q_dmp, {}
-    if check_trajectory(checker, q_dmp, compute_clearance=False).collision_free:
+    if precheck and check_trajectory(checker, q_dmp, compute_clearance=False).collision_free:
         return q_dmp, {}
     result = repair_path(checker, tcp, tcp_positions, q_dmp, config, lower=lower, upper=upper)
     dev = path_deviation(np.asarray(tcp_positions(result.path)), result.path,

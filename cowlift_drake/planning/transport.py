@@ -260,6 +260,11 @@ class TransportPlanner:
         info: dict = {}
         if planner == "dmp":
             path = self.dmp_path(query.q_start, query.q_goal)
+            planned = self.finish(query, planner, path, t0, info, require_collision_free=False)
+            if planned.collision.collision_free or not self.scenario.dmp.repair.enabled:
+                if require_collision_free:  # (a free DMP path: exactly the unrepaired plan)
+                    require_collision_free_report(planned.collision, query.name)
+                return planned
             path, info = self._repair(path)
         else:
             path, info = self._bitrrt_path(query, seed, bitrrt_config)
@@ -283,13 +288,14 @@ class TransportPlanner:
         return planned
 
     def _repair(self, path: np.ndarray) -> tuple[np.ndarray, dict]:
-        """A colliding DMP path repaired (:mod:`cowlift_drake.planning.repair`); a free one, or
-        any with ``dmp.repair.enabled: false``, unchanged."""
+        """A DMP path whose timed plan collides, repaired (:mod:`cowlift_drake.planning.repair`);
+        ``plan`` keeps a free one, or any with ``dmp.repair.enabled: false``, unchanged."""
         from cowlift_drake.planning.repair import repair_if_colliding
 
         return repair_if_colliding(
             self.checker, self.tcp_kinematics, self.tcp_positions, path, self.scenario.dmp.repair,
-            lower=self.plant.GetPositionLowerLimits(), upper=self.plant.GetPositionUpperLimits())
+            lower=self.plant.GetPositionLowerLimits(), upper=self.plant.GetPositionUpperLimits(),
+            precheck=False)
 
     def _bitrrt_path(self, query: TransportQuery, seed: int | None, config):
         from cowlift_drake.planning.ompl_setup import BiTRRTConfig, plan_bitrrt
