@@ -23,7 +23,7 @@ import numpy as np
 
 from cowlift_drake.dmp import Dmp
 from cowlift_drake.errors import PlanningError
-from cowlift_drake.planning.repair import _Clearance
+from cowlift_drake.planning.repair import CheckerClearance
 from cowlift_drake.systems.dmp_generator import GOAL_TOLERANCE_RAD
 
 #: Coupling gain k (rad/s²), length scale λ (m) and margin m (m).
@@ -36,7 +36,7 @@ def coupled_path(dmp: Dmp, checker, start: np.ndarray, goal: np.ndarray, *,
                  path_dt_s: float = 0.01, gain: float = GAIN_RAD_S2, decay_m: float = DECAY_M,
                  margin_m: float = MARGIN_M) -> np.ndarray:
     """The coupled rollout's positions from ``start`` to ``goal`` (K × n, rad)."""
-    clear = _Clearance(checker, margin_m)
+    clear = CheckerClearance(checker, margin_m)
     y = np.asarray(start, float).copy()
     yd = np.zeros_like(y)
     goal = np.asarray(goal, float)

@@ -105,7 +105,7 @@ def spline_basis(s: np.ndarray, n_knots: int) -> np.ndarray:
     return D[:, 2:-2]
 
 
-class _Clearance:
+class CheckerClearance:
     """Checker distances (minus padding) and their Jacobians at configurations."""
 
     def __init__(self, checker: SceneGraphCollisionChecker, influence_m: float):
@@ -147,7 +147,7 @@ def repair_path(checker: SceneGraphCollisionChecker, tcp: BatchedFrameKinematics
     N, n = q_dmp.shape
     m = int(config.n_knots)
     B = spline_basis(arc_parameter(q_dmp), m)
-    clear = _Clearance(checker, float(config.margin_m) + ACTIVE_M)
+    clear = CheckerClearance(checker, float(config.margin_m) + ACTIVE_M)
     margin = float(config.margin_m)
     stride = int(config.check_stride)
     checks = sorted(set(range(0, N, stride)) | {N - 1})

@@ -11,7 +11,7 @@ from cowlift_drake.errors import CollisionError, ScenarioError
 from cowlift_drake.paths import DEFAULT_SCENARIO
 from cowlift_drake.planning.collision import check_trajectory, make_collision_checker
 from cowlift_drake.planning.deviation import path_deviation
-from cowlift_drake.planning.repair import _Clearance
+from cowlift_drake.planning.repair import CheckerClearance
 from cowlift_drake.planning.transport import (
     TransportPlanner,
     failed_repair_note,
@@ -111,7 +111,7 @@ def test_clearance_jacobian_matches_finite_differences():
     planner = _planner(CELLS["top_of_arc"])
     q = planner.query(0)
     dmp = planner.dmp_path(q.q_start, q.q_goal)
-    clear = _Clearance(planner.checker, 0.1)
+    clear = CheckerClearance(planner.checker, 0.1)
     plant = planner.checker.plant()
     seen = set()
     for j in range(430, 560, 8):
