@@ -37,6 +37,7 @@ from cowlift_drake.planning.collision import (
 from cowlift_drake.planning.ik import solve_tcp_ik
 from cowlift_drake.planning.kinematics import BatchedFrameKinematics
 from cowlift_drake.planning.ompl_setup import BiTRRTConfig, plan_bitrrt
+from cowlift_drake.planning.repair import describe_failed_repair, repair_if_colliding
 from cowlift_drake.planning.timing import SpeedLimits, TimedPath, speed_limits_from_plant, time_path
 from cowlift_drake.scenario import PoseConfig, Scenario
 from cowlift_drake.systems.dmp_generator import generate_path
@@ -261,6 +262,12 @@ class TransportPlanner:
         info: dict = {}
         if planner == "dmp":
             path = self.dmp_path(query.q_start, query.q_goal)
+            planned = self.finish(query, planner, path, t0, info, require_collision_free=False)
+            if planned.collision.collision_free or not self.scenario.dmp.repair.enabled:
+                if require_collision_free:  # (a free DMP path: exactly the unrepaired plan)
+                    require_collision_free_report(planned.collision, query.name)
+                return planned
+            path, info = self._repair(path)
         else:
             path, info = self._bitrrt_path(query, seed, bitrrt_config)
         return self.finish(query, planner, path, t0, info, require_collision_free)
@@ -279,8 +286,17 @@ class TransportPlanner:
             planning_time_s=time.perf_counter() - t0, info=info,
         )
         if require_collision_free:
-            require_collision_free_report(report, query.name)
+            require_collision_free_report(report, query.name, failed_repair_note(info))
         return planned
+
+    def _repair(self, path: np.ndarray) -> tuple[np.ndarray, dict]:
+        """A DMP path whose timed plan collides, repaired (:mod:`cowlift_drake.planning.repair`);
+        ``plan`` keeps a free one, or any with ``dmp.repair.enabled: false``, unchanged."""
+
+        return repair_if_colliding(
+            self.checker, self.tcp_kinematics, self.tcp_positions, path, self.scenario.dmp.repair,
+            lower=self.plant.GetPositionLowerLimits(), upper=self.plant.GetPositionUpperLimits(),
+            precheck=False)
 
     def _bitrrt_path(self, query: TransportQuery, seed: int | None, config):
 
@@ -310,9 +326,18 @@ class TransportPlanner:
         return float(np.linalg.norm(np.diff(p, axis=0), axis=1).sum())
 
 
-def require_collision_free_report(report: CollisionReport, name: str) -> None:
-    """Refuse a colliding plan (CollisionError naming the transport)."""
+def require_collision_free_report(report: CollisionReport, name: str, note: str = "") -> None:
+    """Refuse a colliding plan (CollisionError naming the transport; ``note`` appended)."""
     try:
         require_collision_free(report)
     except PlanningError as exc:
-        raise type(exc)(f"transport {name!r}: {exc}") from None
+        raise type(exc)(f"transport {name!r}: {exc}" + (f"; {note}" if note else "")) from None
+
+
+def failed_repair_note(info: dict) -> str:
+    """How far a failed DMP repair got ("" when none was tried or it succeeded)."""
+    rep = info.get("repair")
+    if not rep or rep["repaired"]:
+        return ""
+
+    return describe_failed_repair(rep)
