@@ -1,5 +1,5 @@
 """Issue 26, the replay a person wants to watch: ``replay.html`` of a ``cowlift run`` of dmp_v,
-rendered in headless Chromium (tests/replay_shots.py), opens framed on the cell (the robot's and
+rendered in headless Chromium (tests/outputs/replay_shots.py), opens framed on the cell (the robot's and
 the part's pixels — those that change when they are hidden — cover a sensible, centred share of
 the image), shows the partner's hand, the force arrow and the paths (pixels that change when
 ``/cowlift`` is hidden), and σ on screen at the replay's time (the log's value)."""
@@ -17,7 +17,7 @@ import pytest
 
 from cowlift_drake.paths import DEFAULT_SCENARIO
 from tests.lab.session_helpers import ROOT
-from tests.replay_shots import ROBOT_AND_PART, coverage, dom, screenshot
+from tests.outputs.replay_shots import ROBOT_AND_PART, coverage, dom, screenshot
 
 AT_S = 6.0   # mid-transport: the partner pulls, σ ≈ 0.9
 
