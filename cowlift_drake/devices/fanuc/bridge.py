@@ -19,8 +19,8 @@ streamed is measured (median arrival interval and ``time_stamp`` step, ms) and r
 any motion if either is off GetCapability's by more than ``period_tolerance_fraction``. The
 controller side must run at the stream's period (one command per status):
 ``simulation.controller_period_s`` ≠ ``hardware.status_period_s`` is refused before the
-bring-up, and the median ``utime`` step of the controller side's first commands (its own clock)
-is checked against T with the same tolerance before any motion (a
+bring-up, and the lower quartile of the ``utime`` steps of the controller side's first commands
+(its own clock) is checked against T with the same tolerance before any motion (a
 controller side at 8 ms behind a 4 ms stream plays each command for two periods: the measured
 TCP speed alternates and the overspeed stop trips). The controller side sends commands only
 once the robot-state channel says motion is possible, so that check takes its first
@@ -476,15 +476,22 @@ class FanucBridge:
                 "Stream Motion sampling rate; refused before any motion")
         self._period_samples = None
 
-    #: How many of the controller side's first commands the command period check takes (their
-    #: ``utime`` is the controller's clock, k·T in ``cowlift run --hardware``: a median over
-    #: four steps also bears one or two jittery stamps of a wall-clock controller).
-    COMMAND_CHECK_COMMANDS = 5
+    #: How many of the controller side's first commands the command period check takes, and the
+    #: quantile of their ``utime`` steps it compares with the period. The stamps are the
+    #: controller's clock (k·T in ``cowlift run --hardware``), but its outbox sends the newest
+    #: command only: a late update merges two, a step of 2T, most often in the first periods
+    #: (seen: the median over the first 5 was 16 ms at 8 ms in 3 of 4 four-process runs). A
+    #: controller side at another period has no step near T at all, so the lower quartile over
+    #: 15 commands tells the two apart; the robot is held for those 15 periods (60–120 ms,
+    #: inside the controller side's 0.25 s start hold, while its plan is still at rest).
+    COMMAND_CHECK_COMMANDS = 15
+    COMMAND_CHECK_QUANTILE = 0.25
 
     def _check_command_period(self) -> None:
         """The controller side's command period (module docstring): over its first
-        :data:`COMMAND_CHECK_COMMANDS` commands, the median step of their ``utime`` stamps (the
-        controller's clock, so arrival jitter does not count) must agree with the stream's
+        :data:`COMMAND_CHECK_COMMANDS` commands, the lower quartile of the steps of their
+        ``utime`` stamps (the controller's clock, so arrival jitter does not count; a merged,
+        late command is one step of 2T) must agree with the stream's
         period T within ``period_tolerance_fraction``; else refuse before any motion (until
         then the bridge holds the robot where it is)."""
         u = np.asarray(self._command_samples, dtype=float)
@@ -492,14 +499,14 @@ class FanucBridge:
         steps = steps[steps > 0]
         if steps.size == 0:
             return      # not yet two distinct stamps: keep measuring
-        c_ms = float(np.median(steps)) * 1e-3
+        c_ms = float(np.quantile(steps, self.COMMAND_CHECK_QUANTILE)) * 1e-3
         T_ms, tol = self.T * 1e3, self.fc.period_tolerance_fraction
         self.report.period_check["command_ms"] = c_ms
         self.report.period_check["commands"] = len(u)
         if abs(c_ms - T_ms) > tol * T_ms:
             raise FanucBridgeError(
-                f"the controller side sends a command every {c_ms:.2f} ms (median utime step "
-                f"over its first {len(u)} commands) but the controller streams every "
+                f"the controller side sends a command every {c_ms:.2f} ms (lower quartile of "
+                f"the utime steps of its first {len(u)} commands) but the controller streams every "
                 f"{T_ms:g} ms (tolerance {tol:g} × the period): run 'cowlift run --hardware' "
                 f"with simulation.controller_period_s: {self.T:g}; refused before any motion")
         self._command_samples = None
