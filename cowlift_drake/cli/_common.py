@@ -3,6 +3,8 @@ summary lines of a transport (``cowlift run`` and ``cowlift run --hardware``).""
 
 from __future__ import annotations
 
+import argparse
+import json
 from pathlib import Path
 
 from tqdm import tqdm
@@ -39,8 +41,6 @@ def load_scenario_arg(args, extra: list[str] | None = None):
 
 def time_window(text: str) -> tuple[float, float]:
     """An ``AT:FOR`` option (seconds) → ``(at, for)``: a fault window of a test double."""
-    import argparse
-
     try:
         at, length = (float(x) for x in text.split(":"))
     except ValueError:
@@ -52,8 +52,6 @@ def hardware_scenario(args, field_flags: dict[str, str]):
     """The scenario with ``--set`` and then the shorthand flags applied (``field_flags``: option
     destination → scenario field, e.g. ``lcm_url`` → ``hardware.lcm_url``), its ``hardware``
     section validated."""
-    import json
-
     # Deferred to the command: `cowlift --help` and the other commands do not load it.
     from cowlift_drake.link.config import hardware_config
 
