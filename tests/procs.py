@@ -49,6 +49,14 @@ REALTIME_PRIORITY = 10
 #: in-process reference's 13.29 s. What the tests check (wire traffic, faults, holds, stops,
 #: the path and duration against the in-process run) does not depend on the period; the 4 ms
 #: figures are measured by ``benchmarks/`` and the 4 ms logic by the unit tests.
+#:
+#: The simulated robot's plant steps once per loop period too (``plant.time_step``), and
+#: ``driver-sim`` handles LCM every half period (``hardware.lcm_poll_period_s``): session 10's CI
+#: failed 6 real-time tests three times each on a VM about 2× slower than usual, most of them on
+#: a tracking-error stop after ``driver-sim`` fell behind real time (real-time factor 0.95–0.97
+#: even in passing runs). Measured on this VM, 5 s of the driver's diagram without pacing: 2.83 s
+#: of CPU at a 4 ms plant step and 1 ms LCM handling, 1.70 s at 8 ms and 4 ms; in a dmp_v
+#: transport through the FT 300 bridge ``driver-sim`` took 83 % of a core before, 61 % after.
 LOOP_PERIOD_S = int(os.environ.get("COWLIFT_TEST_LOOP_MS", "8")) * 1e-3
 
 
@@ -59,7 +67,10 @@ def _scenario_text(period_s: float = LOOP_PERIOD_S) -> str:
         "demo: demos/", f"demo: {DEFAULT_SCENARIO.parent}/demos/")
     default = "controller_period_s: 0.004"
     assert default in text, f"{DEFAULT_SCENARIO}: no '{default}' to set the test loop period"
-    return text.replace(default, f"controller_period_s: {period_s:g}")
+    text = text.replace(default, f"controller_period_s: {period_s:g}")
+    step = "time_step: 0.004"
+    assert step in text, f"{DEFAULT_SCENARIO}: no plant '{step}' to set to the test loop period"
+    return text.replace(step, f"time_step: {period_s:g}")
 
 
 def _section(name: str, fields: dict) -> str:
@@ -70,7 +81,8 @@ def _section(name: str, fields: dict) -> str:
 def _hardware_section(period_s: float = LOOP_PERIOD_S, **fields) -> str:
     """The ``hardware`` section of the test scenarios: ``status_period_s`` = ``period_s``
     (default: the loop period), then ``fields``."""
-    return _section("hardware", {"status_period_s": f"{period_s:g}", **fields})
+    return _section("hardware", {"status_period_s": f"{period_s:g}",
+                                 "lcm_poll_period_s": f"{period_s / 2:g}", **fields})
 
 
 def scenario_file(tmp_path: Path, url: str, period_s: float = LOOP_PERIOD_S,
