@@ -3,7 +3,9 @@
 
 import itertools
 import json
+import os
 import re
+import signal
 import subprocess
 import sys
 import threading
@@ -12,7 +14,7 @@ from pathlib import Path
 import pytest
 
 from cowlift_drake.cli import main
-from cowlift_drake.cli._common import StudyProgress, TransportProgress
+from cowlift_drake.cli._common import StudyProgress, TransportProgress, stop_on_signals
 from cowlift_drake.errors import ScenarioError
 from cowlift_drake.execution import run_transport
 from cowlift_drake.paths import DEFAULT_SCENARIO
@@ -205,3 +207,25 @@ def test_building_the_parser_loads_no_scientific_stack():
     out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True,
                          check=True, timeout=120)
     assert out.stdout.strip() == "", f"loaded at parser build: {out.stdout.strip()}"
+
+
+# ---- stop_on_signals -------------------------------------------------------------------------
+
+
+@pytest.mark.parametrize("signum", [signal.SIGTERM, signal.SIGINT])
+def test_sigterm_and_sigint_set_the_stop_flag_or_call_the_stop(signum):
+    class Loop:
+        stop_requested = False
+
+    loop, calls = Loop(), []
+    saved = {s: signal.getsignal(s) for s in (signal.SIGTERM, signal.SIGINT)}
+    try:
+        stop_on_signals(loop)
+        os.kill(os.getpid(), signum)
+        assert loop.stop_requested
+        stop_on_signals(lambda: calls.append(signum))
+        os.kill(os.getpid(), signum)
+        assert calls == [signum]
+    finally:
+        for s, handler in saved.items():
+            signal.signal(s, handler)

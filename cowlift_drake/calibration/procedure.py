@@ -49,6 +49,7 @@ from cowlift_drake.planning.transport import (
     PlannedTransport,
     TransportPlanner,
     TransportQuery,
+    joint_out_of_range,
     require_collision_free_report,
 )
 from cowlift_drake.scenario import Scenario
@@ -149,13 +150,10 @@ def plan_poses(planner: TransportPlanner, *, base: np.ndarray | None = None,
                                 f"J6, deg), got {list(offset)}")
         q = q_base.copy()
         q[3:6] += np.radians(np.asarray(offset, float))
-        bad = np.flatnonzero((q < lo) | (q > hi))
-        if bad.size:
-            j = int(bad[0])
+        outside = joint_out_of_range(q, lo, hi)
+        if outside:
             raise PlanningError(
-                f"calibration pose {k + 1} (wrist offsets {list(offset)}°): joint {j + 1} = "
-                f"{math.degrees(q[j]):.1f}° is outside [{math.degrees(lo[j]):.1f}, "
-                f"{math.degrees(hi[j]):.1f}]°")
+                f"calibration pose {k + 1} (wrist offsets {list(offset)}°): {outside}")
         if not planner.checker.CheckConfigCollisionFree(q):
             raise PlanningError(
                 f"calibration pose {k + 1} (wrist offsets {list(offset)}°) is in collision: "

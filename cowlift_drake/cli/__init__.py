@@ -62,18 +62,14 @@ def build_parser() -> tuple[argparse.ArgumentParser, dict[str, Handler]]:
     parser.add_argument("--debug", action="store_true", help="show tracebacks and library logs")
     sub = parser.add_subparsers(dest="command", required=True)
     handlers: dict[str, Handler] = {}
-    dmp.add_dmp_parser(sub, handlers)
-    plan.add_plan_parser(sub, handlers)
-    run.add_run_parser(sub, handlers)
-    hardware.add_hardware_commands(sub, handlers)
-    fanuc.add_fanuc_commands(sub, handlers)
-    calibrate.add_calibrate_parser(sub, handlers)
-    gripper.add_gripper_commands(sub, handlers)
-    ft300.add_ft300_commands(sub, handlers)
-    study.add_study_parser(sub, handlers)
-    sweep.add_sweep_parser(sub, handlers)
-    analyze.add_analyze_parser(sub, handlers)
-    lab.add_lab_commands(sub, handlers)
+    # In the order `cowlift --help` lists them.
+    for add_commands in (dmp.add_dmp_parser, plan.add_plan_parser, run.add_run_parser,
+                         hardware.add_hardware_commands, fanuc.add_fanuc_commands,
+                         calibrate.add_calibrate_parser, gripper.add_gripper_commands,
+                         ft300.add_ft300_commands, study.add_study_parser,
+                         sweep.add_sweep_parser, analyze.add_analyze_parser,
+                         lab.add_lab_commands):
+        add_commands(sub, handlers)
     return parser, handlers
 
 

@@ -5,6 +5,8 @@ from __future__ import annotations
 
 import argparse
 import json
+import signal
+from collections.abc import Callable
 from pathlib import Path
 
 from tqdm import tqdm
@@ -14,6 +16,20 @@ from cowlift_drake.errors import CowliftError
 # No monitor thread: a bar is only updated between the 50 ms chunks of a run (and a monitor
 # thread would wake inside the real-time loop of ``cowlift run --hardware``).
 tqdm.monitor_interval = 0
+
+
+def stop_on_signals(target) -> None:
+    """SIGTERM and SIGINT end a long-running command cleanly: they call ``target()`` if it is
+    callable, else set ``target.stop_requested = True`` (the bridges, doubles and the driver
+    poll that flag, finish their loop, stop their peer and write their report)."""
+    stop: Callable[[], None] = (target if callable(target)
+                                else lambda: setattr(target, "stop_requested", True))
+
+    def handler(_signum, _frame):
+        stop()
+
+    signal.signal(signal.SIGTERM, handler)
+    signal.signal(signal.SIGINT, handler)
 
 
 def add_scenario_arguments(p, help_text: str = "scenario YAML") -> None:

@@ -17,6 +17,7 @@ from cowlift_drake.cli._common import (
     hardware_scenario,
     load_scenario_arg,
     print_summary,
+    stop_on_signals,
     time_window,
     transport_indices,
 )
@@ -36,7 +37,6 @@ def cmd_driver_sim(args: argparse.Namespace) -> int:
     from cowlift_drake.devices.driver_sim import (
         DriverSim,
         WireFaults,
-        install_stop_handlers,
         write_report,
     )
     from cowlift_drake.dmp.demo import load_demo
@@ -64,7 +64,7 @@ def cmd_driver_sim(args: argparse.Namespace) -> int:
         driver = DriverSim(scenario, planned=planned, human=human, faults=faults,
                            partner=args.human != "none")
         what = f"transport {planned.query.name} ({args.mode} plan), partner: {args.human}"
-    install_stop_handlers(driver)
+    stop_on_signals(driver)
     if args.log:
         driver.status_pub.rows = []
     cfg = driver.config

@@ -51,16 +51,23 @@ def cmd_plan(args: argparse.Namespace) -> int:
     return 2 if refused else 0
 
 
+def _print_table(head: str, lines) -> None:
+    """A text table: ``head``, a rule as wide, then ``lines``."""
+    print(head)
+    print("-" * len(head))
+    for line in lines:
+        print(line)
+
+
 def print_plan_table(rows: list[dict]) -> None:
     head = (f"{'transport':<12} {'planner':<7} {'T [s]':>6} {'path [rad]':>10} {'TCP [m]':>8} "
             f"{'v_max/limit [m/s]':>18} {'clearance [m]':>13} {'free':>5}")
-    print(head)
-    print("-" * len(head))
-    for r in rows:
-        print(f"{r['transport']:<12} {r['planner']:<7} {r['duration_s']:6.2f} "
-              f"{r['joint_path_length_rad']:10.3f} {r['tcp_path_length_m']:8.3f} "
-              f"{r['max_tcp_speed_m_s']:8.3f} / {r['tcp_speed_limit_m_s']:.2f}   "
-              f"{r['min_clearance_m']:13.3f} {'yes' if r['collision_free'] else 'NO':>5}")
+    _print_table(head, (
+        f"{r['transport']:<12} {r['planner']:<7} {r['duration_s']:6.2f} "
+        f"{r['joint_path_length_rad']:10.3f} {r['tcp_path_length_m']:8.3f} "
+        f"{r['max_tcp_speed_m_s']:8.3f} / {r['tcp_speed_limit_m_s']:.2f}   "
+        f"{r['min_clearance_m']:13.3f} {'yes' if r['collision_free'] else 'NO':>5}"
+        for r in rows))
 
 
 def repair_row(planned) -> dict:
@@ -80,14 +87,13 @@ def print_repair_table(rows: list[dict]) -> None:
             f"{'joint rms/max [rad]':>20} {'mean dz [m]':>11} {'clearance [m]':>13} "
             f"{'planning [s]':>12}")
     print()
-    print(head)
-    print("-" * len(head))
-    for r in rows:
-        print(f"{r['transport']:<12} {'yes' if r['repaired'] else 'no':>8} "
-              f"{r['tcp_rms_from_dmp_m']:12.3f} / {r['tcp_max_from_dmp_m']:.3f}   "
-              f"{r['joint_rms_from_dmp_rad']:9.3f} / {r['joint_max_from_dmp_rad']:.3f}  "
-              f"{r['mean_tcp_height_change_m']:+11.3f} {r['min_clearance_m']:13.3f} "
-              f"{r['planning_time_s']:12.2f}")
+    _print_table(head, (
+        f"{r['transport']:<12} {'yes' if r['repaired'] else 'no':>8} "
+        f"{r['tcp_rms_from_dmp_m']:12.3f} / {r['tcp_max_from_dmp_m']:.3f}   "
+        f"{r['joint_rms_from_dmp_rad']:9.3f} / {r['joint_max_from_dmp_rad']:.3f}  "
+        f"{r['mean_tcp_height_change_m']:+11.3f} {r['min_clearance_m']:13.3f} "
+        f"{r['planning_time_s']:12.2f}"
+        for r in rows))
 
 
 def add_plan_parser(sub, handlers: dict) -> None:

@@ -29,7 +29,6 @@ from __future__ import annotations
 
 import logging
 import math
-import signal
 import time
 from dataclasses import asdict, dataclass, field
 from pathlib import Path
@@ -673,11 +672,3 @@ def write_report(path: Path, report: DriverReport) -> None:
     write_json_atomic(path, report.to_json(), default=None, permissions=None)
 
 
-def install_stop_handlers(driver: DriverSim) -> None:
-    """SIGTERM and SIGINT end the run cleanly (the report is still written)."""
-
-    def handler(_signum, _frame):
-        driver.stop_requested = True
-
-    signal.signal(signal.SIGTERM, handler)
-    signal.signal(signal.SIGINT, handler)

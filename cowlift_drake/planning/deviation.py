@@ -21,12 +21,16 @@ N_RESAMPLE = 200
 
 
 def resample_by_arc(x: np.ndarray, n: int = N_RESAMPLE) -> np.ndarray:
-    """``n`` points of the polyline ``x`` (K × d) at equal normalized arc length."""
+    """``n`` points of the polyline ``x`` (K × d) at equal arc length, its ends included
+    (repeated points — zero-length segments — are dropped first; a polyline of zero length
+    gives ``n`` copies of its first point)."""
     x = np.asarray(x, float)
     seg = np.linalg.norm(np.diff(x, axis=0), axis=1)
     s = np.concatenate([[0.0], np.cumsum(seg)])
     if s[-1] <= 0.0:
         return np.repeat(x[:1], n, axis=0)
+    keep = np.concatenate([[True], seg > 0])
+    s, x = s[keep], x[keep]
     u = np.linspace(0.0, s[-1], n)
     return np.column_stack([np.interp(u, s, x[:, i]) for i in range(x.shape[1])])
 

@@ -103,6 +103,17 @@ class PlannedTransport:
         }
 
 
+def joint_out_of_range(q: np.ndarray, lower: np.ndarray, upper: np.ndarray) -> str:
+    """``"joint j = …° is outside its range […, …]°"`` for the first joint of ``q`` outside
+    ``[lower, upper]`` (rad, one per joint; j counts from 1), or ``""`` if all are inside."""
+    bad = np.flatnonzero((q < lower) | (q > upper))
+    if not bad.size:
+        return ""
+    j = int(bad[0])
+    return (f"joint {j + 1} = {math.degrees(q[j]):.1f}° is outside its range "
+            f"[{math.degrees(lower[j]):.1f}, {math.degrees(upper[j]):.1f}]°")
+
+
 def pose_from_config(model: WorkcellModel, pose: PoseConfig, where: str) -> RigidTransform:
     """World TCP pose of a scenario :class:`PoseConfig` (see its docstring)."""
     xyz = np.zeros(3) if pose.xyz is None else np.asarray(pose.xyz, float)
@@ -224,15 +235,10 @@ class TransportPlanner:
     def _end_config(self, q_deg, pose: PoseConfig | None, seed: np.ndarray, where: str):
         if q_deg is not None:
             q = np.radians(np.asarray(q_deg, float))
-            lo = self.plant.GetPositionLowerLimits()
-            hi = self.plant.GetPositionUpperLimits()
-            bad = np.flatnonzero((q < lo) | (q > hi))
-            if bad.size:
-                j = int(bad[0])
-                raise ScenarioError(
-                    f"{where.rsplit('.', 1)[0]}: joint {j + 1} = {math.degrees(q[j]):.1f}° is "
-                    f"outside its range [{math.degrees(lo[j]):.1f}, {math.degrees(hi[j]):.1f}]°"
-                )
+            outside = joint_out_of_range(q, self.plant.GetPositionLowerLimits(),
+                                         self.plant.GetPositionUpperLimits())
+            if outside:
+                raise ScenarioError(f"{where.rsplit('.', 1)[0]}: {outside}")
             return q
         assert pose is not None  # validated by the scenario loader
         X_WT = pose_from_config(self.model, pose, where)

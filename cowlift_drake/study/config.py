@@ -25,8 +25,10 @@ from __future__ import annotations
 
 import math
 import zlib
+from collections.abc import Callable
 from dataclasses import dataclass, field
 from pathlib import Path
+from typing import Any
 
 import numpy as np
 
@@ -297,6 +299,21 @@ def validate_study(study: StudyConfig) -> None:
            f"expected one of {sorted(MODE_NAMES)}")
 
 
+def load_checked_yaml(cls: type, path: Path, overrides: list[str] | None,
+                      validate: Callable[[Any], None]):
+    """A study or sweep file (``cls``, a dataclass with ``source`` and ``scenario_overrides``)
+    read from ``path``, with ``overrides`` appended to its ``scenario_overrides``, checked by
+    ``validate`` (a ``ValueError`` becomes a :class:`ScenarioError` naming the file)."""
+    config = load_typed_yaml(cls, path)
+    config.source = str(path)
+    config.scenario_overrides = [*config.scenario_overrides, *(overrides or [])]
+    try:
+        validate(config)
+    except ValueError as exc:
+        raise ScenarioError(f"{path}: {exc}") from None
+    return config
+
+
 def load_study(filename: str | Path, *,
                overrides: list[str] | None = None) -> tuple[StudyConfig, Scenario]:
     """Load and validate a study file and its base scenario (ScenarioError naming file + field).
@@ -304,13 +321,7 @@ def load_study(filename: str | Path, *,
     ``overrides`` (``"key.path=value"``, from ``cowlift study --set``) are appended to the
     study's ``scenario_overrides``."""
     path = Path(filename).resolve()
-    study: StudyConfig = load_typed_yaml(StudyConfig, path)
-    study.source = str(path)
-    study.scenario_overrides = [*study.scenario_overrides, *(overrides or [])]
-    try:
-        validate_study(study)
-    except ValueError as exc:
-        raise ScenarioError(f"{path}: {exc}") from None
+    study: StudyConfig = load_checked_yaml(StudyConfig, path, overrides, validate_study)
     if not study.scenario_path.is_file():
         raise ScenarioError(f"{path}: scenario: file {study.scenario_path} does not exist")
     scenario = load_scenario(study.scenario_path, overrides=study.scenario_overrides or None)

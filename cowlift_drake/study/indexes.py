@@ -29,19 +29,13 @@ import numpy as np
 
 from cowlift_drake.errors import AnalysisError
 from cowlift_drake.modes import parse_mode
+from cowlift_drake.planning.deviation import resample_by_arc
 
 
 def resample_polyline(points: np.ndarray, n: int) -> np.ndarray:
-    """``n`` points equally spaced in arc length along the polyline ``points`` (K × d)."""
-    points = np.asarray(points, float)
-    seg = np.linalg.norm(np.diff(points, axis=0), axis=1)
-    s = np.concatenate([[0.0], np.cumsum(seg)])
-    if s[-1] <= 0:
-        return np.repeat(points[:1], n, axis=0)
-    keep = np.concatenate([[True], seg > 0])
-    s, pts = s[keep], points[keep]
-    u = np.linspace(0.0, s[-1], n)
-    return np.column_stack([np.interp(u, s, pts[:, j]) for j in range(points.shape[1])])
+    """``n`` points equally spaced in arc length along the polyline ``points`` (K × d):
+    :func:`~cowlift_drake.planning.deviation.resample_by_arc`."""
+    return resample_by_arc(points, n)
 
 
 @dataclass

@@ -17,3 +17,17 @@ def mini_a(tmp_path_factory):
     out = tmp_path_factory.mktemp("mini_a")
     result = run_study(MINI, out, workers=2)
     return out, result
+
+
+class Interrupt(Exception):
+    """Raised by :func:`stop_after`'s callback, like Ctrl-C between two runs."""
+
+
+def stop_after(n: int, finished: list[str]):
+    """An ``on_result`` callback of ``run_study``/``run_sweep`` that appends each finished run's
+    id to ``finished`` and raises :class:`Interrupt` after the ``n``-th."""
+    def on_result(run_id: str, status: str) -> None:
+        finished.append(run_id)
+        if len(finished) == n:
+            raise Interrupt
+    return on_result

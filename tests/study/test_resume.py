@@ -10,26 +10,16 @@ import pytest
 from cowlift_drake.errors import CowliftError
 from cowlift_drake.study.runner import run_study
 
-from .conftest import MINI, TABLES
+from .conftest import MINI, TABLES, Interrupt, stop_after
 
 WALL_CLOCK = {"wall_time_s"}
-
-
-class Interrupt(Exception):
-    pass
 
 
 def test_interrupted_study_resumes_without_redoing_runs(mini_a, tmp_path):
     out = tmp_path / "mini_resume"
     finished: list[str] = []
-
-    def stop_after_two(run_id: str, status: str) -> None:
-        finished.append(run_id)
-        if len(finished) == 2:
-            raise Interrupt  # like Ctrl-C after the second run
-
-    with pytest.raises(Interrupt):
-        run_study(MINI, out, workers=1, on_result=stop_after_two)
+    with pytest.raises(Interrupt):   # like Ctrl-C after the second run
+        run_study(MINI, out, workers=1, on_result=stop_after(2, finished))
     done = sorted((out / "runs").rglob("*.json"))
     assert [p.relative_to(out / "runs").with_suffix("").as_posix() for p in done] == \
         sorted(finished)

@@ -12,6 +12,7 @@ from pathlib import Path
 from cowlift_drake.cli._common import (
     add_scenario_arguments,
     hardware_scenario,
+    stop_on_signals,
     time_window,
     transport_indices,
 )
@@ -79,7 +80,7 @@ def cmd_fake_fanuc(args: argparse.Namespace) -> int:
                      port=args.port if args.port is not None else cfg.fanuc.port,
                      rmi_port=args.rmi_port if args.rmi_port is not None else cfg.fanuc.rmi_port,
                      partner=args.human != "none", q_start=q_start)
-    _install(fake)
+    stop_on_signals(fake)
     if args.ready_file:
         write_json_atomic(args.ready_file, {"port": fake.port, "rmi_port": fake.rmi.port},
                           default=None, permissions=None)
@@ -101,16 +102,6 @@ def cmd_fake_fanuc(args: argparse.Namespace) -> int:
     return 0
 
 
-def _install(obj) -> None:
-    import signal
-
-    def handler(_signum, _frame):
-        obj.stop_requested = True
-
-    signal.signal(signal.SIGTERM, handler)
-    signal.signal(signal.SIGINT, handler)
-
-
 def cmd_fanuc_bridge(args: argparse.Namespace) -> int:
     # Deferred to the command: `cowlift --help` and the other commands do not load it.
     from cowlift_drake.devices.fanuc.bridge import FanucBridge, write_report
@@ -118,7 +109,7 @@ def cmd_fanuc_bridge(args: argparse.Namespace) -> int:
 
     scenario = hardware_scenario(args, _FIELD_FLAGS)
     bridge = FanucBridge(scenario, args.robot, port=args.port, rmi_port=args.rmi_port)
-    _install(bridge)
+    stop_on_signals(bridge)
     cfg = bridge.config
     if not args.quiet:
         print(f"fanuc-bridge: controller {args.robot} (udp {bridge.port}, rmi {bridge.rmi_port});"

@@ -5,13 +5,13 @@ from __future__ import annotations
 
 import argparse
 import json
-import signal
 import sys
 from pathlib import Path
 
 from cowlift_drake.cli._common import (
     add_scenario_arguments,
     load_scenario_arg,
+    stop_on_signals,
     time_window,
 )
 from cowlift_drake.errors import CowliftError
@@ -36,7 +36,6 @@ def cmd_ft300_bridge(args: argparse.Namespace) -> int:
         Ft300Bridge,
         PortMissing,
         check_port,
-        install_stop_handlers,
         write_report,
     )
     from cowlift_drake.link.config import hardware_config
@@ -53,7 +52,7 @@ def cmd_ft300_bridge(args: argparse.Namespace) -> int:
             raise
         waiting = " (waiting for the port to appear)"
     bridge = Ft300Bridge(cfg, port=port)
-    install_stop_handlers(bridge)
+    stop_on_signals(bridge)
     if not args.quiet:
         print(f"ft300-bridge: {bridge.port} ({cfg.ft300.baud} bit/s, slave "
               f"{cfg.ft300.slave_id}) → {cfg.ft_channel!r} on {cfg.resolved_url()}, mounting "
@@ -104,12 +103,7 @@ def cmd_fake_ft300(args: argparse.Namespace) -> int:
         raise CowliftError(f"--link {args.link}: exists and is not a symbolic link")
     sim = Ft300Sim(source, faults, link=args.link, mounting_rpy_deg=args.mounting_rpy_deg,
                    clock_ppm=args.clock_ppm, streaming_at_start=args.streaming_at_start)
-
-    def handler(_signum, _frame):
-        sim.stop()
-
-    signal.signal(signal.SIGTERM, handler)
-    signal.signal(signal.SIGINT, handler)
+    stop_on_signals(sim.stop)
     if not args.quiet:
         print(f"fake-ft300: serving on {sim.port_name} (link {args.link})", file=sys.stderr,
               flush=True)

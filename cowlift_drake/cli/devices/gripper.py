@@ -9,16 +9,12 @@ import signal
 import time
 from pathlib import Path
 
-from cowlift_drake.cli._common import add_scenario_arguments, load_scenario_arg
+from cowlift_drake.cli._common import (
+    add_scenario_arguments,
+    load_scenario_arg,
+    stop_on_signals,
+)
 from cowlift_drake.errors import CowliftError
-
-
-def _stop_on_signals(obj) -> None:
-    def handler(_signum, _frame):
-        obj.stop_requested = True
-
-    signal.signal(signal.SIGTERM, handler)
-    signal.signal(signal.SIGINT, handler)
 
 
 def cmd_gripper_bridge(args: argparse.Namespace) -> int:
@@ -36,7 +32,7 @@ def cmd_gripper_bridge(args: argparse.Namespace) -> int:
                            "was given: expected the gripper's serial device")
     log = (lambda text: None) if args.quiet else (lambda text: print(text, flush=True))
     bridge = GripperBridge(cfg.gripper, port, lcm_url=cfg.resolved_url(), log=log)
-    _stop_on_signals(bridge)
+    stop_on_signals(bridge)
     report = bridge.run(duration_s=args.duration)
     if args.report:
         write_json_atomic(args.report, vars(report))
@@ -61,7 +57,7 @@ def cmd_gripper_sim(args: argparse.Namespace) -> int:
                               open_position=args.open_position)
     gripper = SimulatedGripper(params)
     server = GripperServer(gripper, slave_id=args.slave_id, baudrate=args.baudrate).start()
-    _stop_on_signals(server)
+    stop_on_signals(server)
 
     def toggle(_signum, _frame):   # SIGUSR1: the object is put in / taken out of the fingers
         params.object_present = not params.object_present

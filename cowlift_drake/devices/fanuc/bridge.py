@@ -105,7 +105,6 @@ import itertools
 import logging
 import math
 import select
-import signal
 import socket
 import time
 from dataclasses import asdict, dataclass, field
@@ -991,11 +990,3 @@ def write_report(path, report: FanucBridgeReport) -> None:
     write_json_atomic(path, d, default=None, permissions=None)
 
 
-def install_stop_handlers(bridge: FanucBridge) -> None:
-    """SIGTERM and SIGINT end the run with the clean shutdown."""
-
-    def handler(_signum, _frame):
-        bridge.stop_requested = True
-
-    signal.signal(signal.SIGTERM, handler)
-    signal.signal(signal.SIGINT, handler)

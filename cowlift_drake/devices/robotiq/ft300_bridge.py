@@ -54,7 +54,6 @@ import logging
 import math
 import os
 import select
-import signal
 import stat
 import time
 from dataclasses import asdict, dataclass, field
@@ -87,7 +86,7 @@ from cowlift_drake.link.realtime import realtime_loop
 LOGGER = logging.getLogger("cowlift_drake.devices.robotiq.ft300_bridge")
 
 __all__ = ["BridgeReport", "Ft300Bridge", "PortError", "PortMissing", "SampleClock",
-           "check_port", "install_stop_handlers", "set_latency_timer"]
+           "check_port", "set_latency_timer"]
 
 #: Errors of the link that make the bridge close and reopen the port.
 try:
@@ -560,14 +559,6 @@ class Ft300Bridge:
             time.sleep(min(0.01, max(0.0, end - time.monotonic())))
 
 
-def install_stop_handlers(bridge: Ft300Bridge) -> None:
-    """SIGTERM and SIGINT end the run cleanly (the stream is stopped, the report written)."""
-
-    def handler(_signum, _frame):
-        bridge.stop_requested = True
-
-    signal.signal(signal.SIGTERM, handler)
-    signal.signal(signal.SIGINT, handler)
 
 
 def write_report(path: Path, report: BridgeReport) -> None:

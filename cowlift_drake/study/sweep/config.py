@@ -56,8 +56,13 @@ from cowlift_drake.errors import ScenarioError
 from cowlift_drake.modes import MODE_NAMES
 from cowlift_drake.scenario import Scenario, load_scenario
 from cowlift_drake.scenario_files import resolve_path
-from cowlift_drake.schema import load_typed_yaml, parse_override, split_key_path
-from cowlift_drake.study.config import StudyConfig, derive_seed, load_study
+from cowlift_drake.schema import parse_override, split_key_path
+from cowlift_drake.study.config import (
+    StudyConfig,
+    derive_seed,
+    load_checked_yaml,
+    load_study,
+)
 
 DESIGNS = ("grid", "random")
 #: Factor names with a meaning of their own (not scenario fields).
@@ -342,13 +347,7 @@ def load_sweep(filename: str | Path, *, overrides: list[str] | None = None
     and the field). ``overrides`` (``cowlift sweep --set``) are appended to
     ``scenario_overrides``."""
     path = Path(filename).resolve()
-    sweep: SweepConfig = load_typed_yaml(SweepConfig, path)
-    sweep.source = str(path)
-    sweep.scenario_overrides = [*sweep.scenario_overrides, *(overrides or [])]
-    try:
-        validate_sweep(sweep)
-    except ValueError as exc:
-        raise ScenarioError(f"{path}: {exc}") from None
+    sweep: SweepConfig = load_checked_yaml(SweepConfig, path, overrides, validate_sweep)
     field_name = "study" if sweep.study else "scenario"
     if not sweep.base_path.is_file():
         raise ScenarioError(f"{path}: {field_name}: file {sweep.base_path} does not exist")

@@ -13,6 +13,8 @@ from cowlift_drake.study.sweep.config import design_points, load_sweep
 from cowlift_drake.study.sweep.report import INDEX_COLUMNS
 from cowlift_drake.study.sweep.run import run_sweep
 
+from ..conftest import Interrupt, stop_after
+
 DATA = Path(__file__).parents[1] / "data"
 MINI_SWEEP = DATA / "mini_sweep.yaml"
 SCENARIO = Path(__file__).parents[3] / "scenarios" / "cowl_lip_transport.yaml"
@@ -20,21 +22,11 @@ SLOPES = [0.15, 0.3, 0.6]
 READY = [0.2, 0.5, 0.8]
 
 
-class Interrupt(Exception):
-    pass
-
-
 def test_interrupted_sweep_resumes_and_matches_a_rerun(tmp_path):
     out = tmp_path / "resumed"
     finished: list[str] = []
-
-    def stop_after_four(run_id: str, status: str) -> None:
-        finished.append(run_id)
-        if len(finished) == 4:
-            raise Interrupt  # like Ctrl-C after the fourth run
-
-    with pytest.raises(Interrupt):
-        run_sweep(MINI_SWEEP, out, workers=1, on_result=stop_after_four)
+    with pytest.raises(Interrupt):   # like Ctrl-C after the fourth run
+        run_sweep(MINI_SWEEP, out, workers=1, on_result=stop_after(4, finished))
     done = sorted((out / "runs").rglob("*.json"))
     assert [p.relative_to(out / "runs").with_suffix("").as_posix() for p in done] == finished
     assert not (out / "results.parquet").exists()
