@@ -69,6 +69,20 @@ VIOLATION_TOL_M = 1e-3
 STEP_TOL_RAD = 3e-3
 #: ... or once feasible and a step lowers the merit by less than this fraction.
 MERIT_RTOL = 0.1
+#: A repair from the zero start farther than this (RMS TCP distance from the DMP path, m, over
+#: the check points) is tried again from the other starts (:func:`_starts`).
+MULTISTART_RMS_M = 0.15
+#: A start still infeasible after this many steps and costlier than a collision-free one stops.
+GIVE_UP_STEPS = 4
+#: The clearance asked beyond the padding ramps from 0 at either end of the path to margin_m
+#: over this much of the normalized arc length s (the spline's displacement vanishes there).
+END_RAMP_S = 0.05
+#: How far the spline's breakpoints are drawn toward the ends (0: uniform; see spline_knots).
+KNOT_COSINE = 0.5
+#: Smallest width σ of the starts' bump in s (normalized arc length).
+START_SIGMA = 0.06
+#: The starts' amplitudes tried, in m of TCP motion at the bump's peak.
+START_AMPLITUDES_M = (0.1, 0.2, 0.3, 0.45, 0.6)
 
 
 @dataclass
@@ -87,6 +101,7 @@ class RepairResult:
     iterations: int
     time_s: float
     reason: str = ""
+    starts: int = 1
 
 
 def arc_parameter(q: np.ndarray) -> np.ndarray:
@@ -100,11 +115,19 @@ def spline_basis(s: np.ndarray, n_knots: int) -> np.ndarray:
     """B (len(s) × n_knots): Δ(s_j) = Σ_k B_jk Δ_k for a uniform cubic B-spline on [0, 1] whose
     first two and last two control points are zero (Δ = Δ' = 0 at s = 0 and 1); ``n_knots`` free
     control points. Each row has at most 4 non-zeros (a local basis: sparse QPs)."""
-    n_ctrl = n_knots + 4
-    inner = np.linspace(0.0, 1.0, n_ctrl - 2)
-    t = np.concatenate([[0.0] * 3, inner, [1.0] * 3])
+    t = spline_knots(n_knots)
     D = BSpline.design_matrix(np.clip(s, 0.0, 1.0), t, 3).toarray()
     return D[:, 2:-2]
+
+
+def spline_knots(n_knots: int) -> np.ndarray:
+    """The clamped knot vector of :func:`spline_basis`: breakpoints u_i = (1 − KNOT_COSINE) i/K +
+    KNOT_COSINE (1 − cos(π i/K))/2, i = 0 … K (K = n_knots + 1), each end repeated 3 more times —
+    closer together near s = 0 and 1, where the zero end control points leave the displacement
+    little room (it grows as s² from each end)."""
+    u = np.linspace(0.0, 1.0, n_knots + 2)
+    inner = (1.0 - KNOT_COSINE) * u + KNOT_COSINE * 0.5 * (1.0 - np.cos(np.pi * u))
+    return np.concatenate([[0.0] * 3, inner, [1.0] * 3])
 
 
 class CheckerClearance:
@@ -135,6 +158,289 @@ class CheckerClearance:
         return float(d.min()) if d.size else self.influence
 
 
+@dataclass
+class _Point:
+    """The displaced path at a set of check points: ``q`` (C × n, rad), ``rows`` the clearance
+    (distances, Jacobians) per point, ``viol`` the worst violation (m), ``cost`` the true cost and
+    ``merit`` = cost + PENALTY × the summed violations (the SQP's ℓ₁ merit)."""
+
+    q: np.ndarray
+    rows: list
+    viol: float
+    cost: float
+    merit: float
+
+
+@dataclass
+class _Attempt:
+    """One SQP run from one start: the knot values ``delta`` (m × n, rad), whether its dense
+    pass found the path free, its worst violation (m), its steps and why it stopped."""
+
+    delta: np.ndarray
+    success: bool
+    viol: float
+    iterations: int
+    reason: str
+    checks: list
+    worst: float = math.nan  # smallest clearance (m) at its last check points, if successful
+
+
+class _Problem:
+    """The repair problem of one DMP path (see the module docstring): the spline basis, the
+    clearance bounds b_j, the fixed quadratic cost terms and the merit evaluation."""
+
+    def __init__(self, checker, tcp, tcp_positions, q_dmp, config, lower, upper):
+        self.checker, self.tcp, self.tcp_positions, self.config = checker, tcp, tcp_positions, config
+        self.q_dmp = q_dmp
+        self.N, self.n = q_dmp.shape
+        self.m = int(config.n_knots)
+        self.s = arc_parameter(q_dmp)
+        self.B = spline_basis(self.s, self.m)
+        self.clear = CheckerClearance(checker, float(config.margin_m) + ACTIVE_M)
+        self.margin = float(config.margin_m)
+        self.lower, self.upper = lower, upper
+        self.d_dmp: dict[int, float] = {}
+        self.p_dmp = np.asarray(tcp_positions(q_dmp))
+        # Fixed quadratic terms: joint deviation over all samples and knot smoothness.
+        m, n = self.m, self.n
+        BtB = self.B.T @ self.B / self.N
+        D2 = np.zeros((m, m + 2))
+        for k in range(m):
+            D2[k, k:k + 3] = (1.0, -2.0, 1.0)
+        D2 = D2[:, 1:-1]  # the end knots are zero
+        self.H_fixed = np.kron(config.weight_joint * BtB + config.weight_smooth * (D2.T @ D2),
+                               np.eye(n))
+        self.z_mean_dmp = float(_arc_weights(self.p_dmp, list(range(self.N))) @ self.p_dmp[:, 2])
+        self.w_tcp = np.array([config.weight_tcp, config.weight_tcp,
+                               config.weight_tcp + config.weight_height])
+        self.h = HEIGHT_AIM * float(config.max_mean_height_change_m)
+
+    def bound(self, j: int) -> float:
+        """b_j (m): the margin ramped to zero over the first and last END_RAMP_S of s,
+
+            b_j = margin · min(1, min(s_j, 1 − s_j) / END_RAMP_S),
+
+        (next to the fixed ends the spline can hardly move the path), or the DMP path's own
+        distance at j when that is smaller but ≥ 0."""
+        d = self.d_dmp.get(j)
+        if d is None:
+            d = self.d_dmp[j] = self.clear.min_at(self.q_dmp[j])
+        ramp = min(1.0, min(self.s[j], 1.0 - self.s[j]) / END_RAMP_S)
+        b = self.margin * ramp
+        return b if d < 0.0 else min(b, d)
+
+    def cost(self, dl: np.ndarray, idx: list[int]) -> float:
+        """The true cost (no clearance terms) of the knot values ``dl`` at the points ``idx``."""
+        x = dl.reshape(-1)
+        q = self.q_dmp[idx] + self.B[idx] @ dl
+        dp = np.asarray(self.tcp_positions(q)) - self.p_dmp[idx]
+        return float(x @ self.H_fixed @ x) + float(np.sum(dp ** 2 * self.w_tcp)) / len(idx)
+
+    def evaluate(self, dl: np.ndarray, idx: list[int]) -> _Point:
+        """The path displaced by the knot values ``dl`` at the check points ``idx``."""
+        q = self.q_dmp[idx] + self.B[idx] @ dl
+        rows = [self.clear.at(qj) for qj in q]
+        v = np.array([self.bound(j) - (r[0].min() if r[0].size else math.inf)
+                      for j, r in zip(idx, rows, strict=True)])
+        x = dl.reshape(-1)
+        p_q = np.asarray(self.tcp_positions(q))
+        dp = p_q - self.p_dmp[idx]
+        cost = float(x @ self.H_fixed @ x) + float(np.sum(dp ** 2 * self.w_tcp)) / len(idx)
+        dz = abs(float(_arc_weights(p_q, list(range(len(idx)))) @ p_q[:, 2]) - self.z_mean_dmp)
+        merit = cost + PENALTY * (float(np.sum(np.maximum(v - VIOLATION_TOL_M, 0.0)))
+                                  + max(dz - self.h, 0.0))
+        return _Point(q, rows, float(v.max()) if v.size else -math.inf, cost, merit)
+
+    def step(self, delta: np.ndarray, pt: _Point, idx: list[int], radius: float) -> np.ndarray:
+        """One trust-region QP step from ``delta`` (m × n): the new knot values."""
+        cfg, m, n = self.config, self.m, self.n
+        Bc = self.B[idx]
+        p_now, Jp = _tcp_jacobians(self.tcp, self.tcp_positions, pt.q)
+        # Quadratic cost ½ xᵀHx + gᵀx in x = vec(Δ_new) (row-major: knot k, joint i), the TCP
+        # residual r_j = p_now,j − p_dmp,j + Jp_j B_j (x − x_now) weighted by w.
+        w = self.w_tcp / len(idx)
+        x_now = delta.reshape(-1)
+        shift = Bc @ delta  # (C, n): the current displacement at the check points
+        r0 = p_now - self.p_dmp[idx] - np.einsum("jai,ji->ja", Jp, shift)
+        M = np.einsum("jai,a,jab->jib", Jp, w, Jp)
+        H = 2.0 * self.H_fixed + 2.0 * np.einsum("jk,jl,jib->kilb", Bc, Bc, M).reshape(m * n,
+                                                                                      m * n)
+        g = 2.0 * (Bc.T @ np.einsum("jai,a,ja->ji", Jp, w, r0)).reshape(-1)
+        A_rows, lbs = [], []
+        for jj, j in enumerate(idx):
+            d, J = pt.rows[jj]
+            b = self.bound(j)
+            near = np.flatnonzero(d < b + ACTIVE_M)
+            if near.size == 0:
+                continue
+            near = near[np.argsort(d[near])[:MAX_PAIRS]]
+            d, J = d[near], J[near]
+            A_rows.append((Bc[jj][None, :, None] * J[:, None, :]).reshape(len(d), m * n))
+            lbs.append(b - d + J @ shift[jj])
+        # Mean TCP height (weighted by the current path's own TCP arc length) within ±h of the
+        # DMP path's: two linear rows ā·x ≷ ….
+        wz = _arc_weights(p_now, list(range(len(idx))))
+        a = (Bc.T @ (wz[:, None] * Jp[:, 2, :])).reshape(-1)
+        z_gap = float(wz @ p_now[:, 2]) - self.z_mean_dmp
+        A_rows.append(np.vstack([a, -a]))
+        lbs.append(np.array([-self.h - z_gap + a @ x_now, -self.h + z_gap - a @ x_now]))
+        prices = np.full(sum(len(r) for r in A_rows), PENALTY)
+        prices[-2:] = HEIGHT_PENALTY
+        dev = float(cfg.max_joint_deviation_rad)
+        lo = np.maximum(x_now - radius, -dev)
+        hi = np.minimum(x_now + radius, dev)
+        Gq, q_lo, q_hi = self._joint_limit_rows(Bc, idx, lo.reshape(m, n), hi.reshape(m, n))
+        x_new, _ = _penalty_qp(H, g, A_rows, lbs, prices, Gq, q_lo, q_hi, lo, hi,
+                                x_now)  # unsolved: x_now, rejected
+        return x_new.reshape(m, n)
+
+    def _joint_limit_rows(self, Bc, idx, lo, hi):
+        """The joint-limit rows q_lo − q_d,j ≤ (B_j Δ)_i ≤ q_hi − q_d,j that the box lo ≤ Δ ≤ hi
+        can reach: B ≥ 0, so (B_j Δ)_i lies within [B_j lo_i, B_j hi_i]; a row whose joint stays
+        inside its limits over that whole interval cannot bind and is left out (exact)."""
+        n = self.n
+        qd = self.q_dmp[idx]
+        need = ((qd + Bc @ hi > self.upper[None, :]) | (qd + Bc @ lo < self.lower[None, :]))
+        rows = np.flatnonzero(need.reshape(-1))  # row j·n + i
+        G = sparse.kron(sparse.csr_matrix(Bc), sparse.eye(n), format="csr")[rows]
+        return (G.tocsc(), (self.lower[None, :] - qd).reshape(-1)[rows],
+                (self.upper[None, :] - qd).reshape(-1)[rows])
+
+    def dense_bad(self, delta: np.ndarray) -> np.ndarray:
+        """The samples (every DENSE_STRIDE-th, and the last) of the displaced path that collide."""
+        path = self.q_dmp + self.B @ delta
+        dense = np.unique(np.r_[np.arange(0, self.N, DENSE_STRIDE), self.N - 1])
+        free = np.asarray(self.checker.CheckConfigsCollisionFree(
+            path[dense], parallelize=Parallelism(False)), bool)
+        return dense[~free]
+
+    def tcp_rms(self, delta: np.ndarray, idx: list[int]) -> float:
+        """RMS TCP distance (m) of the displaced path from the DMP path at the points ``idx``."""
+        q = self.q_dmp[idx] + self.B[idx] @ delta
+        dp = np.asarray(self.tcp_positions(q)) - self.p_dmp[idx]
+        return float(np.sqrt(np.mean(np.sum(dp ** 2, axis=1))))
+
+
+def _sqp(prob: _Problem, delta: np.ndarray, checks: list[int], deadline: float,
+         give_up_cost: float = math.inf) -> _Attempt:
+    """The trust-region SQP from the knot values ``delta``, then the dense pass (module
+    docstring); at most ``max_iterations`` steps and until ``deadline`` (perf_counter, s). A run
+    still infeasible after GIVE_UP_STEPS steps whose cost is above ``give_up_cost`` (the best
+    collision-free start's) stops: it would not be kept."""
+    cfg = prob.config
+    radius = TRUST_RADIUS_RAD
+    best = (math.inf, delta.copy())  # (worst violation, Δ)
+    iterations = 0
+    reason = ""
+    feasible_steps = 0  # accepted steps since the first feasible point
+    checks = list(checks)
+    for _outer in range(6):
+        idx = list(checks)
+        pt = prob.evaluate(delta, idx)
+        if pt.viol < best[0]:
+            best = (pt.viol, delta.copy())
+        while iterations < cfg.max_iterations:
+            if time.perf_counter() > deadline:
+                reason = f"time limit {cfg.time_limit_s:g} s reached"
+                break
+            if (iterations >= GIVE_UP_STEPS and pt.viol > VIOLATION_TOL_M
+                    and pt.cost > give_up_cost):
+                reason = "costlier than the best start"
+                break
+            iterations += 1
+            cand = prob.step(delta, pt, idx, radius)
+            pc = prob.evaluate(cand, idx)
+            step = float(np.max(np.abs(cand - delta)))
+            if pc.merit < pt.merit:
+                gain = pt.merit - pc.merit
+                delta, pt = cand, pc
+                if pt.viol < best[0] or pt.viol <= VIOLATION_TOL_M:
+                    best = (pt.viol, delta.copy())
+                if pt.viol <= VIOLATION_TOL_M:
+                    feasible_steps += 1
+                    if (step < STEP_TOL_RAD or gain < MERIT_RTOL * pt.merit
+                            or feasible_steps > cfg.refine_iterations):
+                        break
+                radius = min(2.0 * radius, TRUST_RADIUS_RAD)
+            else:
+                radius *= 0.5
+                if pt.viol <= VIOLATION_TOL_M and radius < STEP_TOL_RAD:
+                    break  # feasible, and no better point nearby
+                if radius < 1e-4:
+                    reason = "the trust region shrank to nothing (no feasible descent)"
+                    break
+        else:
+            reason = reason or f"{cfg.max_iterations} iterations reached"
+        if pt.viol > VIOLATION_TOL_M:
+            return _Attempt(best[1], False, best[0], iterations, reason, checks)
+        bad = prob.dense_bad(delta)
+        if bad.size == 0:
+            worst = min((float(r[0].min()) for r in pt.rows if r[0].size),
+                        default=prob.clear.influence)
+            return _Attempt(delta, True, pt.viol, iterations, "", checks, worst)
+        N = prob.N
+        new = set(bad.tolist()) | {max(0, b - 1) for b in bad} | {min(N - 1, b + 1) for b in bad}
+        checks = sorted(set(checks) | new)
+        reason = "the dense pass still found colliding samples"
+        if iterations >= cfg.max_iterations or time.perf_counter() > deadline:
+            break
+    return _Attempt(best[1], False, best[0], iterations, reason, checks)
+
+
+def _starts(prob: _Problem, checks: list[int]) -> list[np.ndarray]:
+    """Initial knot values besides zero: a bump in s around the DMP path's colliding stretch,
+
+        Δ_k = a φ(ξ_k) v,   φ(ξ) = exp(−½ ((ξ − s_c)/σ)²),
+
+    (ξ_k the knots' Greville abscissae, s_c the stretch's middle, σ half its length, at least
+    START_SIGMA) along joint directions v that move the TCP (J_p the TCP Jacobian at the deepest
+    colliding check point j*, J_p⁺ its pseudo-inverse): to either side horizontally across the
+    TCP's travel (J_p⁺ u_⊥, tried first), ±the base joint's rotation, and against the worst pair's distance
+    gradient ∂d/∂q (through the obstacle, to its far side). The amplitude a is the smallest of
+    START_AMPLITUDES_M (TCP m along v) that frees the stretch's check points, else the one
+    leaving the most clearance."""
+    deep = [j for j in checks if prob.d_dmp.get(j, prob.bound(j)) < 0.0]
+    if not deep:
+        return []
+    d_at = {j: prob.d_dmp[j] for j in deep}
+    j_star = min(d_at, key=d_at.get)
+    s_a, s_b = prob.s[min(deep)], prob.s[max(deep)]
+    s_c, sigma = 0.5 * (s_a + s_b), max(0.5 * (s_b - s_a), START_SIGMA)
+    n_ctrl = prob.m + 4
+    t = spline_knots(prob.m)
+    xi = np.array([t[i + 1:i + 4].mean() for i in range(n_ctrl)])[2:-2]
+    phi = np.exp(-0.5 * ((xi - s_c) / sigma) ** 2)
+    _, Jp = _tcp_jacobians(prob.tcp, prob.tcp_positions, prob.q_dmp[j_star:j_star + 1])
+    Jp = Jp[0]
+    travel = prob.p_dmp[min(j_star + 1, prob.N - 1)] - prob.p_dmp[max(j_star - 1, 0)]
+    side = np.cross([0.0, 0.0, 1.0], travel)
+    side = side / (np.linalg.norm(side) or 1.0)
+    lat = np.linalg.pinv(Jp) @ side
+    d, J = prob.clear.at(prob.q_dmp[j_star])
+    grad = J[int(np.argmin(d))]
+    e1 = np.eye(prob.n)[0]
+    window = [j for j in checks if prob.s[j] >= s_a - sigma and prob.s[j] <= s_b + sigma]
+    out = []
+    for v in (lat, -lat, e1, -e1, -grad):
+        speed = float(np.linalg.norm(Jp @ v))
+        if speed < 1e-9:
+            continue
+        v = v / speed  # one m of TCP motion per unit amplitude
+        best = None
+        for a in START_AMPLITUDES_M:
+            dl = np.clip(a * phi[:, None] * v[None, :], -prob.config.max_joint_deviation_rad,
+                         prob.config.max_joint_deviation_rad)
+            q = prob.q_dmp[window] + prob.B[window] @ dl
+            worst = min(prob.clear.min_at(qj) for qj in q)
+            if best is None or worst > best[0]:
+                best = (worst, dl)
+            if worst >= prob.margin:
+                best = (worst, dl)
+                break
+        out.append(best[1])
+    return out
+
+
 def repair_path(checker: SceneGraphCollisionChecker, tcp: BatchedFrameKinematics | None,
                 tcp_positions, q_dmp: np.ndarray, config, *, lower: np.ndarray,
                 upper: np.ndarray) -> RepairResult:
@@ -142,171 +448,51 @@ def repair_path(checker: SceneGraphCollisionChecker, tcp: BatchedFrameKinematics
 
     ``tcp_positions(q) -> (K, 3)`` gives TCP positions (m); ``tcp`` (optional) the batched TCP
     kinematics for the Jacobians (``None``: finite differences). ``config`` is a
-    :class:`~cowlift_drake.scenario.RepairConfig`.
+    :class:`~cowlift_drake.scenario.RepairConfig`. The SQP runs from zero; if that fails, or
+    its result's RMS TCP distance from the DMP path exceeds MULTISTART_RMS_M, it runs again from
+    each of :func:`_starts` while time remains, and the collision-free result of least cost
+    (over the first check points) is kept.
     """
     t0 = time.perf_counter()
     q_dmp = np.asarray(q_dmp, float)
-    N, n = q_dmp.shape
-    m = int(config.n_knots)
-    B = spline_basis(arc_parameter(q_dmp), m)
-    clear = CheckerClearance(checker, float(config.margin_m) + ACTIVE_M)
-    margin = float(config.margin_m)
-    stride = int(config.check_stride)
-    checks = sorted(set(range(0, N, stride)) | {N - 1})
-    d_dmp = {j: clear.min_at(q_dmp[j]) for j in checks}
-    p_dmp = np.asarray(tcp_positions(q_dmp))
-
-    def bound(j: int) -> float:
-        d = d_dmp.get(j)
-        if d is None:
-            d = d_dmp[j] = clear.min_at(q_dmp[j])
-        return margin if d < 0.0 else min(margin, d)
-
-    # Fixed quadratic terms: joint deviation over all samples and knot smoothness.
-    BtB = B.T @ B / N
-    D2 = np.zeros((m, m + 2))
-    for k in range(m):
-        D2[k, k:k + 3] = (1.0, -2.0, 1.0)
-    D2 = D2[:, 1:-1]  # the end knots are zero
-    H_fixed = np.kron(config.weight_joint * BtB + config.weight_smooth * (D2.T @ D2), np.eye(n))
-    delta = np.zeros((m, n))
-    radius = TRUST_RADIUS_RAD
-    dev = float(config.max_joint_deviation_rad)
-    best = (math.inf, delta.copy())  # (worst violation, Δ)
-    iterations = 0
-    reason = ""
+    prob = _Problem(checker, tcp, tcp_positions, q_dmp, config, lower, upper)
+    N = prob.N
+    checks = sorted(set(range(0, N, int(config.check_stride))) | {N - 1})
+    for j in checks:
+        prob.bound(j)
     deadline = t0 + float(config.time_limit_s)
-
-    z_mean_dmp = float(_arc_weights(p_dmp, list(range(N))) @ p_dmp[:, 2])  # over its arc
-    w_tcp = np.array([config.weight_tcp, config.weight_tcp,
-                      config.weight_tcp + config.weight_height])
-
-    def evaluate(dl: np.ndarray, idx: list[int]):
-        """(q, clearance rows, worst violation, merit) at the check points ``idx``; merit =
-        the true cost + PENALTY × the summed violations (the ℓ₁ merit of the SQP)."""
-        q = q_dmp[idx] + B[idx] @ dl
-        rows = [clear.at(qj) for qj in q]
-        v = np.array([bound(j) - (r[0].min() if r[0].size else math.inf)
-                      for j, r in zip(idx, rows, strict=True)])
-        x = dl.reshape(-1)
-        dp = np.asarray(tcp_positions(q)) - p_dmp[idx]
-        cost = x @ H_fixed @ x + float(np.sum(dp ** 2 * w_tcp)) / len(idx)
-        p_q = dp + p_dmp[idx]
-        dz = abs(float(_arc_weights(p_q, list(range(len(idx)))) @ p_q[:, 2]) - z_mean_dmp)
-        merit = cost + PENALTY * (float(np.sum(np.maximum(v - VIOLATION_TOL_M, 0.0)))
-                                  + max(dz - HEIGHT_AIM * float(config.max_mean_height_change_m),
-                                        0.0))
-        return q, rows, float(v.max()) if v.size else -math.inf, merit
-
-    feasible_steps = 0  # accepted steps since the first feasible point
-    for _outer in range(6):
-        idx = list(checks)
-        q, rows, viol, merit = evaluate(delta, idx)
-        while iterations < config.max_iterations:
+    zero = np.zeros((prob.m, prob.n))
+    attempts = [_sqp(prob, zero, checks, deadline)]
+    first = attempts[0]
+    if not first.success or prob.tcp_rms(first.delta, checks) > MULTISTART_RMS_M:
+        for start in _starts(prob, checks):
             if time.perf_counter() > deadline:
-                reason = f"time limit {config.time_limit_s:g} s reached"
                 break
-            iterations += 1
-            Bc = B[idx]
-            # TCP position Jacobians at the check points (3 × n each).
-            p_now, Jp = _tcp_jacobians(tcp, tcp_positions, q)
-            # Quadratic cost ½ xᵀHx + gᵀx in x = vec(Δ_new) (row-major: knot k, joint i), the
-            # TCP residual r_j = p_now,j − p_dmp,j + Jp_j B_j (x − x_now) weighted by w.
-            w = np.array([1.0, 1.0, 1.0]) * config.weight_tcp
-            w[2] += config.weight_height
-            w = w / len(idx)
-            x_now = delta.reshape(-1)
-            shift = Bc @ delta  # (C, n): the current displacement at the check points
-            r0 = p_now - p_dmp[idx] - np.einsum("jai,ji->ja", Jp, shift)
-            M = np.einsum("jai,a,jab->jib", Jp, w, Jp)
-            H = 2.0 * H_fixed + 2.0 * np.einsum("jk,jl,jib->kilb", Bc, Bc, M).reshape(m * n,
-                                                                                         m * n)
-            g = 2.0 * (Bc.T @ np.einsum("jai,a,ja->ji", Jp, w, r0)).reshape(-1)
-            A_rows, lbs = [], []
-            for jj, j in enumerate(idx):
-                d, J = rows[jj]
-                near = np.flatnonzero(d < bound(j) + ACTIVE_M)
-                if near.size == 0:
-                    continue
-                near = near[np.argsort(d[near])[:MAX_PAIRS]]
-                d, J = d[near], J[near]
-                A_rows.append((Bc[jj][None, :, None] * J[:, None, :]).reshape(len(d), m * n))
-                lbs.append(bound(j) - d + J @ shift[jj])
-            # Mean TCP height (weighted by the DMP path's TCP arc length) within ±h of the DMP
-            # path's: two linear rows ā·x ≷ ….
-            wz = _arc_weights(p_now, list(range(len(idx))))  # the current path's own arc
-            a = (Bc.T @ (wz[:, None] * Jp[:, 2, :])).reshape(-1)
-            z_gap = float(wz @ p_now[:, 2]) - z_mean_dmp
-            h = HEIGHT_AIM * float(config.max_mean_height_change_m)
-            A_rows.append(np.vstack([a, -a]))
-            lbs.append(np.array([-h - z_gap + a @ x_now, -h + z_gap - a @ x_now]))
-            prices = np.full(sum(len(r) for r in A_rows), PENALTY)
-            prices[-2:] = HEIGHT_PENALTY
-            # Joint limits at the check points.
-            Gq = sparse.kron(sparse.csr_matrix(Bc), sparse.eye(n), format="csc")
-            lo = np.maximum(x_now - radius, -dev)
-            hi = np.minimum(x_now + radius, dev)
-            x_new, _ = _penalty_qp(H, g, A_rows, lbs, prices, Gq,  # unsolved: x_now, rejected
-                                    (lower[None, :] - q_dmp[idx]).reshape(-1),
-                                    (upper[None, :] - q_dmp[idx]).reshape(-1), lo, hi, x_now)
-            cand = x_new.reshape(m, n)
-            q_c, rows_c, viol_c, merit_c = evaluate(cand, idx)
-            step = float(np.max(np.abs(x_new - x_now)))
-            if merit_c < merit:
-                gain = merit - merit_c
-                delta, q, rows, viol, merit = cand, q_c, rows_c, viol_c, merit_c
-                if viol < best[0] or viol <= VIOLATION_TOL_M:
-                    best = (viol, delta.copy())
-                if viol <= VIOLATION_TOL_M:
-                    feasible_steps += 1
-                    if (step < STEP_TOL_RAD or gain < MERIT_RTOL * merit
-                            or feasible_steps > config.refine_iterations):
-                        break
-                radius = min(2.0 * radius, TRUST_RADIUS_RAD)
-            else:
-                radius *= 0.5
-                if viol <= VIOLATION_TOL_M and radius < STEP_TOL_RAD:
-                    break  # feasible, and no better point nearby
-                if radius < 1e-4:
-                    reason = "the trust region shrank to nothing (no feasible descent)"
-                    break
-        else:
-            reason = reason or f"{config.max_iterations} iterations reached"
-        if viol > VIOLATION_TOL_M:
-            delta = best[1]
-            break
-        # Dense pass: every sample of the displaced path; colliding ones become check points.
-        path = q_dmp + B @ delta
-        dense = np.unique(np.r_[np.arange(0, N, DENSE_STRIDE), N - 1])
-        free = np.asarray(checker.CheckConfigsCollisionFree(path[dense],
-                                                            parallelize=Parallelism(False)), bool)
-        bad = dense[~free]
-        if bad.size == 0:
-            worst = min((float(r[0].min()) for r in rows if r[0].size), default=clear.influence)
-            return RepairResult(path=path, success=True, worst_distance_m=worst,
-                                iterations=iterations, time_s=time.perf_counter() - t0)
-        new = set(bad.tolist()) | {max(0, b - 1) for b in bad} | {min(N - 1, b + 1) for b in bad}
-        checks = sorted(set(checks) | new)
-        reason = "the dense pass still found colliding samples"
-        if reason and (iterations >= config.max_iterations or time.perf_counter() > deadline):
-            break
-    path = q_dmp + B @ best[1]
-    worst = min(clear.min_at(qj) for qj in path[list(checks)])
+            costs = [prob.cost(a.delta, checks) for a in attempts if a.success]
+            attempts.append(_sqp(prob, start, checks, deadline, min(costs, default=math.inf)))
+    iterations = sum(a.iterations for a in attempts)
+    good = [a for a in attempts if a.success]
+    if good:
+        keep = min(good, key=lambda a: prob.cost(a.delta, checks))
+        path = q_dmp + prob.B @ keep.delta
+        return RepairResult(path=path, success=True, worst_distance_m=keep.worst,
+                            iterations=iterations, time_s=time.perf_counter() - t0,
+                            starts=len(attempts))
+    keep = min(attempts, key=lambda a: a.viol)
+    path = q_dmp + prob.B @ keep.delta
+    worst = min(prob.clear.min_at(qj) for qj in path[keep.checks])
     return RepairResult(path=path, success=False, worst_distance_m=worst, iterations=iterations,
-                        time_s=time.perf_counter() - t0, reason=reason)
+                        time_s=time.perf_counter() - t0, reason=keep.reason,
+                        starts=len(attempts))
 
 
 def _tcp_jacobians(tcp: BatchedFrameKinematics | None, tcp_positions, q: np.ndarray):
     """TCP positions (K × 3) and translational Jacobians (K × 3 × n) at the rows of ``q``."""
     K, n = q.shape
-    if tcp is not None:  # J e_i = the TCP velocity for q̇ = e_i
-        J = np.empty((K, 3, n))
-        for i in range(n):
-            v = np.zeros((K, n))
-            v[:, i] = 1.0
-            p0, vel, _ = tcp.evaluate(q, v)[0]
-            J[:, :, i] = vel
-        return p0, J
+    if tcp is not None:  # J e_i = the TCP velocity for q̇ = e_i: all n × K in one batch
+        v = np.repeat(np.eye(n), K, axis=0)  # row i·K + k: e_i
+        p0, vel, _ = tcp.evaluate(np.tile(q, (n, 1)), v)[0]
+        return p0[:K], vel.reshape(n, K, 3).transpose(1, 2, 0)
     p0 = np.asarray(tcp_positions(q))
     eps = 1e-6
     J = np.empty((K, 3, n))
@@ -335,7 +521,8 @@ def _penalty_qp(H, g, A_rows, lbs, prices, Gq, q_lo, q_hi, lo, hi, x_now):
     x = prog.NewContinuousVariables(len(x_now), "x")
     prog.AddQuadraticCost(H, g, x, is_convex=True)
     prog.AddBoundingBoxConstraint(lo, hi, x)
-    prog.AddLinearConstraint(Gq, q_lo, q_hi, x)
+    if Gq.shape[0]:
+        prog.AddLinearConstraint(Gq, q_lo, q_hi, x)
     if A_rows:
         A = np.vstack(A_rows)
         lb = np.concatenate(lbs)
