@@ -32,6 +32,7 @@ from __future__ import annotations
 
 import math
 import time
+from collections.abc import Iterator
 from dataclasses import dataclass
 
 import numpy as np
@@ -79,6 +80,10 @@ GIVE_UP_STEPS = 4
 END_RAMP_S = 0.05
 #: How far the spline's breakpoints are drawn toward the ends (0: uniform; see spline_knots).
 KNOT_COSINE = 0.5
+#: A start still more than STALL_VIOL_M (m) inside its bounds after STALL_STEPS steps yields
+#: to the next start (and is resumed if no start succeeds).
+STALL_STEPS = 10
+STALL_VIOL_M = 0.02
 #: Smallest width σ of the starts' bump in s (normalized arc length).
 START_SIGMA = 0.06
 #: The starts' amplitudes tried, in m of TCP motion at the bump's peak.
@@ -322,11 +327,13 @@ class _Problem:
 
 
 def _sqp(prob: _Problem, delta: np.ndarray, checks: list[int], deadline: float,
-         give_up_cost: float = math.inf) -> _Attempt:
+         give_up_cost: float = math.inf, stall: bool = False) -> _Attempt:
     """The trust-region SQP from the knot values ``delta``, then the dense pass (module
     docstring); at most ``max_iterations`` steps and until ``deadline`` (perf_counter, s). A run
     still infeasible after GIVE_UP_STEPS steps whose cost is above ``give_up_cost`` (the best
-    collision-free start's) stops: it would not be kept."""
+    collision-free start's) stops: it would not be kept. With ``stall``, a run still more than
+    STALL_VIOL_M inside its bounds after STALL_STEPS steps stops too (the next start may do
+    better; :func:`repair_path` resumes the best such run if none succeeds)."""
     cfg = prob.config
     radius = TRUST_RADIUS_RAD
     best = (math.inf, delta.copy())  # (worst violation, Δ)
@@ -346,6 +353,9 @@ def _sqp(prob: _Problem, delta: np.ndarray, checks: list[int], deadline: float,
             if (iterations >= GIVE_UP_STEPS and pt.viol > VIOLATION_TOL_M
                     and pt.cost > give_up_cost):
                 reason = "costlier than the best start"
+                break
+            if stall and iterations >= STALL_STEPS and pt.viol > STALL_VIOL_M:
+                reason = "stalled"
                 break
             iterations += 1
             cand = prob.step(delta, pt, idx, radius)
@@ -387,7 +397,7 @@ def _sqp(prob: _Problem, delta: np.ndarray, checks: list[int], deadline: float,
     return _Attempt(best[1], False, best[0], iterations, reason, checks)
 
 
-def _starts(prob: _Problem, checks: list[int]) -> list[np.ndarray]:
+def _starts(prob: _Problem, checks: list[int]) -> Iterator[np.ndarray]:
     """Initial knot values besides zero: a bump in s around the DMP path's colliding stretch,
 
         Δ_k = a φ(ξ_k) v,   φ(ξ) = exp(−½ ((ξ − s_c)/σ)²),
@@ -395,13 +405,13 @@ def _starts(prob: _Problem, checks: list[int]) -> list[np.ndarray]:
     (ξ_k the knots' Greville abscissae, s_c the stretch's middle, σ half its length, at least
     START_SIGMA) along joint directions v that move the TCP (J_p the TCP Jacobian at the deepest
     colliding check point j*, J_p⁺ its pseudo-inverse): to either side horizontally across the
-    TCP's travel (J_p⁺ u_⊥, tried first), ±the base joint's rotation, and against the worst pair's distance
-    gradient ∂d/∂q (through the obstacle, to its far side). The amplitude a is the smallest of
+    TCP's travel (J_p⁺ u_⊥), ±the base joint's rotation, and against the worst pair's distance
+    gradient ∂d/∂q (through the obstacle, to its far side; tried first). The amplitude a is the smallest of
     START_AMPLITUDES_M (TCP m along v) that frees the stretch's check points, else the one
     leaving the most clearance."""
     deep = [j for j in checks if prob.d_dmp.get(j, prob.bound(j)) < 0.0]
     if not deep:
-        return []
+        return
     d_at = {j: prob.d_dmp[j] for j in deep}
     j_star = min(d_at, key=d_at.get)
     s_a, s_b = prob.s[min(deep)], prob.s[max(deep)]
@@ -420,8 +430,7 @@ def _starts(prob: _Problem, checks: list[int]) -> list[np.ndarray]:
     grad = J[int(np.argmin(d))]
     e1 = np.eye(prob.n)[0]
     window = [j for j in checks if prob.s[j] >= s_a - sigma and prob.s[j] <= s_b + sigma]
-    out = []
-    for v in (lat, -lat, e1, -e1, -grad):
+    for v in (-grad, lat, -lat, e1, -e1):
         speed = float(np.linalg.norm(Jp @ v))
         if speed < 1e-9:
             continue
@@ -437,8 +446,7 @@ def _starts(prob: _Problem, checks: list[int]) -> list[np.ndarray]:
             if worst >= prob.margin:
                 best = (worst, dl)
                 break
-        out.append(best[1])
-    return out
+        yield best[1]
 
 
 def repair_path(checker: SceneGraphCollisionChecker, tcp: BatchedFrameKinematics | None,
@@ -450,8 +458,9 @@ def repair_path(checker: SceneGraphCollisionChecker, tcp: BatchedFrameKinematics
     kinematics for the Jacobians (``None``: finite differences). ``config`` is a
     :class:`~cowlift_drake.scenario.RepairConfig`. The SQP runs from zero; if that fails, or
     its result's RMS TCP distance from the DMP path exceeds MULTISTART_RMS_M, it runs again from
-    each of :func:`_starts` while time remains, and the collision-free result of least cost
-    (over the first check points) is kept.
+    each of :func:`_starts` until one lands within it, while time remains (a start that stalls yields to the next; the
+    least violating stalled one is resumed if none succeeds), and the collision-free result of
+    least cost (over the first check points) is kept.
     """
     t0 = time.perf_counter()
     q_dmp = np.asarray(q_dmp, float)
@@ -462,14 +471,21 @@ def repair_path(checker: SceneGraphCollisionChecker, tcp: BatchedFrameKinematics
         prob.bound(j)
     deadline = t0 + float(config.time_limit_s)
     zero = np.zeros((prob.m, prob.n))
-    attempts = [_sqp(prob, zero, checks, deadline)]
+    attempts = [_sqp(prob, zero, checks, deadline, stall=True)]
     first = attempts[0]
     if not first.success or prob.tcp_rms(first.delta, checks) > MULTISTART_RMS_M:
         for start in _starts(prob, checks):
-            if time.perf_counter() > deadline:
+            if time.perf_counter() > deadline or any(
+                    a.success and prob.tcp_rms(a.delta, checks) <= MULTISTART_RMS_M
+                    for a in attempts):
                 break
             costs = [prob.cost(a.delta, checks) for a in attempts if a.success]
-            attempts.append(_sqp(prob, start, checks, deadline, min(costs, default=math.inf)))
+            attempts.append(_sqp(prob, start, checks, deadline, min(costs, default=math.inf),
+                                 stall=True))
+    stalled = [a for a in attempts if a.reason == "stalled"]
+    if stalled and not any(a.success for a in attempts) and time.perf_counter() < deadline:
+        again = min(stalled, key=lambda a: a.viol)  # resumed without the stall rule
+        attempts.append(_sqp(prob, again.delta, again.checks, deadline))
     iterations = sum(a.iterations for a in attempts)
     good = [a for a in attempts if a.success]
     if good:
