@@ -73,6 +73,10 @@ MERIT_RTOL = 0.1
 #: A repair from the zero start farther than this (RMS TCP distance from the DMP path, m, over
 #: the check points) is tried again from the other starts (:func:`_starts`).
 MULTISTART_RMS_M = 0.15
+#: A kept repair farther than this from the DMP path (RMS TCP distance, m, at the check points)
+#: is polished: up to POLISH_STEPS more SQP steps from it, kept if still free and of less cost.
+POLISH_RMS_M = 0.07
+POLISH_STEPS = 6
 #: A start still infeasible after this many steps and costlier than a collision-free one stops.
 GIVE_UP_STEPS = 4
 #: The clearance asked beyond the padding ramps from 0 at either end of the path to margin_m
@@ -327,19 +331,22 @@ class _Problem:
 
 
 def _sqp(prob: _Problem, delta: np.ndarray, checks: list[int], deadline: float,
-         give_up_cost: float = math.inf, stall: bool = False) -> _Attempt:
+         give_up_cost: float = math.inf, stall: bool = False,
+         refine: int | None = None) -> _Attempt:
     """The trust-region SQP from the knot values ``delta``, then the dense pass (module
     docstring); at most ``max_iterations`` steps and until ``deadline`` (perf_counter, s). A run
     still infeasible after GIVE_UP_STEPS steps whose cost is above ``give_up_cost`` (the best
     collision-free start's) stops: it would not be kept. With ``stall``, a run still more than
     STALL_VIOL_M inside its bounds after STALL_STEPS steps stops too (the next start may do
-    better; :func:`repair_path` resumes the best such run if none succeeds)."""
+    better; :func:`repair_path` resumes the best such run if none succeeds). ``refine``: the
+    steps allowed once feasible (default ``refine_iterations``)."""
     cfg = prob.config
     radius = TRUST_RADIUS_RAD
     best = (math.inf, delta.copy())  # (worst violation, Δ)
     iterations = 0
     reason = ""
     feasible_steps = 0  # accepted steps since the first feasible point
+    refine_steps = cfg.refine_iterations if refine is None else refine
     checks = list(checks)
     for _outer in range(6):
         idx = list(checks)
@@ -369,7 +376,7 @@ def _sqp(prob: _Problem, delta: np.ndarray, checks: list[int], deadline: float,
                 if pt.viol <= VIOLATION_TOL_M:
                     feasible_steps += 1
                     if (step < STEP_TOL_RAD or gain < MERIT_RTOL * pt.merit
-                            or feasible_steps > cfg.refine_iterations):
+                            or feasible_steps > refine_steps):
                         break
                 radius = min(2.0 * radius, TRUST_RADIUS_RAD)
             else:
@@ -460,7 +467,8 @@ def repair_path(checker: SceneGraphCollisionChecker, tcp: BatchedFrameKinematics
     its result's RMS TCP distance from the DMP path exceeds MULTISTART_RMS_M, it runs again from
     each of :func:`_starts` until one lands within it, while time remains (a start that stalls yields to the next; the
     least violating stalled one is resumed if none succeeds), and the collision-free result of
-    least cost (over the first check points) is kept.
+    least cost (over the first check points) is kept — polished by more steps toward the DMP
+    path when it is farther than POLISH_RMS_M from it.
     """
     t0 = time.perf_counter()
     q_dmp = np.asarray(q_dmp, float)
@@ -490,6 +498,12 @@ def repair_path(checker: SceneGraphCollisionChecker, tcp: BatchedFrameKinematics
     good = [a for a in attempts if a.success]
     if good:
         keep = min(good, key=lambda a: prob.cost(a.delta, checks))
+        if prob.tcp_rms(keep.delta, checks) > POLISH_RMS_M and time.perf_counter() < deadline:
+            polished = _sqp(prob, keep.delta, keep.checks, deadline, refine=POLISH_STEPS)
+            iterations += polished.iterations
+            if polished.success and prob.cost(polished.delta, checks) < prob.cost(keep.delta,
+                                                                                   checks):
+                keep = polished
         path = q_dmp + prob.B @ keep.delta
         return RepairResult(path=path, success=True, worst_distance_m=keep.worst,
                             iterations=iterations, time_s=time.perf_counter() - t0,
@@ -562,7 +576,7 @@ def repair_if_colliding(checker: SceneGraphCollisionChecker, tcp: BatchedFrameKi
     checker (``info`` empty: the plan is exactly the unrepaired one), else the repaired path
     (or, if no repair was found, the DMP path) with ``info["repair"]`` = {``repaired``, the
     :class:`~cowlift_drake.planning.deviation.PathDeviation` fields, ``worst_distance_m``,
-    ``repair_time_s``, ``iterations``, ``reason``, ``dmp_path``}. ``precheck=False``: the caller
+    ``repair_time_s``, ``iterations``, ``starts`` (SQP runs), ``reason``, ``dmp_path``}. ``precheck=False``: the caller
     already found the path colliding (the planner's dense check of its timed plan)."""
 
     if not config.enabled:
@@ -581,7 +595,7 @@ def repair_if_colliding(checker: SceneGraphCollisionChecker, tcp: BatchedFrameKi
     path = result.path if ok else q_dmp
     info = {"repaired": bool(ok), **dev.as_dict(),
             "worst_distance_m": result.worst_distance_m, "repair_time_s": result.time_s,
-            "iterations": result.iterations, "reason": result.reason,
+            "iterations": result.iterations, "starts": result.starts, "reason": result.reason,
             "dmp_path": q_dmp, "attempt_path": result.path}
     return path, {"repair": info}
 

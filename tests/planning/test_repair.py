@@ -9,6 +9,7 @@ import pytest
 
 from cowlift_drake.errors import CollisionError, ScenarioError
 from cowlift_drake.paths import DEFAULT_SCENARIO
+from cowlift_drake.planning import repair
 from cowlift_drake.planning.collision import check_trajectory, make_collision_checker
 from cowlift_drake.planning.deviation import path_deviation
 from cowlift_drake.planning.repair import CheckerClearance
@@ -28,6 +29,14 @@ CELLS = {
     # a box just above the lift-off from the pick (the DMP path meets it at ~22 %)
     "near_pick": "[{name: near, shape: box, size: [0.12, 0.12, 0.12], xyz: [0.85, 0.45, 1.1]}]",
 }
+
+
+# A post across transport 3 (cell 22 of benchmarks/clutter.py): from the zero start the SQP stalls
+# about 10 cm inside the padding; only a start on the post's far side gets around it.
+WIDE_DETOUR = "[{name: post, shape: cylinder, size: [0.054, 0.581], xyz: [0.53, 0.034, 1.205]}]"
+# A post beside the lift-off of transport 2 (cell 7): the DMP path enters the padding within the
+# first 1 % of its arc, where the displacement (zero at the ends, with zero slope) barely moves.
+NEAR_START = "[{name: post, shape: cylinder, size: [0.045, 0.685], xyz: [0.732, 0.521, 1.052]}]"
 
 
 @functools.cache
@@ -203,3 +212,86 @@ def test_cowlift_plan_reports_the_repair(tmp_path, capsys):
     assert abs(row["mean_tcp_height_change_m"]) <= 0.05
     assert row["min_clearance_m"] >= 0.05 and row["planning_time_s"] > 0.0
     assert (tmp_path / "section_1_dmp.csv").is_file()
+
+
+def _problem(planner, index):
+    q = planner.query(index)
+    dmp = planner.dmp_path(q.q_start, q.q_goal)
+    return repair._Problem(planner.checker, planner.tcp_kinematics, planner.tcp_positions, dmp,
+                           planner.scenario.dmp.repair, planner.plant.GetPositionLowerLimits(),
+                           planner.plant.GetPositionUpperLimits())
+
+
+def test_only_the_multistart_repairs_a_post_needing_a_wide_detour(monkeypatch):
+    planner = _planner(WIDE_DETOUR, "dmp.repair.time_limit_s=30")  # (no wall-clock verdict)
+    planned = planner.plan(2, "dmp")
+    rep = planned.info["repair"]
+    assert rep["repaired"] and rep["starts"] > 1 and planned.collision.collision_free
+    recheck = make_collision_checker(planner.model, edge_step_size_rad=0.005,
+                                     env_padding_m=planner.scenario.collision.env_padding_m)
+    assert check_trajectory(recheck, planned.timed.trajectory).collision_free
+    assert rep["tcp_rms_from_dmp_m"] < 0.25 and abs(rep["mean_tcp_height_change_m"]) <= 0.05
+    # From the zero start alone (no other starts) the same cell is refused.
+    monkeypatch.setattr(repair, "_starts", lambda prob, checks: iter(()))
+    single = planner.plan(2, "dmp", require_collision_free=False)
+    assert not single.info["repair"]["repaired"]
+    assert single.info["repair"]["worst_distance_m"] < -0.05
+
+
+def test_repair_near_the_start_with_the_margin_ramped_to_the_ends():
+    planner = _planner(NEAR_START, "dmp.repair.time_limit_s=30")
+    prob = _problem(planner, 1)
+    cfg = planner.scenario.dmp.repair
+    early = [j for j in range(prob.N) if 0.0 < prob.s[j] < repair.END_RAMP_S
+             and prob.clear.min_at(prob.q_dmp[j]) < 0.0]
+    assert early  # the DMP path is inside the padding close to its start ...
+    for j in early:  # ... where the margin asked is ramped down toward the fixed end
+        assert prob.bound(j) == pytest.approx(cfg.margin_m * prob.s[j] / repair.END_RAMP_S)
+    assert prob.bound(prob.N // 2) == cfg.margin_m or prob.d_dmp[prob.N // 2] >= 0.0
+    planned = planner.plan(1, "dmp")
+    assert planned.info["repair"]["repaired"] and planned.collision.collision_free
+
+
+def test_spline_knots_are_clamped_and_closer_at_the_ends():
+    t = repair.spline_knots(16)
+    assert len(t) == 16 + 8 and np.all(np.diff(t) >= 0.0)
+    np.testing.assert_array_equal(t[:4], 0.0)
+    np.testing.assert_array_equal(t[-4:], 1.0)
+    gaps = np.diff(t[3:-3])
+    assert gaps[0] < gaps[len(gaps) // 2] and gaps[-1] < gaps[len(gaps) // 2]
+    B = repair.spline_basis(np.linspace(0.0, 1.0, 200), 16)
+    assert np.all(B >= 0.0) and np.all(B.sum(axis=1) <= 1.0 + 1e-12)
+    np.testing.assert_array_equal(B[0], 0.0)
+    np.testing.assert_array_equal(B[-1], 0.0)
+
+
+def test_left_out_joint_limit_rows_cannot_bind():
+    """A joint-limit row left out of the QP is met by every Δ in the step's box."""
+    planner = _planner(CELLS["top_of_arc"])
+    prob = _problem(planner, 0)
+    idx = list(range(0, prob.N, 12))
+    Bc = prob.B[idx]
+    rng = np.random.default_rng(0)
+    lo = np.full((prob.m, prob.n), -1.5)
+    hi = np.full((prob.m, prob.n), 1.5)
+    G, _, _ = prob._joint_limit_rows(Bc, idx, lo, hi)
+    assert 0 < G.shape[0] < len(idx) * prob.n  # some rows are needed, not all
+    kept = {tuple(r) for r in np.asarray(G.todense())}
+    full, f_lo, f_hi = (np.kron(Bc, np.eye(prob.n)),
+                        (prob.lower[None, :] - prob.q_dmp[idx]).reshape(-1),
+                        (prob.upper[None, :] - prob.q_dmp[idx]).reshape(-1))
+    left = [r for r in range(full.shape[0]) if tuple(full[r]) not in kept]
+    # B ≥ 0: each row's extremes over the box are at Δ = hi and Δ = lo; and random points.
+    for x in [hi.reshape(-1), lo.reshape(-1), *rng.uniform(-1.5, 1.5, (50, prob.m * prob.n))]:
+        y = full[left] @ x
+        assert np.all(y >= f_lo[left] - 1e-12) and np.all(y <= f_hi[left] + 1e-12)
+
+
+def test_batched_tcp_jacobians_match_finite_differences():
+    planner = _planner(CELLS["top_of_arc"])
+    q = planner.query(0)
+    dmp = planner.dmp_path(q.q_start, q.q_goal)[::150]
+    p, J = repair._tcp_jacobians(planner.tcp_kinematics, planner.tcp_positions, dmp)
+    p_fd, J_fd = repair._tcp_jacobians(None, planner.tcp_positions, dmp)
+    np.testing.assert_allclose(p, p_fd, atol=1e-12)
+    np.testing.assert_allclose(J, J_fd, atol=1e-5)
