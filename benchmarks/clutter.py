@@ -119,6 +119,8 @@ def main() -> None:
                 **path_deviation(planner.tcp_positions(planned.path), planned.path, tcp_dmp,
                                  dmp).as_dict(),
                 "min_clearance_m": planned.collision.min_clearance_m,
+                "starts": planned.info["repair"]["starts"],
+                "iterations": planned.info["repair"]["iterations"],
             }
             recheck = make_collision_checker(planner.model, edge_step_size_rad=0.005,
                                              env_padding_m=scenario.collision.env_padding_m)
@@ -192,6 +194,7 @@ def summarize(cells: list[dict]) -> dict:
         "coupling_time_median_s": float(np.median([c["coupling"]["planning_time_s"]
                                                    for c in cells])),
         "recheck_collisions": sum(not c["repair"].get("recheck_free", True) for c in ok),
+        "repair_multistart_cells": sum(c["repair"].get("starts", 1) > 1 for c in ok),
     }
 
 

@@ -86,7 +86,7 @@ END_RAMP_S = 0.05
 KNOT_COSINE = 0.5
 #: A start still more than STALL_VIOL_M (m) inside its bounds after STALL_STEPS steps yields
 #: to the next start (and is resumed if no start succeeds).
-STALL_STEPS = 10
+STALL_STEPS = 6
 STALL_VIOL_M = 0.02
 #: Smallest width σ of the starts' bump in s (normalized arc length).
 START_SIGMA = 0.06
