@@ -22,9 +22,11 @@ table and the fixture, and stays). Each SQP step linearizes p, z and d_i at the 
 (d_i + ∂d_i/∂q · B_j δ ≥ b_j), adds a trust region |δ| ≤ r and solves the QP with an exact ℓ₁
 penalty on the linearized violations (Clarabel); a step is accepted if the ℓ₁ merit (true cost +
 PENALTY × violations) drops (r doubles), else r halves; once feasible, at most
-``refine_iterations`` more steps are taken. Check points C are every ``check_stride``-th
-DMP sample; after convergence every other sample is checked and a colliding one becomes a check
-point, until the dense path is free. The caller then times it and re-checks it with the dense
+``refine_iterations`` more steps are taken. Check points C: as many as every
+``check_stride``-th DMP sample would give, spread evenly in s (the DMP path's samples crowd at its
+slow ends); after convergence samples of the displaced path no farther apart than the checker's edge
+step (joint-space arc length) are checked and a colliding one becomes a check point, until the
+dense path is free. The caller then times it and re-checks it with the dense
 trajectory checker (never trusting the optimizer).
 """
 
@@ -50,9 +52,6 @@ from cowlift_drake.planning.kinematics import BatchedFrameKinematics
 ACTIVE_M = 0.04
 #: At most this many pairs (the closest) per check point enter the QP.
 MAX_PAIRS = 3
-#: The dense pass checks every this-many DMP samples (a DMP path's samples are ~0.003 rad
-#: apart, so 3 keeps the pass within the checker's 0.01 rad edge step).
-DENSE_STRIDE = 3
 #: The optimizer aims at this fraction of ``max_mean_height_change_m`` (its mean over the check
 #: points approximates the reported mean over the TCP arc length, which must meet the bound).
 HEIGHT_AIM = 0.8
@@ -72,13 +71,13 @@ STEP_TOL_RAD = 3e-3
 MERIT_RTOL = 0.1
 #: A repair from the zero start farther than this (RMS TCP distance from the DMP path, m, over
 #: the check points) is tried again from the other starts (:func:`_starts`).
-MULTISTART_RMS_M = 0.15
+MULTISTART_RMS_M = 0.16
 #: A kept repair farther than this from the DMP path (RMS TCP distance, m, at the check points)
 #: is polished: up to POLISH_STEPS more SQP steps from it, kept if still free and of less cost.
 POLISH_RMS_M = 0.07
 POLISH_STEPS = 6
 #: A start still infeasible after this many steps and costlier than a collision-free one stops.
-GIVE_UP_STEPS = 4
+GIVE_UP_STEPS = 2
 #: The clearance asked beyond the padding ramps from 0 at either end of the path to margin_m
 #: over this much of the normalized arc length s (the spline's displacement vanishes there).
 END_RAMP_S = 0.05
@@ -129,6 +128,33 @@ def spline_basis(s: np.ndarray, n_knots: int) -> np.ndarray:
     return D[:, 2:-2]
 
 
+def check_points(s: np.ndarray, stride: int) -> list[int]:
+    """The check points C: the samples nearest to K = ⌈N/stride⌉ + 1 values of s spread evenly
+    over [0, 1] (s the normalized arc length of the N samples; first and last included)."""
+    N = len(s)
+    k = math.ceil(N / stride) + 1
+    idx = np.clip(np.searchsorted(s, np.linspace(0.0, 1.0, k)), 0, N - 1)
+    return sorted(set(idx.tolist()) | {0, N - 1})
+
+
+def spaced_samples(q: np.ndarray, step_rad: float) -> np.ndarray:
+    """Indices of the rows of ``q`` kept so that consecutive kept rows are at most ``step_rad``
+    apart in joint-space arc length along ``q`` (or adjacent), the first and last included."""
+    arc = np.concatenate([[0.0], np.cumsum(np.linalg.norm(np.diff(q, axis=0), axis=1))])
+    keep, last = [0], 0.0
+    for j in range(1, len(q)):
+        if arc[j] - last > step_rad:  # row j − 1 is the farthest within the step
+            if keep[-1] != j - 1:
+                keep.append(j - 1)
+                last = arc[j - 1]
+            if arc[j] - last > step_rad:  # adjacent rows farther apart than the step
+                keep.append(j)
+                last = arc[j]
+    if keep[-1] != len(q) - 1:
+        keep.append(len(q) - 1)
+    return np.asarray(keep)
+
+
 def spline_knots(n_knots: int) -> np.ndarray:
     """The clamped knot vector of :func:`spline_basis`: breakpoints u_i = (1 − KNOT_COSINE) i/K +
     KNOT_COSINE (1 − cos(π i/K))/2, i = 0 … K (K = n_knots + 1), each end repeated 3 more times —
@@ -157,10 +183,15 @@ class CheckerClearance:
         # padding without touching (−padding < d < 0; measured against finite differences:
         # d = +0.0054 m and d = −0.0628 m (touching) give +J, d = −0.0103 m gives −J for the
         # same pair; tests/planning/test_repair.py checks the corrected one).
-        r = np.fromiter((int(i) for i in c.robot_indices()), int, len(d))
-        o = np.fromiter((int(i) for i in c.other_indices()), int, len(d))
-        inside = (d < 0.0) & (d + self.padding[r, o] > 0.0)
-        return d, np.where(inside[:, None], -J, J)
+        neg = np.flatnonzero(d < 0.0)
+        if neg.size == 0:  # (the body indices are only needed for pairs inside the padding)
+            return d, J
+        robots, others = c.robot_indices(), c.other_indices()
+        pad = np.array([self.padding[int(robots[k]), int(others[k])] for k in neg])
+        flip = neg[d[neg] + pad > 0.0]
+        J = J.copy()
+        J[flip] *= -1.0
+        return d, J
 
     def min_at(self, q: np.ndarray) -> float:
         d, _ = self.at(q)
@@ -209,6 +240,7 @@ class _Problem:
         self.margin = float(config.margin_m)
         self.lower, self.upper = lower, upper
         self.d_dmp: dict[int, float] = {}
+        self._b: dict[int, float] = {}  # b_j, once computed
         self.p_dmp = np.asarray(tcp_positions(q_dmp))
         # Fixed quadratic terms: joint deviation over all samples and knot smoothness.
         m, n = self.m, self.n
@@ -231,12 +263,15 @@ class _Problem:
 
         (next to the fixed ends the spline can hardly move the path), or the DMP path's own
         distance at j when that is smaller but ≥ 0."""
-        d = self.d_dmp.get(j)
-        if d is None:
-            d = self.d_dmp[j] = self.clear.min_at(self.q_dmp[j])
-        ramp = min(1.0, min(self.s[j], 1.0 - self.s[j]) / END_RAMP_S)
-        b = self.margin * ramp
-        return b if d < 0.0 else min(b, d)
+        b = self._b.get(j)
+        if b is None:
+            d = self.d_dmp.get(j)
+            if d is None:
+                d = self.d_dmp[j] = self.clear.min_at(self.q_dmp[j])
+            ramp = min(1.0, min(self.s[j], 1.0 - self.s[j]) / END_RAMP_S)
+            b = self.margin * ramp
+            b = self._b[j] = b if d < 0.0 else min(b, d)
+        return b
 
     def cost(self, dl: np.ndarray, idx: list[int]) -> float:
         """The true cost (no clearance terms) of the knot values ``dl`` at the points ``idx``."""
@@ -310,15 +345,21 @@ class _Problem:
         n = self.n
         qd = self.q_dmp[idx]
         need = ((qd + Bc @ hi > self.upper[None, :]) | (qd + Bc @ lo < self.lower[None, :]))
-        rows = np.flatnonzero(need.reshape(-1))  # row j·n + i
-        G = sparse.kron(sparse.csr_matrix(Bc), sparse.eye(n), format="csr")[rows]
-        return (G.tocsc(), (self.lower[None, :] - qd).reshape(-1)[rows],
+        rows = np.flatnonzero(need.reshape(-1))  # row j·n + i of kron(B_C, I_n)
+        jj, ii = np.divmod(rows, n)
+        m = Bc.shape[1]
+        cols = np.arange(m)[None, :] * n + ii[:, None]  # Δ_k,i sits at column k·n + i
+        G = sparse.csc_matrix((Bc[jj].ravel(), (np.repeat(np.arange(len(rows)), m),
+                                                cols.ravel())), shape=(len(rows), m * n))
+        G.eliminate_zeros()
+        return (G, (self.lower[None, :] - qd).reshape(-1)[rows],
                 (self.upper[None, :] - qd).reshape(-1)[rows])
 
     def dense_bad(self, delta: np.ndarray) -> np.ndarray:
-        """The samples (every DENSE_STRIDE-th, and the last) of the displaced path that collide."""
+        """The samples of :func:`spaced_samples` (at the checker's edge step) of the displaced
+        path that collide."""
         path = self.q_dmp + self.B @ delta
-        dense = np.unique(np.r_[np.arange(0, self.N, DENSE_STRIDE), self.N - 1])
+        dense = spaced_samples(path, self.checker.edge_step_size())
         free = np.asarray(self.checker.CheckConfigsCollisionFree(
             path[dense], parallelize=Parallelism(False)), bool)
         return dense[~free]
@@ -473,8 +514,7 @@ def repair_path(checker: SceneGraphCollisionChecker, tcp: BatchedFrameKinematics
     t0 = time.perf_counter()
     q_dmp = np.asarray(q_dmp, float)
     prob = _Problem(checker, tcp, tcp_positions, q_dmp, config, lower, upper)
-    N = prob.N
-    checks = sorted(set(range(0, N, int(config.check_stride))) | {N - 1})
+    checks = check_points(prob.s, int(config.check_stride))
     for j in checks:
         prob.bound(j)
     deadline = t0 + float(config.time_limit_s)
