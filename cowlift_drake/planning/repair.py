@@ -1,8 +1,8 @@
 """Repair of a colliding DMP path: the nearest collision-free path that keeps the taught shape.
 
 The DMP path q_d(s) (N samples, s ∈ [0, 1] its normalized joint-space arc length) is displaced by
-a clamped cubic spline Δ(s) through m interior knots (Δ = 0 and Δ' = 0 at both ends: same start,
-goal and end tangents):
+a clamped cubic B-spline Δ(s) with m free control points (its breakpoints drawn toward the ends;
+Δ = 0 and Δ' = 0 at both ends: same start, goal and end tangents):
 
     q(s_j) = q_d(s_j) + Σ_k B_jk Δ_k,      B = the spline's (linear) interpolation matrix,
 
@@ -16,8 +16,8 @@ and the knot values Δ ∈ R^{m×n} (rad) solve, by sequential quadratic program
 
 with p(q) the TCP position (m), z its height, d_i the collision checker's signed distance of pair
 i minus its padding (m, ``SceneGraphCollisionChecker.CalcRobotClearance``, with its Jacobian
-∂d_i/∂q) and b_j = the margin (m), or the DMP path's own distance at j when that is smaller but
-not negative (near the pick and the place the DMP path is already closer than the margin to the
+∂d_i/∂q) and b_j = the margin (m) ramped to 0 over the first and last END_RAMP_S of s, or the
+DMP path's own distance at j when that is smaller but not negative (near the pick and the place the DMP path is already closer than the margin to the
 table and the fixture, and stays). Each SQP step linearizes p, z and d_i at the current path
 (d_i + ∂d_i/∂q · B_j δ ≥ b_j), adds a trust region |δ| ≤ r and solves the QP with an exact ℓ₁
 penalty on the linearized violations (Clarabel); a step is accepted if the ℓ₁ merit (true cost +
@@ -26,8 +26,10 @@ PENALTY × violations) drops (r doubles), else r halves; once feasible, at most
 ``check_stride``-th DMP sample would give, spread evenly in s (the DMP path's samples crowd at its
 slow ends); after convergence samples of the displaced path no farther apart than the checker's edge
 step (joint-space arc length) are checked and a colliding one becomes a check point, until the
-dense path is free. The caller then times it and re-checks it with the dense
-trajectory checker (never trusting the optimizer).
+dense path is free. The SQP runs from Δ = 0 and, if that fails or lands farther than
+MULTISTART_RMS_M from the DMP path, from other starts (:func:`_starts`: bumps through the obstacle
+or around it); the collision-free result of least cost is kept (:func:`repair_path`). The caller
+then times it and re-checks it with the dense trajectory checker (never trusting the optimizer).
 """
 
 from __future__ import annotations
@@ -100,7 +102,8 @@ class RepairResult:
     ``path`` (N × n, rad) the best path found (the DMP path displaced); ``success`` whether its
     every sample is collision-free by the checker; ``worst_distance_m`` the smallest checker
     distance (geometric − padding, m; negative: inside the padding) over its check points;
-    ``iterations`` SQP steps; ``time_s`` wall time; ``reason`` why it stopped when it failed.
+    ``iterations`` SQP steps (all starts); ``time_s`` wall time; ``reason`` why it stopped when
+    it failed; ``starts`` the SQP runs (the starts tried and a resumed one; not the polish).
     """
 
     path: np.ndarray
