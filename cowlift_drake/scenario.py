@@ -77,7 +77,8 @@ class RepairConfig:
     ``enabled``: repair (true) or refuse (false) a DMP path that collides or comes within
     ``collision.env_padding_m``. ``margin_m``: extra clearance (m) beyond the padding the
     optimizer asks for at its check points (the dense re-check decides). ``n_knots``: knots of
-    the displacement spline; ``check_stride``: every k-th DMP sample is a check point.
+    the displacement spline; ``check_stride``: as many check points as every k-th DMP sample
+    would give, spread evenly in the path's arc length s.
     ``max_joint_deviation_rad``: bound of each joint's displacement from the DMP path (rad);
     ``max_mean_height_change_m``: bound of the change of the path's mean TCP height (m; a
     collision-free repair beyond it is refused).
