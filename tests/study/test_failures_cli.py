@@ -10,8 +10,12 @@ from cowlift_drake.cli.study import add_study_parser
 from cowlift_drake.errors import CowliftError
 from cowlift_drake.paths import SCENARIOS_DIR
 
+# With dmp.repair on (the default) lowone's colliding path is repaired since the multi-start
+# repair (issue 25); this study turns the repair off so that the path is refused, as the paper
+# does, and the run fails at planning.
 STUDY = """\
 scenario: {scenario}
+scenario_overrides: ["dmp.repair.enabled=false"]
 seed: 5
 modes: [dmp]
 transports: [section_1]
