@@ -69,7 +69,8 @@ def _scenario_text(period_s: float = LOOP_PERIOD_S) -> str:
     assert default in text, f"{DEFAULT_SCENARIO}: no '{default}' to set the test loop period"
     text = text.replace(default, f"controller_period_s: {period_s:g}")
     step = "time_step: 0.004"
-    assert step in text, f"{DEFAULT_SCENARIO}: no plant '{step}' to set to the test loop period"
+    assert text.count(step) == 1, (f"{DEFAULT_SCENARIO}: expected one plant '{step}' to set to "
+                                   "the test loop period")
     return text.replace(step, f"time_step: {period_s:g}")
 
 

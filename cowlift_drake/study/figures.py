@@ -20,6 +20,7 @@ import numpy as np
 
 from cowlift_drake.modes import MODES, get_mode, planner_of
 from cowlift_drake.outputs.run_report import agg_pyplot, plot_speed_override, save_figure
+from cowlift_drake.planning.deviation import resample_by_arc
 from cowlift_drake.study import indexes as ix
 from cowlift_drake.study.analysis import MODE_LABEL, PAPER_TIME_S
 from cowlift_drake.study.config import RunKey, StudyConfig
@@ -69,7 +70,7 @@ def plot_trajectory_comparison(paths: dict[str, list[np.ndarray]], path: Path,
         for sgn in (-1.0, 1.0):
             e = mean + sgn * std
             ax_avg.plot(e[:, 0], e[:, 1], e[:, 2], color=c, lw=0.8, ls="--", alpha=0.6)
-        stack = np.stack([_resample(p, len(u)) for p in ps])
+        stack = np.stack([resample_by_arc(p, len(u)) for p in ps])
         z = stack[:, :, 2]
         r = np.hypot(stack[:, :, 0], stack[:, :, 1])
         for ax, vals in ((ax_z, z), (ax_r, r)):
@@ -94,10 +95,6 @@ def plot_trajectory_comparison(paths: dict[str, list[np.ndarray]], path: Path,
     fig.suptitle(title)
     save_figure(fig, path)
     plt.close(fig)
-
-
-def _resample(p: np.ndarray, n: int) -> np.ndarray:
-    return ix.resample_polyline(p, n)
 
 
 def plot_height_ratio(study: StudyConfig, idx: dict, path: Path) -> None:

@@ -32,12 +32,6 @@ from cowlift_drake.modes import parse_mode
 from cowlift_drake.planning.deviation import resample_by_arc
 
 
-def resample_polyline(points: np.ndarray, n: int) -> np.ndarray:
-    """``n`` points equally spaced in arc length along the polyline ``points`` (K × d):
-    :func:`~cowlift_drake.planning.deviation.resample_by_arc`."""
-    return resample_by_arc(points, n)
-
-
 @dataclass
 class TimeStat:
     """``T_avg,mode`` (s) with its spread over users, and over runs, and ``T_i,mode`` per user."""
@@ -150,7 +144,7 @@ def mean_std_paths(paths: Sequence[np.ndarray], n: int = 100) -> tuple[np.ndarra
     points equally spaced in arc length; both ``n × d``."""
     if not paths:
         raise AnalysisError("mean_std_paths: no paths")
-    stack = np.stack([resample_polyline(p, n) for p in paths])
+    stack = np.stack([resample_by_arc(p, n) for p in paths])
     return stack.mean(axis=0), stack.std(axis=0)
 
 
@@ -158,7 +152,7 @@ def path_spread(paths: Sequence[np.ndarray], n: int = 100) -> dict[str, float]:
     """Spread of repeated plans of one query (module docstring): ``rms_m``, ``max_m``."""
     if not paths:
         raise AnalysisError("path_spread: no paths")
-    stack = np.stack([resample_polyline(p, n) for p in paths])
+    stack = np.stack([resample_by_arc(p, n) for p in paths])
     dev = np.linalg.norm(stack - stack.mean(axis=0), axis=2)
     return {"n_paths": len(paths), "rms_m": float(np.sqrt(np.mean(dev**2))),
             "max_m": float(dev.max())}

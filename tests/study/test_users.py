@@ -4,8 +4,8 @@ import numpy as np
 import pytest
 
 from cowlift_drake.paths import SCENARIOS_DIR
+from cowlift_drake.planning.deviation import resample_by_arc
 from cowlift_drake.study.config import UserConfig, load_study
-from cowlift_drake.study.indexes import resample_polyline
 from cowlift_drake.study.users import make_user, preferred_top_height_m, teach_demo
 from cowlift_drake.workcell import build_workcell_model
 
@@ -66,5 +66,5 @@ def test_taught_demo_follows_the_users_preferred_height(study_and_scenario):
 
 def test_resample_polyline_equal_arc_length():
     p = np.array([[0.0, 0.0], [2.0, 0.0], [2.0, 0.0], [2.0, 2.0]])
-    r = resample_polyline(p, 5)
+    r = resample_by_arc(p, 5)
     assert np.allclose(r, [[0, 0], [1, 0], [2, 0], [2, 1], [2, 2]])
