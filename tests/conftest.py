@@ -42,8 +42,9 @@ GROUPS = {"devices": "realtime", "link": "realtime", "calibration": "realtime",
           "lab": "realtime", "study": "study"}
 #: The niceness of an xdist worker's tests outside the ``realtime`` group (module docstring).
 BACKGROUND_NICENESS = 19
-#: How many times a failed ``realtime`` test is run again (module docstring).
-REALTIME_RERUNS = 2
+#: How many times a failed ``realtime`` test is run again (module docstring; ``COWLIFT_TEST_RERUNS``
+#: to change, e.g. 0 to see every failure).
+REALTIME_RERUNS = int(os.environ.get("COWLIFT_TEST_RERUNS", "2"))
 
 
 def pytest_collection_modifyitems(config, items):

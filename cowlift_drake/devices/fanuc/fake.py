@@ -39,7 +39,10 @@ ready) is checked against the threshold tables: per joint, with Δ over one peri
     v = Δq / T,  a = Δv / T,  j = Δa / T   against   v_max, a_max, j_max (deg/s, /s², /s³)
 
 ``alarm`` mode: an excess is an alarm (MOTN-721/722: in error, the robot stops where it was);
-``smooth`` mode: the command is clamped to the limits (counted). With no command for a period
+``smooth`` mode: the command is clamped to the limits (counted; a command within the tables
+passes unchanged — REFERENCE §7: newer firmware smooths the commands that *exceed* them — also
+the first one after a coast or a contact stop, from which the smoothing continues from where the
+interpolator is, not from the target before the gap). With no command for a period
 the robot **coasts** at the last commanded velocity for ``coast_s``, then stops with the ready
 bit dropped (the session must be restarted). The simulation's clock starts with the first
 motion command (the partner and the controller side start together, as with ``driver-sim``).
@@ -68,7 +71,12 @@ configured J3 convention (``coupled``: J3 = q3 − q2), the safety scale (1, or
 
 Injected faults (times in simulation time, from the first motion): E-stop (robot stops at
 once, E-stopped + in error, the program ends; FRC_Reset clears the error after the window),
-contact stop (robot stops, contact stop = STOP, not ready, for the window; then ready again),
+contact stop (robot stops, contact stop = STOP, not ready, for the window; then ready again;
+the first motion command after it is checked from the joint angles the statuses report, as the
+session's first one is — REFERENCE §7: "the first command is the current joint_angle" — not
+from the position held during the stop, from which the simulated servo is deflected by the
+partner's push and the residual of its PD: 0.43 mrad of J2 at 8 ms, 2.5–8 × the jerk table for
+a command from there),
 version-1-only (a v3 Start is refused with MOTN-607, counted), threshold tables reported at
 ``table_scale`` × the limits checked (so that a command within the tables is beyond the limits:
 the limit mode's alarm or smoothing end to end).
@@ -391,6 +399,16 @@ class FakeFanuc:
         self.program = scenario.hardware.fanuc.program if scenario.hardware else "STREAM_MOTN"
         #: The period it streams at (s): ``stream_ms`` (default ``sampling_ms``).
         self.T = opt.period_ms * 1e-3
+        plant_dt = scenario.plant.time_step
+        if plant_dt > self.T + 1e-9:
+            # Each status must carry one period's motion: with a plant step longer than the
+            # period, every other status would repeat the last position and the next one carry
+            # two periods' motion (a measured speed twice the real one: the 4 ms four-process
+            # runs on an 8 ms plant stopped on the TCP speed cap at 0.40 m/s measured).
+            raise CowliftError(
+                f"fake-fanuc: plant.time_step is {plant_dt * 1e3:g} ms but the stream period is "
+                f"{opt.period_ms:g} ms: set plant.time_step to at most {opt.period_ms:g} ms "
+                "(the servo steps inside a period)")
         #: ``wrench_out(utime_us, wrench)``: called once per period while streaming with the
         #: simulated wrist sensor's reading ``[τ; f]`` (the physical world's wrench, for an FT
         #: sensor's double such as ``cowlift fake-ft300 --wrench-channel``); None: not published.
@@ -430,7 +448,6 @@ class FakeFanuc:
         #: Periods simulated since the first motion command (the simulation's clock).
         self.periods = 0
         #: Plant steps per period (the servo's interpolation, :meth:`_close_period`).
-        plant_dt = scenario.plant.time_step
         self._substeps = max(1, round(self.T / plant_dt)) if plant_dt > 0 else 1
         self._q_cmd_last_period: np.ndarray | None = None
         self.simulator = Simulator(self.diagram, self.context)
@@ -471,6 +488,9 @@ class FakeFanuc:
         self._ended_at: float | None = None
         self._measured_speed = 0.0
         self._coasted = False
+        #: A contact stop cleared: the next motion command re-anchors at the measured joints.
+        self._reanchor = False
+        self._contact_held = False
         self._smoother: JerkShaper | None = None
         self._late_applied = False
         self._before_late = (self.q_cmd.copy(), self.v_cmd.copy(), self.a_cmd.copy())
@@ -722,6 +742,16 @@ class FakeFanuc:
             self.moving_started = True
             self.simulator.ResetStatistics()
             self._event("motion", "first motion command: the simulation starts")
+        # After a coast or a contact stop the interpolator continues from where it is, not
+        # from the last target it was given (the smoother's state below).
+        rejoin = self._reanchor or self._coasted
+        if self._reanchor:
+            # Motion restarts after a contact stop: from where the robot is, at rest (the
+            # statuses' joint angles, as at the session's first command).
+            self._reanchor = False
+            self.q_cmd = self._measured_unlocked()
+            self.v_cmd, self.a_cmd = np.zeros(self.n), np.zeros(self.n)
+            v = (q - self.q_cmd) / T
         a = (v - self.v_cmd) / T
         j = (a - self.a_cmd) / T
         if self._coasted:
@@ -732,8 +762,11 @@ class FakeFanuc:
         lim_v = np.radians(self.tables["velocity"][: self.n])
         lim_a = np.radians(self.tables["acceleration"][: self.n])
         lim_j = np.radians(self.tables["jerk"][: self.n])
-        ratio = max(float(np.max(np.abs(v) / lim_v)), float(np.max(np.abs(a) / lim_a)),
-                    float(np.max(np.abs(j) / lim_j)))
+        ratios = {"velocity": np.abs(v) / lim_v, "acceleration": np.abs(a) / lim_a,
+                  "jerk": np.abs(j) / lim_j}
+        worst = max(ratios, key=lambda k: float(np.max(ratios[k])))
+        ratio = float(np.max(ratios[worst]))
+        where = f"{worst} of J{int(np.argmax(ratios[worst])) + 1}"
         self.report.max_jerk_ratio = max(self.report.max_jerk_ratio,
                                          float(np.max(np.abs(j) / lim_j)))
         if self.options.limit_mode == "smooth":
@@ -743,17 +776,24 @@ class FakeFanuc:
             if self._smoother is None:
                 self._smoother = JerkShaper(self.q_cmd, T, lim_v, lim_a, lim_j)
             shaper = self._smoother
-            shaper.q, shaper.v, shaper.a = self.q_cmd.copy(), self.v_cmd.copy(), self.a_cmd.copy()
+            if rejoin:       # the target it last saw is from before the coast or the stop
+                shaper.track(self.q_cmd, self.v_cmd, self.a_cmd)
+            else:
+                shaper.q, shaper.v, shaper.a = (self.q_cmd.copy(), self.v_cmd.copy(),
+                                                self.a_cmd.copy())
             before = shaper.limited
+            q_in, q_before = q, self.q_cmd
             q = shaper.step(q)
             v, a = shaper.v.copy(), shaper.a.copy()
             if shaper.limited > before:
                 self._count("smoothed")
                 if self.report.commands["smoothed"] <= 3:
-                    self._event("smoothed", f"command {ratio:.2f} × the tables: smoothed")
+                    self._event("smoothed", f"command {ratio:.2f} × the tables ({where}): "
+                                f"smoothed; {np.max(np.abs(q_in - q_before)) * 1e3:.4f} mrad "
+                                "from the last commanded position")
         elif ratio > 1.0 + 1e-6:
-            worst = ("velocity" if np.max(np.abs(v) / lim_v) > 1 + 1e-6 else
-                     "acceleration" if np.max(np.abs(a) / lim_a) > 1 + 1e-6 else "jerk")
+            worst = ("velocity" if np.max(ratios["velocity"]) > 1 + 1e-6 else
+                     "acceleration" if np.max(ratios["acceleration"]) > 1 + 1e-6 else "jerk")
             code = "MOTN-721" if worst == "acceleration" else "MOTN-722"
             self._alarm(code, f"command {worst} above its limit ({ratio:.2f} × the table)")
             return
@@ -805,6 +845,7 @@ class FakeFanuc:
         if contact and self.ready:
             self._event("contact_stop", "contact stop: robot stopped")
             self.ready = False
+            self._contact_held = True
             # Stopped, not coasting: a late command just before the contact must neither keep
             # ready dropped after the contact clears nor count towards a later coast's limit.
             self.coasting_since = None
@@ -815,6 +856,8 @@ class FakeFanuc:
               and not self.ended and self.program_running and not self.coast_stopped):
             if self.report.events and self.report.events[-1]["kind"] == "contact_stop":
                 self._event("contact_clear", "contact stop cleared: ready")
+            self._reanchor = self._reanchor or self._contact_held
+            self._contact_held = False
             self.ready = True
         if self.moving_started:
             t_step = time.perf_counter()

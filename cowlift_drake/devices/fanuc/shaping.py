@@ -105,6 +105,13 @@ class JerkShaper:
                          for qi, vi, ab, j in zip(self._q, self._v, self._a_b, self._j_lim,
                                                   strict=True)])
 
+    def track(self, q: np.ndarray, v: np.ndarray, a: np.ndarray) -> None:
+        """At ``q`` (rad), ``v`` (rad/s), ``a`` (rad/s²) as after following a target that moved
+        exactly so (its last position ``q``, its speed ``v``): the next :meth:`step` toward a
+        target that goes on within the limits returns it unchanged."""
+        self._q, self._v, self._a = _floats(q), _floats(v), _floats(a)
+        self._x_prev, self._vx_prev = list(self._q), list(self._v)
+
     def retarget(self, target: np.ndarray) -> None:
         """Make ``target`` the target at rest (no feed-forward of its jump): the next
         :meth:`step` toward it brakes or moves there within the limits."""

@@ -51,13 +51,19 @@ OTHER_MS = 4 if P_MS == 8 else 8
 
 
 def _start_fake(tmp_path, *extra):
-    """``cowlift fake-fanuc`` on free ports; returns (command, report path, ports file)."""
+    """``cowlift fake-fanuc`` on free ports; returns (command, report path, ports file). Its
+    plant steps once per loop period, or once per ``--sampling-ms``/``--stream-ms`` period of
+    ``extra`` if shorter (the fake refuses a plant step longer than the period it streams at)."""
     ports = tmp_path / "ports.json"
     report = tmp_path / "fake.json"
+    periods_ms = [int(extra[i + 1]) for i, a in enumerate(extra)
+                  if a in ("--sampling-ms", "--stream-ms")]
+    plant_step_s = min([LOOP_PERIOD_S, *(ms * 1e-3 for ms in periods_ms)])
     cmd = hardware_cli("fake-fanuc", LOOP_SCENARIO, "--port", "0", "--rmi-port", "0",
                        "--ready-file", str(ports), "--report", str(report),
                        "--exit-after-idle", "2", "--set",
-                       f"hardware.realtime_priority={REALTIME_PRIORITY}", *extra)
+                       f"hardware.realtime_priority={REALTIME_PRIORITY}",
+                       "--set", f"plant.time_step={plant_step_s:g}", *extra)
     return cmd, report, ports
 
 
@@ -276,6 +282,11 @@ def test_contact_stop_holds_and_resumes_and_an_e_stop_ends_the_session(tmp_path)
     kinds = [e["kind"] for e in fake["events"]]
     assert "contact_stop" in kinds and "contact_clear" in kinds
     assert [a["code"] for a in fake["alarms"]] == ["SRVO-001"]
+    # The resume is within the controller's tables: the fake's smoothing (older firmware:
+    # MOTN-721/722) never had to step in. (Before: the re-sync's first commands at 8 ms were
+    # 2.5–8 × the jerk table from the position the fake held, 220 commands smoothed.)
+    assert fake["commands"].get("smoothed", 0) == 0, fake["events"]
+    assert fake["max_jerk_ratio"] <= 1.0, fake["max_jerk_ratio"]
     # The controller side: held on the contact stop, resumed after the re-sync, ended on the
     # E-stop (exit status 1: not completed), each with its cause in summary.json.
     assert rc == 1

@@ -47,6 +47,24 @@ def test_a_feasible_setpoint_passes_the_shaper_unchanged():
     assert sh.limited == 0
 
 
+def test_a_shaper_that_tracks_from_a_state_passes_a_target_going_on_from_it_unchanged():
+    """The fake's smoothing continues from its own state after a coast or a stop
+    (:meth:`JerkShaper.track`): a target that goes on at the speed it had passes unchanged.
+    Given the same state without its target history (``q``, ``v``, ``a`` set, the last target
+    a stale one from before), the shaper feeds forward the stale target's jump and alters it."""
+    v0 = 0.2
+    target = [0.1 + v0 * T * k for k in range(1, 50)]
+    fresh = JerkShaper(np.zeros(1), T, V, A, J)
+    fresh.track(np.array([0.1]), np.array([v0]), np.zeros(1))
+    out = [fresh.step(np.array([x]))[0] for x in target]
+    np.testing.assert_allclose(out, target, atol=1e-12)
+    assert fresh.limited == 0
+    stale = JerkShaper(np.zeros(1), T, V, A, J)      # its last target: 0 at rest
+    stale.q, stale.v, stale.a = np.array([0.1]), np.array([v0]), np.zeros(1)
+    stale.step(np.array([target[0]]))
+    assert stale.limited == 1
+
+
 def test_a_step_is_shaped_within_speed_acceleration_and_jerk_and_settles():
     sh = JerkShaper(np.zeros(1), T, V, A, J)
     out = np.concatenate([[0.0], [sh.step(np.array([0.1]))[0] for _ in range(750)]])
@@ -258,5 +276,34 @@ def test_a_contact_stop_that_begins_while_the_fake_coasts_clears_to_ready(fake_s
         assert fake.report.alarms == []
     finally:
         peer.close()
+        fake.rmi.close()
+        fake.sock.close()
+
+
+@pytest.mark.parametrize(("plant_step_s", "sampling_ms", "refused"),
+                         [(0.008, 4, True), (0.004, 4, False), (0.004, 8, False)])
+def test_the_fake_refuses_a_plant_step_longer_than_its_stream_period(
+        fake_start, plant_step_s, sampling_ms, refused):
+    """Each status carries one period's motion: a plant stepping every 8 ms behind a 4 ms
+    stream would repeat every other position (and double the next step's measured speed), so
+    the fake refuses it in one line naming the field and both periods; a plant step of the
+    period or shorter is taken."""
+    from cowlift_drake.errors import CowliftError
+
+    _, q0 = fake_start
+    scenario = load_scenario(SCENARIO, overrides=[f"plant.time_step={plant_step_s}"])
+    options = FakeOptions(sampling_ms=sampling_ms)
+    if refused:
+        with pytest.raises(CowliftError) as info:
+            FakeFanuc(scenario, None, options, partner=False, q_start=q0)
+        message = str(info.value)
+        assert "\n" not in message
+        assert ("plant.time_step is 8 ms but the stream period is 4 ms: set plant.time_step "
+                "to at most 4 ms") in message, message
+        return
+    fake = FakeFanuc(scenario, None, options, partner=False, q_start=q0)
+    try:
+        assert fake._substeps == round(sampling_ms * 1e-3 / plant_step_s)
+    finally:
         fake.rmi.close()
         fake.sock.close()
