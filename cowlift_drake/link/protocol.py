@@ -215,7 +215,7 @@ ROBOT_STATE_FIELDS = ("e_stop", "in_error", "motion_possible", "contact_stop",
 ROBOT_STATE_OPTIONAL = {"bridge_end": 0.0}
 #: ``bridge_end`` codes → the reason the controller side's run ends with.
 BRIDGE_END = {1: "status_lost", 2: "ready_timeout", 3: "bridge_refused", 4: "e_stop",
-              5: "bridge_stopped"}
+              5: "bridge_stopped", 6: "ready_lost"}
 
 
 def bridge_end_code(reason: str) -> int:

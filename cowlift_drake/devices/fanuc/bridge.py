@@ -159,6 +159,13 @@ class ReadyTimeout(FanucBridgeError):
     exit_code = 1
 
 
+class ReadyLost(FanucBridgeError):
+    """Ready dropped during the session, with no contact stop or E-stop, and not back within
+    ``hardware.fanuc.ready_timeout_s`` (the message says what was seen)."""
+
+    exit_code = 1
+
+
 #: The highest Stream Motion version this bridge speaks, and the lowest.
 MAX_VERSION, MIN_VERSION = 4, 3
 
@@ -268,6 +275,8 @@ class FanucBridge:
         self._t_start: float | None = None
         #: Motion has been possible once (the ready wait is over).
         self._ready_reached = False
+        #: Since when (bridge time, s) ready has been dropped with no contact stop or E-stop.
+        self._not_ready_since: float | None = None
         #: The first statuses' (sequence_no, arrival s, time_stamp ms) for the period check;
         #: None once it passed.
         self._period_samples: list[tuple[int, float, int]] | None = []
@@ -784,12 +793,11 @@ class FanucBridge:
                 self._loop(duration_s, idle_exit_s)
         except FanucBridgeError as exc:
             failure = exc
-            timeout = isinstance(exc, ReadyTimeout)
-            self.report.stop_reason = self.report.stop_reason or (
-                "ready_timeout" if timeout else "refused")
+            reason = ("ready_timeout" if isinstance(exc, ReadyTimeout) else
+                      "ready_lost" if isinstance(exc, ReadyLost) else None)
+            self.report.stop_reason = self.report.stop_reason or reason or "refused"
             self.report.stop_detail = str(exc)
-            self._end_reason = self._end_reason or ("ready_timeout" if timeout
-                                                    else "bridge_refused")
+            self._end_reason = self._end_reason or reason or "bridge_refused"
         finally:
             self.report.wall_time_s = time.perf_counter() - wall0
         if not self.report.started:
@@ -834,6 +842,7 @@ class FanucBridge:
             if (not self._ready_reached
                     and time.monotonic() - self._t_start > fc.ready_timeout_s):
                 self._ready_timeout(st)
+            self._check_ready_kept(st, t)
             if duration_s is not None and t >= duration_s:
                 self.report.stop_reason = "duration"
                 self._end_reason = "bridge_stopped"
@@ -856,6 +865,27 @@ class FanucBridge:
         raise ReadyTimeout(
             f"no ready within hardware.fanuc.ready_timeout_s = {fc.ready_timeout_s:g} s after "
             f"Start ({held}{period}): {self.status_summary(st)}; {self._rmi_summary()}")
+
+    def _check_ready_kept(self, st: sm.Status, t: float) -> None:
+        """After the first motion, ready (bit 0) dropped with no contact stop (which clears
+        by itself) and no E-stop may come back within ``ready_timeout_s``; else the session is
+        over — a controller stops with ready dropped when the commands stopped for longer
+        than it coasts (REFERENCE §7), or on an alarm — and the bridge ends it (raises
+        :class:`ReadyLost`, one line) instead of holding the controller side forever."""
+        if not self._ready_reached or st.ready or st.contact_stop or st.e_stopped:
+            self._not_ready_since = None
+            return
+        if self._not_ready_since is None:
+            self._not_ready_since = t
+            return
+        lost_s = t - self._not_ready_since
+        if lost_s > self.fc.ready_timeout_s:
+            raise ReadyLost(
+                f"ready dropped {lost_s:.1f} s ago during the session and did not come back "
+                f"within hardware.fanuc.ready_timeout_s = {self.fc.ready_timeout_s:g} s, with "
+                f"no contact stop or E-stop ({self.status_summary(st)}; "
+                f"{self._rmi_summary()}): restart the session (the controller stops with ready "
+                "dropped after commands stop for longer than it coasts, or on an alarm)")
 
     def _newest_status(self, data: bytes) -> sm.Status | None:
         """The newest valid status among ``data`` and every datagram already queued: when the

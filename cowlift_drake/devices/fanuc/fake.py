@@ -39,10 +39,10 @@ ready) is checked against the threshold tables: per joint, with Δ over one peri
     v = Δq / T,  a = Δv / T,  j = Δa / T   against   v_max, a_max, j_max (deg/s, /s², /s³)
 
 ``alarm`` mode: an excess is an alarm (MOTN-721/722: in error, the robot stops where it was);
-``smooth`` mode: the command is clamped to the limits (counted; a command within the tables
-passes unchanged — REFERENCE §7: newer firmware smooths the commands that *exceed* them — also
-the first one after a coast or a contact stop, from which the smoothing continues from where the
-interpolator is, not from the target before the gap). With no command for a period
+``smooth`` mode: a command beyond the tables is smoothed (REFERENCE §7: newer firmware smooths
+the commands that *exceed* them) — the controller's limited interpolation from where its
+interpolator is, until it has caught up with the commands (counted) — and a command within them
+is executed as it is. With no command for a period
 the robot **coasts** at the last commanded velocity for ``coast_s``, then stops with the ready
 bit dropped (the session must be restarted). The simulation's clock starts with the first
 motion command (the partner and the controller side start together, as with ``driver-sim``).
@@ -491,6 +491,8 @@ class FakeFanuc:
         #: A contact stop cleared: the next motion command re-anchors at the measured joints.
         self._reanchor = False
         self._contact_held = False
+        #: Smooth mode: the last command was smoothed (the interpolator catches up).
+        self._smoothing = False
         self._smoother: JerkShaper | None = None
         self._late_applied = False
         self._before_late = (self.q_cmd.copy(), self.v_cmd.copy(), self.a_cmd.copy())
@@ -742,9 +744,8 @@ class FakeFanuc:
             self.moving_started = True
             self.simulator.ResetStatistics()
             self._event("motion", "first motion command: the simulation starts")
-        # After a coast or a contact stop the interpolator continues from where it is, not
-        # from the last target it was given (the smoother's state below).
-        rejoin = self._reanchor or self._coasted
+        if self._reanchor or self._coasted:
+            self._smoothing = False   # the smoothing's target history ends with the gap
         if self._reanchor:
             # Motion restarts after a contact stop: from where the robot is, at rest (the
             # statuses' joint angles, as at the session's first command).
@@ -769,23 +770,25 @@ class FakeFanuc:
         where = f"{worst} of J{int(np.argmax(ratios[worst])) + 1}"
         self.report.max_jerk_ratio = max(self.report.max_jerk_ratio,
                                          float(np.max(np.abs(j) / lim_j)))
-        if self.options.limit_mode == "smooth":
-            # Newer firmware: every command goes through the controller's own limited
-            # interpolation (the same tracking law as the bridge's shaper), which is the
-            # identity for a command within the limits.
+        if self.options.limit_mode == "smooth" and (ratio > 1.0 + 1e-6 or self._smoothing):
+            # Newer firmware smooths a command that exceeds the tables (REFERENCE §7): the
+            # controller's own limited interpolation (the same tracking law as the bridge's
+            # shaper) from where its interpolator is, until it has caught up with the commands;
+            # a command within the tables is executed as it is.
             if self._smoother is None:
                 self._smoother = JerkShaper(self.q_cmd, T, lim_v, lim_a, lim_j)
             shaper = self._smoother
-            if rejoin:       # the target it last saw is from before the coast or the stop
-                shaper.track(self.q_cmd, self.v_cmd, self.a_cmd)
-            else:
+            if self._smoothing:      # catching up: the commands it follows so far
                 shaper.q, shaper.v, shaper.a = (self.q_cmd.copy(), self.v_cmd.copy(),
                                                 self.a_cmd.copy())
+            else:                    # the commands so far were executed exactly
+                shaper.track(self.q_cmd, self.v_cmd, self.a_cmd)
             before = shaper.limited
             q_in, q_before = q, self.q_cmd
             q = shaper.step(q)
             v, a = shaper.v.copy(), shaper.a.copy()
-            if shaper.limited > before:
+            self._smoothing = shaper.limited > before
+            if self._smoothing:
                 self._count("smoothed")
                 if self.report.commands["smoothed"] <= 3:
                     self._event("smoothed", f"command {ratio:.2f} × the tables ({where}): "

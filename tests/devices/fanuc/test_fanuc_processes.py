@@ -283,10 +283,16 @@ def test_contact_stop_holds_and_resumes_and_an_e_stop_ends_the_session(tmp_path)
     assert "contact_stop" in kinds and "contact_clear" in kinds
     assert [a["code"] for a in fake["alarms"]] == ["SRVO-001"]
     # The resume is within the controller's tables: the fake's smoothing (older firmware:
-    # MOTN-721/722) never had to step in. (Before: the re-sync's first commands at 8 ms were
-    # 2.5–8 × the jerk table from the position the fake held, 220 commands smoothed.)
-    assert fake["commands"].get("smoothed", 0) == 0, fake["events"]
-    assert fake["max_jerk_ratio"] <= 1.0, fake["max_jerk_ratio"]
+    # MOTN-721/722) does not step in — unless the bridge missed a period on this loaded
+    # machine (the fake coasted; the command after it may then exceed the tables). (Before:
+    # the re-sync's first commands at 8 ms were 2.5–8 × the jerk table from the position the
+    # fake held, 220 commands smoothed, with no coast.)
+    times = {k: [e["t_s"] for e in fake["events"] if e["kind"] == k]
+             for k in ("smoothed", "coast")}
+    assert all(any(0 <= t - c <= 0.1 for c in times["coast"]) for t in times["smoothed"]), (
+        fake["events"])
+    if not times["coast"]:
+        assert fake["max_jerk_ratio"] <= 1.0, fake["max_jerk_ratio"]
     # The controller side: held on the contact stop, resumed after the re-sync, ended on the
     # E-stop (exit status 1: not completed), each with its cause in summary.json.
     assert rc == 1
@@ -354,6 +360,69 @@ def test_a_command_gap_holds_the_robot_within_its_limits(scenario, tmp_path):
     assert fake["max_joint_speed_deg_s"][5] > 0.8 * np.degrees(0.5)
     assert abs(fake["q_final_rad"][5] - q6[-1]) < 0.01, (fake["q_final_rad"][5], q6[-1])
     assert 0.05 < q6[-1] - q0[5] <= s + 0.05, (q6[-1] - q0[5], s)
+
+
+def test_ready_lost_after_the_controller_stopped_ends_the_session_in_one_line(scenario,
+                                                                            tmp_path):
+    """The bridge process stalls (SIGSTOP, 0.4 s) while the robot moves: the controller coasts
+    for its coast time, then stops with ready dropped (REFERENCE §7) — the session is over. The
+    bridge, running again, sees ready dropped with no contact stop or E-stop; after
+    ``hardware.fanuc.ready_timeout_s`` (2 s here) it ends the session with exit 1, one line
+    naming what it saw, ``bridge_end`` = ready_lost on the robot-state channel, and stops
+    exactly once. (Before: it held, and the controller side waited for its duration limit.)"""
+    import signal
+    import threading
+
+    from pydrake.lcm import DrakeLcm
+
+    from cowlift_drake.link.protocol import BRIDGE_END
+
+    q0 = TransportPlanner(scenario).query(0).q_start
+    url = unique_url()
+    lcm = DrakeLcm(url)
+    states = _robot_states(lcm)
+    fake_cmd, fake_report, ports_file = _start_fake(tmp_path, "--human", "none",
+                                                    "--limit-mode", "smooth")
+    fake_log, bridge_log = tmp_path / "fake.log", tmp_path / "bridge.log"
+    with spawned(fake_cmd, fake_log) as fake:
+        ports = fake_fanuc_ports(ports_file, fake_log)
+        bridge_cmd, bridge_report = _bridge(url, ports, tmp_path, "--set",
+                                            "hardware.fanuc.ready_timeout_s=2.0")
+        with spawned(bridge_cmd, bridge_log) as bridge:
+            wait_for_status(url, bridge_log)
+
+            def stall():
+                deadline = time.monotonic() + 20.0
+                while not any(x and x["motion_possible"] for x in states):
+                    if time.monotonic() > deadline:
+                        return
+                    time.sleep(0.01)
+                time.sleep(1.0)                     # moving (J6 at 0.2 rad/s)
+                bridge.send_signal(signal.SIGSTOP)
+                time.sleep(0.4)
+                bridge.send_signal(signal.SIGCONT)
+
+            staller = threading.Thread(target=stall)
+            staller.start()
+            _command_j6(lcm, q0, lambda k: 0.2 * k * LOOP_PERIOD_S, bridge, seconds=6.0,
+                        states=states)
+            staller.join()
+            rc = wait(bridge, bridge_log, 30)
+        assert wait(fake, fake_log, 30) == 0, fake_log.read_text()[-3000:]
+    log = bridge_log.read_text()
+    assert rc == 1, log
+    errors = [x for x in log.splitlines() if "error:" in x]
+    assert len(errors) == 1 and "Traceback" not in log, log
+    line = errors[0]
+    assert "ready dropped" in line and "hardware.fanuc.ready_timeout_s = 2 s" in line, line
+    assert "ready 0" in line and "contact stop 0" in line and "restart the session" in line
+    fake_events = [e["kind"] for e in read_json(fake_report)["events"]]
+    assert "stopped" in fake_events, fake_events      # the controller stopped, ready dropped
+    report = read_json(bridge_report)
+    assert report["stop_reason"] == "ready_lost", report["stop_reason"]
+    assert report["shutdown"]["last_command_sent"] and report["shutdown"]["stop_sent"]
+    ends = {x["bridge_end"] for x in states if x is not None}
+    assert BRIDGE_END[6] == "ready_lost" and 6.0 in ends, ends
 
 
 def test_a_version_1_controller_is_refused_naming_its_version(tmp_path):
@@ -492,7 +561,8 @@ def test_frc_call_carries_the_next_sequence_id_and_a_stale_one_is_dropped(scenar
     from cowlift_drake.devices.fanuc.rmi import RmiClient, encode_line
 
     q0 = TransportPlanner(scenario).query(0).q_start
-    fake = FakeFanuc(scenario, None, FakeOptions(rmi_next_sequence_id=57), partner=False,
+    fake = FakeFanuc(scenario, None, FakeOptions(sampling_ms=P_MS, rmi_next_sequence_id=57),
+                     partner=False,
                      q_start=q0)
     try:
         client = RmiClient("127.0.0.1", fake.rmi.port, timeout_s=1.0)

@@ -48,8 +48,8 @@ def test_a_feasible_setpoint_passes_the_shaper_unchanged():
 
 
 def test_a_shaper_that_tracks_from_a_state_passes_a_target_going_on_from_it_unchanged():
-    """The fake's smoothing continues from its own state after a coast or a stop
-    (:meth:`JerkShaper.track`): a target that goes on at the speed it had passes unchanged.
+    """The fake's smoothing starts from its interpolator's state when a command exceeds the
+    tables (:meth:`JerkShaper.track`): a target that goes on at the speed it had passes unchanged.
     Given the same state without its target history (``q``, ``v``, ``a`` set, the last target
     a stale one from before), the shaper feeds forward the stale target's jump and alters it."""
     v0 = 0.2
@@ -305,5 +305,50 @@ def test_the_fake_refuses_a_plant_step_longer_than_its_stream_period(
     try:
         assert fake._substeps == round(sampling_ms * 1e-3 / plant_step_s)
     finally:
+        fake.rmi.close()
+        fake.sock.close()
+
+
+def test_the_fake_in_smooth_mode_executes_commands_within_its_tables_and_smooths_the_rest(
+        fake_start):
+    """Smooth mode (newer firmware, REFERENCE §7: commands that exceed the acceleration/jerk
+    limits are smoothed): a J6 motion within the tables is executed exactly as commanded; a
+    jump beyond them is followed within the tables (the executed v, a, j per period) until the
+    interpolator has caught up, and from then on the commands are executed exactly again."""
+    scenario, q0 = fake_start
+    fake = FakeFanuc(scenario, None, FakeOptions(limit_mode="smooth"), partner=False,
+                     q_start=q0)
+    peer = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+    peer.bind(("127.0.0.1", 0))
+    lim = {k: np.radians(fake.tables[k][5]) for k in ("velocity", "acceleration", "jerk")}
+    try:
+        fake.peer = peer.getsockname()
+        fake.program_running = fake.streaming = fake.ready = True
+        commanded, executed = [], []
+        for k in range(750):                        # 3 s of 4 ms periods
+            j6 = 0.05 * (1 - np.cos(min(k, 100) * T * np.pi / 0.4))   # within the tables
+            if k >= 150:
+                j6 += 0.02                           # a 20 mrad jump at t = 0.6 s
+            q = q0.copy()
+            q[5] += j6
+            fake._command(sm.Command(fake.seq, [*np.degrees(q), 0.0, 0.0, 0.0],
+                                     do_motion=True))
+            commanded.append(q[5])
+            executed.append(fake.q_cmd[5])
+            fake._period_end()
+        commanded, executed = np.array(commanded), np.array(executed)
+        np.testing.assert_allclose(executed[:150], commanded[:150], atol=1e-9)
+        assert np.max(np.abs(executed[150:160] - commanded[150:160])) > 1e-3   # smoothed
+        np.testing.assert_allclose(executed[-50:], commanded[-50:], atol=1e-9)  # caught up
+        v = np.diff(np.r_[q0[5], executed]) / T
+        a = np.diff(np.r_[0.0, v]) / T
+        j = np.diff(np.r_[0.0, a]) / T
+        assert np.max(np.abs(v)) <= lim["velocity"] * (1 + 1e-6)
+        assert np.max(np.abs(a)) <= lim["acceleration"] * (1 + 1e-6)
+        assert np.max(np.abs(j[1:])) <= lim["jerk"] * (1 + 1e-6)
+        assert 0 < fake.report.commands["smoothed"] < 500
+        assert fake.report.alarms == []
+    finally:
+        peer.close()
         fake.rmi.close()
         fake.sock.close()
