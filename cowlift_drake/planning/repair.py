@@ -228,7 +228,7 @@ class _Attempt:
     worst: float = math.nan  # smallest clearance (m) at its last check points, if successful
 
 
-class _Problem:
+class RepairProblem:
     """The repair problem of one DMP path (see the module docstring): the spline basis, the
     clearance bounds b_j, the fixed quadratic cost terms and the merit evaluation."""
 
@@ -242,18 +242,22 @@ class _Problem:
         self.clear = CheckerClearance(checker, float(config.margin_m) + ACTIVE_M)
         self.margin = float(config.margin_m)
         self.lower, self.upper = lower, upper
-        self.d_dmp: dict[int, float] = {}
+        self.d_dmp: dict[int, float] = {}  # the DMP path's smallest distance at sample j
+        self._dmp_rows: dict[int, tuple[np.ndarray, np.ndarray]] = {}
         self._b: dict[int, float] = {}  # b_j, once computed
+        self.checks = check_points(self.s, int(config.check_stride))
         self.p_dmp = np.asarray(tcp_positions(q_dmp))
         # Fixed quadratic terms: joint deviation over all samples and knot smoothness.
         m, n = self.m, self.n
-        BtB = self.B.T @ self.B / self.N
+        Bs = sparse.csr_matrix(self.B)  # (a sparse product: no BLAS threads, see below)
+        BtB = (Bs.T @ Bs).toarray() / self.N
         D2 = np.zeros((m, m + 2))
         for k in range(m):
             D2[k, k:k + 3] = (1.0, -2.0, 1.0)
         D2 = D2[:, 1:-1]  # the end knots are zero
-        self.H_fixed = np.kron(config.weight_joint * BtB + config.weight_smooth * (D2.T @ D2),
-                               np.eye(n))
+        #: K (m × m): vec(Δ)ᵀ H_fixed vec(Δ) = Σ_i Δ_{:,i}ᵀ K Δ_{:,i}, H_fixed = kron(K, I_n).
+        self.K_fixed = config.weight_joint * BtB + config.weight_smooth * (D2.T @ D2)
+        self.H_fixed = np.kron(self.K_fixed, np.eye(n))
         self.z_mean_dmp = float(_arc_weights(self.p_dmp, list(range(self.N))) @ self.p_dmp[:, 2])
         self.w_tcp = np.array([config.weight_tcp, config.weight_tcp,
                                config.weight_tcp + config.weight_height])
@@ -268,31 +272,64 @@ class _Problem:
         distance at j when that is smaller but ≥ 0."""
         b = self._b.get(j)
         if b is None:
-            d = self.d_dmp.get(j)
-            if d is None:
-                d = self.d_dmp[j] = self.clear.min_at(self.q_dmp[j])
+            d = self.dmp_distance(j)
             ramp = min(1.0, min(self.s[j], 1.0 - self.s[j]) / END_RAMP_S)
             b = self.margin * ramp
             b = self._b[j] = b if d < 0.0 else min(b, d)
         return b
 
+    def dmp_rows(self, j: int) -> tuple[np.ndarray, np.ndarray]:
+        """The clearance (distances, Jacobians) of the DMP path's sample j, queried once: it is
+        the zero start's, and b_j and the multi-start's bumps need its smallest distance."""
+        rows = self._dmp_rows.get(j)
+        if rows is None:
+            rows = self._dmp_rows[j] = self.clear.at(self.q_dmp[j])
+            d = rows[0]
+            self.d_dmp[j] = float(d.min()) if d.size else self.clear.influence
+        return rows
+
+    def dmp_distance(self, j: int) -> float:
+        """The smallest checker distance (m, minus padding) of the DMP path's sample j."""
+        self.dmp_rows(j)
+        return self.d_dmp[j]
+
+    def collides_at_checks(self) -> bool:
+        """Whether the DMP path is inside the padding (a checker distance < 0, the checker's own
+        collision criterion) at one of its check points C: a cheap test, before any timing, that
+        the plan collides (a path free at C may still collide between them)."""
+        return any(self.dmp_distance(j) < 0.0 for j in self.checks)
+
+    def path_at(self, dl: np.ndarray, idx: list[int]) -> np.ndarray:
+        """q_j = q_d,j + B_j Δ (rad) at the samples ``idx`` for the knot values ``dl``."""
+        return self.q_dmp[idx] + self.B[idx] @ dl
+
+    def _cost(self, dl: np.ndarray, p_q: np.ndarray, idx: list[int]) -> float:
+        """The true cost (no clearance terms) of the knot values ``dl`` whose TCP positions at
+        the points ``idx`` are ``p_q`` (m):
+
+            vec(Δ)ᵀ H_fixed vec(Δ) + 1/|C| Σ_{j∈C} Σ_a w_a (p_a,j − p_a(q_d,j))²,
+
+        H_fixed holding the joint deviation w_q/N ‖B Δ‖² and the smoothness term."""
+        dp = p_q - self.p_dmp[idx]
+        fixed = float(np.sum(dl * (self.K_fixed @ dl)))  # = vec(Δ)ᵀ H_fixed vec(Δ)
+        return fixed + float(np.sum(dp ** 2 * self.w_tcp)) / len(idx)
+
     def cost(self, dl: np.ndarray, idx: list[int]) -> float:
         """The true cost (no clearance terms) of the knot values ``dl`` at the points ``idx``."""
-        x = dl.reshape(-1)
-        q = self.q_dmp[idx] + self.B[idx] @ dl
-        dp = np.asarray(self.tcp_positions(q)) - self.p_dmp[idx]
-        return float(x @ self.H_fixed @ x) + float(np.sum(dp ** 2 * self.w_tcp)) / len(idx)
+        return self._cost(dl, np.asarray(self.tcp_positions(self.path_at(dl, idx))), idx)
 
     def evaluate(self, dl: np.ndarray, idx: list[int]) -> _Point:
-        """The path displaced by the knot values ``dl`` at the check points ``idx``."""
-        q = self.q_dmp[idx] + self.B[idx] @ dl
-        rows = [self.clear.at(qj) for qj in q]
+        """The path displaced by the knot values ``dl`` at the check points ``idx`` (the DMP
+        path's own clearance is reused for Δ = 0)."""
+        q = self.path_at(dl, idx)
+        if np.any(dl):
+            rows = [self.clear.at(qj) for qj in q]
+        else:
+            rows = [self.dmp_rows(j) for j in idx]
         v = np.array([self.bound(j) - (r[0].min() if r[0].size else math.inf)
                       for j, r in zip(idx, rows, strict=True)])
-        x = dl.reshape(-1)
         p_q = np.asarray(self.tcp_positions(q))
-        dp = p_q - self.p_dmp[idx]
-        cost = float(x @ self.H_fixed @ x) + float(np.sum(dp ** 2 * self.w_tcp)) / len(idx)
+        cost = self._cost(dl, p_q, idx)
         dz = abs(float(_arc_weights(p_q, list(range(len(idx)))) @ p_q[:, 2]) - self.z_mean_dmp)
         merit = cost + PENALTY * (float(np.sum(np.maximum(v - VIOLATION_TOL_M, 0.0)))
                                   + max(dz - self.h, 0.0))
@@ -310,8 +347,7 @@ class _Problem:
         shift = Bc @ delta  # (C, n): the current displacement at the check points
         r0 = p_now - self.p_dmp[idx] - np.einsum("jai,ji->ja", Jp, shift)
         M = np.einsum("jai,a,jab->jib", Jp, w, Jp)
-        H = 2.0 * self.H_fixed + 2.0 * np.einsum("jk,jl,jib->kilb", Bc, Bc, M).reshape(m * n,
-                                                                                      m * n)
+        H = 2.0 * self.H_fixed + 2.0 * _banded_kron_sum(Bc, M)
         g = 2.0 * (Bc.T @ np.einsum("jai,a,ja->ji", Jp, w, r0)).reshape(-1)
         A_rows, lbs = [], []
         for jj, j in enumerate(idx):
@@ -374,7 +410,7 @@ class _Problem:
         return float(np.sqrt(np.mean(np.sum(dp ** 2, axis=1))))
 
 
-def _sqp(prob: _Problem, delta: np.ndarray, checks: list[int], deadline: float,
+def _sqp(prob: RepairProblem, delta: np.ndarray, checks: list[int], deadline: float,
          give_up_cost: float = math.inf, stall: bool = False,
          refine: int | None = None) -> _Attempt:
     """The trust-region SQP from the knot values ``delta``, then the dense pass (module
@@ -448,7 +484,7 @@ def _sqp(prob: _Problem, delta: np.ndarray, checks: list[int], deadline: float,
     return _Attempt(best[1], False, best[0], iterations, reason, checks)
 
 
-def _starts(prob: _Problem, checks: list[int]) -> Iterator[np.ndarray]:
+def _starts(prob: RepairProblem, checks: list[int]) -> Iterator[np.ndarray]:
     """Initial knot values besides zero: a bump in s around the DMP path's colliding stretch,
 
         Δ_k = a φ(ξ_k) v,   φ(ξ) = exp(−½ ((ξ − s_c)/σ)²),
@@ -460,7 +496,7 @@ def _starts(prob: _Problem, checks: list[int]) -> Iterator[np.ndarray]:
     gradient ∂d/∂q (through the obstacle, to its far side; tried first). The amplitude a is the smallest of
     START_AMPLITUDES_M (TCP m along v) that frees the stretch's check points, else the one
     leaving the most clearance."""
-    deep = [j for j in checks if prob.d_dmp.get(j, prob.bound(j)) < 0.0]
+    deep = [j for j in checks if prob.dmp_distance(j) < 0.0]
     if not deep:
         return
     d_at = {j: prob.d_dmp[j] for j in deep}
@@ -477,32 +513,43 @@ def _starts(prob: _Problem, checks: list[int]) -> Iterator[np.ndarray]:
     side = np.cross([0.0, 0.0, 1.0], travel)
     side = side / (np.linalg.norm(side) or 1.0)
     lat = np.linalg.pinv(Jp) @ side
-    d, J = prob.clear.at(prob.q_dmp[j_star])
+    d, J = prob.dmp_rows(j_star)
     grad = J[int(np.argmin(d))]
     e1 = np.eye(prob.n)[0]
     window = [j for j in checks if prob.s[j] >= s_a - sigma and prob.s[j] <= s_b + sigma]
+    window.sort(key=prob.dmp_distance)  # the DMP path's deepest points first
     for v in (-grad, lat, -lat, e1, -e1):
         speed = float(np.linalg.norm(Jp @ v))
         if speed < 1e-9:
             continue
-        v = v / speed  # one m of TCP motion per unit amplitude
-        best = None
-        for a in START_AMPLITUDES_M:
-            dl = np.clip(a * phi[:, None] * v[None, :], -prob.config.max_joint_deviation_rad,
-                         prob.config.max_joint_deviation_rad)
-            q = prob.q_dmp[window] + prob.B[window] @ dl
-            worst = min(prob.clear.min_at(qj) for qj in q)
-            if best is None or worst > best[0]:
-                best = (worst, dl)
-            if worst >= prob.margin:
-                best = (worst, dl)
+        yield _bump(prob, phi, v / speed, window)  # v: one m of TCP motion per unit amplitude
+
+
+def _bump(prob: RepairProblem, phi: np.ndarray, v: np.ndarray, window: list[int]) -> np.ndarray:
+    """The knot values a φ v (clipped to ±Δ_max) of the smallest amplitude a of
+    START_AMPLITUDES_M whose worst distance over the check points ``window`` is ≥ margin_m,
+    else of the one whose worst distance is largest. An amplitude's points are queried until
+    their running minimum is below both the margin and the best amplitude's worst so far: it can
+    then neither free the stretch nor be the best (the same choice as querying every point)."""
+    dev = prob.config.max_joint_deviation_rad
+    best = None  # (worst distance, Δ)
+    for a in START_AMPLITUDES_M:
+        dl = np.clip(a * phi[:, None] * v[None, :], -dev, dev)
+        worst = math.inf
+        for qj in prob.path_at(dl, window):
+            worst = min(worst, prob.clear.min_at(qj))
+            if best is not None and worst <= best[0] and worst < prob.margin:
                 break
-        yield best[1]
+        if best is None or worst > best[0]:
+            best = (worst, dl)
+        if worst >= prob.margin:
+            return dl
+    return best[1]
 
 
 def repair_path(checker: SceneGraphCollisionChecker, tcp: BatchedFrameKinematics | None,
                 tcp_positions, q_dmp: np.ndarray, config, *, lower: np.ndarray,
-                upper: np.ndarray) -> RepairResult:
+                upper: np.ndarray, problem: RepairProblem | None = None) -> RepairResult:
     """The nearest collision-free displacement of ``q_dmp`` (see the module docstring).
 
     ``tcp_positions(q) -> (K, 3)`` gives TCP positions (m); ``tcp`` (optional) the batched TCP
@@ -516,8 +563,10 @@ def repair_path(checker: SceneGraphCollisionChecker, tcp: BatchedFrameKinematics
     """
     t0 = time.perf_counter()
     q_dmp = np.asarray(q_dmp, float)
-    prob = _Problem(checker, tcp, tcp_positions, q_dmp, config, lower, upper)
-    checks = check_points(prob.s, int(config.check_stride))
+    if problem is None:
+        problem = RepairProblem(checker, tcp, tcp_positions, q_dmp, config, lower, upper)
+    prob = problem
+    checks = prob.checks
     for j in checks:
         prob.bound(j)
     deadline = t0 + float(config.time_limit_s)
@@ -576,6 +625,32 @@ def _tcp_jacobians(tcp: BatchedFrameKinematics | None, tcp_positions, q: np.ndar
     return p0, J
 
 
+#: The rows of the spline basis B have at most this many consecutive non-zeros (cubic).
+_BASIS_WIDTH = 4
+
+
+def _banded_kron_sum(Bc: np.ndarray, M: np.ndarray) -> np.ndarray:
+    """Σ_j kron(B_jᵀ B_j, M_j) (mn × mn; row k·n + i, column l·n + b) for the basis rows
+    ``Bc`` (C × m) and the n × n blocks ``M`` (C × n × n).
+
+    A row B_j has at most _BASIS_WIDTH consecutive non-zeros, so only the blocks with
+    |k − l| < _BASIS_WIDTH are non-zero: block (k, k + o) = Σ_j B_jk B_j,k+o M_j, one small
+    (m × C)(C × n²) product per offset o (the full (m² × C)(C × n²) product is 4× the work, and
+    large enough for OpenBLAS to start threads whose spinning costs more CPU time than the
+    product; measured: 2× the repair's CPU time on a 2-core VM)."""
+    C, m = Bc.shape
+    n = M.shape[1]
+    H = np.zeros((m, n, m, n))
+    Mr = M.reshape(C, n * n)
+    for o in range(min(_BASIS_WIDTH, m)):
+        block = ((Bc[:, :m - o] * Bc[:, o:]).T @ Mr).reshape(m - o, n, n)
+        k = np.arange(m - o)
+        H[k, :, k + o, :] = block
+        if o:
+            H[k + o, :, k, :] = block  # (M_j is symmetric)
+    return H.reshape(m * n, m * n)
+
+
 def _arc_weights(p: np.ndarray, idx: list[int]) -> np.ndarray:
     """Weights (sum 1) of the check points ``idx`` in a mean over the TCP arc length of ``p``."""
     s = np.concatenate([[0.0], np.cumsum(np.linalg.norm(np.diff(p, axis=0), axis=1))])
@@ -614,19 +689,23 @@ def _penalty_qp(H, g, A_rows, lbs, prices, Gq, q_lo, q_hi, lo, hi, x_now):
 
 def repair_if_colliding(checker: SceneGraphCollisionChecker, tcp: BatchedFrameKinematics | None,
                         tcp_positions, q_dmp: np.ndarray, config, *, lower: np.ndarray,
-                        upper: np.ndarray, precheck: bool = True) -> tuple[np.ndarray, dict]:
+                        upper: np.ndarray, precheck: bool = True,
+                        problem: RepairProblem | None = None) -> tuple[np.ndarray, dict]:
     """``(path, info)``: the DMP path itself when repair is off or the path is free by the
     checker (``info`` empty: the plan is exactly the unrepaired one), else the repaired path
     (or, if no repair was found, the DMP path) with ``info["repair"]`` = {``repaired``, the
     :class:`~cowlift_drake.planning.deviation.PathDeviation` fields, ``worst_distance_m``,
     ``repair_time_s``, ``iterations``, ``starts`` (SQP runs), ``reason``, ``dmp_path``}. ``precheck=False``: the caller
-    already found the path colliding (the planner's dense check of its timed plan)."""
+    already found the path colliding (the planner's dense check of its timed plan, or
+    :meth:`RepairProblem.collides_at_checks`); ``problem``: the :class:`RepairProblem` of
+    ``q_dmp`` already built for that test (its clearance queries are reused)."""
 
     if not config.enabled:
         return q_dmp, {}
     if precheck and check_trajectory(checker, q_dmp, compute_clearance=False).collision_free:
         return q_dmp, {}
-    result = repair_path(checker, tcp, tcp_positions, q_dmp, config, lower=lower, upper=upper)
+    result = repair_path(checker, tcp, tcp_positions, q_dmp, config, lower=lower, upper=upper,
+                         problem=problem)
     dev = path_deviation(np.asarray(tcp_positions(result.path)), result.path,
                          np.asarray(tcp_positions(q_dmp)), q_dmp)
     ok = result.success

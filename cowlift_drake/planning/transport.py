@@ -37,7 +37,11 @@ from cowlift_drake.planning.collision import (
 from cowlift_drake.planning.ik import solve_tcp_ik
 from cowlift_drake.planning.kinematics import BatchedFrameKinematics
 from cowlift_drake.planning.ompl_setup import BiTRRTConfig, plan_bitrrt
-from cowlift_drake.planning.repair import describe_failed_repair, repair_if_colliding
+from cowlift_drake.planning.repair import (
+    RepairProblem,
+    describe_failed_repair,
+    repair_if_colliding,
+)
 from cowlift_drake.planning.timing import SpeedLimits, TimedPath, speed_limits_from_plant, time_path
 from cowlift_drake.scenario import PoseConfig, Scenario
 from cowlift_drake.systems.dmp_generator import generate_path
@@ -268,12 +272,17 @@ class TransportPlanner:
         info: dict = {}
         if planner == "dmp":
             path = self.dmp_path(query.q_start, query.q_goal)
-            planned = self.finish(query, planner, path, t0, info, require_collision_free=False)
-            if planned.collision.collision_free or not self.scenario.dmp.repair.enabled:
-                if require_collision_free:  # (a free DMP path: exactly the unrepaired plan)
-                    require_collision_free_report(planned.collision, query.name)
-                return planned
-            path, info = self._repair(path)
+            problem = self._repair_problem(path)
+            # A path inside the padding at a repair check point collides: it is repaired
+            # without being timed first. Any other is timed and checked as always.
+            if problem is None or not problem.collides_at_checks():
+                planned = self.finish(query, planner, path, t0, info,
+                                      require_collision_free=False)
+                if planned.collision.collision_free or problem is None:
+                    if require_collision_free:  # (a free DMP path: exactly the unrepaired plan)
+                        require_collision_free_report(planned.collision, query.name)
+                    return planned
+            path, info = self._repair(path, problem)
         else:
             path, info = self._bitrrt_path(query, seed, bitrrt_config)
         return self.finish(query, planner, path, t0, info, require_collision_free)
@@ -295,14 +304,23 @@ class TransportPlanner:
             require_collision_free_report(report, query.name, failed_repair_note(info))
         return planned
 
-    def _repair(self, path: np.ndarray) -> tuple[np.ndarray, dict]:
-        """A DMP path whose timed plan collides, repaired (:mod:`cowlift_drake.planning.repair`);
-        ``plan`` keeps a free one, or any with ``dmp.repair.enabled: false``, unchanged."""
+    def _repair_problem(self, path: np.ndarray) -> RepairProblem | None:
+        """The repair problem of a DMP path (``None`` with ``dmp.repair.enabled: false``)."""
+        if not self.scenario.dmp.repair.enabled:
+            return None
+        return RepairProblem(self.checker, self.tcp_kinematics, self.tcp_positions, path,
+                             self.scenario.dmp.repair, self.plant.GetPositionLowerLimits(),
+                             self.plant.GetPositionUpperLimits())
+
+    def _repair(self, path: np.ndarray, problem: RepairProblem) -> tuple[np.ndarray, dict]:
+        """A DMP path that collides (at a check point of ``problem``, or in its timed plan),
+        repaired (:mod:`cowlift_drake.planning.repair`); ``plan`` keeps a free one, or any with
+        ``dmp.repair.enabled: false``, unchanged."""
 
         return repair_if_colliding(
             self.checker, self.tcp_kinematics, self.tcp_positions, path, self.scenario.dmp.repair,
             lower=self.plant.GetPositionLowerLimits(), upper=self.plant.GetPositionUpperLimits(),
-            precheck=False)
+            precheck=False, problem=problem)
 
     def _bitrrt_path(self, query: TransportQuery, seed: int | None, config):
 

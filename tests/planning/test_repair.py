@@ -217,7 +217,7 @@ def test_cowlift_plan_reports_the_repair(tmp_path, capsys):
 def _problem(planner, index):
     q = planner.query(index)
     dmp = planner.dmp_path(q.q_start, q.q_goal)
-    return repair._Problem(planner.checker, planner.tcp_kinematics, planner.tcp_positions, dmp,
+    return repair.RepairProblem(planner.checker, planner.tcp_kinematics, planner.tcp_positions, dmp,
                            planner.scenario.dmp.repair, planner.plant.GetPositionLowerLimits(),
                            planner.plant.GetPositionUpperLimits())
 
