@@ -204,14 +204,18 @@ class CheckerClearance:
 @dataclass
 class _Point:
     """The displaced path at a set of check points: ``q`` (C × n, rad), ``rows`` the clearance
-    (distances, Jacobians) per point, ``viol`` the worst violation (m), ``cost`` the true cost and
-    ``merit`` = cost + PENALTY × the summed violations (the SQP's ℓ₁ merit)."""
+    (distances, Jacobians) per point, ``viol`` the worst violation (m), ``cost`` the true cost,
+    ``merit`` = cost + PENALTY × the summed violations (the SQP's ℓ₁ merit) and ``v`` the
+    violations b_j − min_i d_i(q_j) (m) per point. A candidate whose evaluation stopped once its
+    merit could no longer beat ``above`` (:meth:`RepairProblem.evaluate`) has ``rows`` None,
+    ``viol`` inf and a lower bound of its merit."""
 
     q: np.ndarray
-    rows: list
+    rows: list | None
     viol: float
     cost: float
     merit: float
+    v: np.ndarray | None = None
 
 
 @dataclass
@@ -318,22 +322,46 @@ class RepairProblem:
         """The true cost (no clearance terms) of the knot values ``dl`` at the points ``idx``."""
         return self._cost(dl, np.asarray(self.tcp_positions(self.path_at(dl, idx))), idx)
 
-    def evaluate(self, dl: np.ndarray, idx: list[int]) -> _Point:
+    def evaluate(self, dl: np.ndarray, idx: list[int], above: float = math.inf,
+                 order: np.ndarray | None = None) -> _Point:
         """The path displaced by the knot values ``dl`` at the check points ``idx`` (the DMP
-        path's own clearance is reused for Δ = 0)."""
+        path's own clearance is reused for Δ = 0).
+
+        The merit's clearance terms are non-negative, so the points are queried in ``order``
+        (default: as given; the SQP passes the current point's most violated first) only until
+        the merit summed so far reaches ``above`` (the current point's merit): such a candidate
+        is rejected whatever the remaining points give, and is returned unfinished."""
         q = self.path_at(dl, idx)
+        p_q = np.asarray(self.tcp_positions(q))
+        cost = self._cost(dl, p_q, idx)
+        dz = abs(float(_arc_weights(p_q, list(range(len(idx)))) @ p_q[:, 2]) - self.z_mean_dmp)
         if np.any(dl):
-            rows = [self.clear.at(qj) for qj in q]
+            rows = self._rows_below(q, idx, cost + PENALTY * max(dz - self.h, 0.0), above,
+                                    range(len(idx)) if order is None else order)
+            if rows is None:
+                return _Point(q, None, math.inf, cost, above)
         else:
             rows = [self.dmp_rows(j) for j in idx]
         v = np.array([self.bound(j) - (r[0].min() if r[0].size else math.inf)
                       for j, r in zip(idx, rows, strict=True)])
-        p_q = np.asarray(self.tcp_positions(q))
-        cost = self._cost(dl, p_q, idx)
-        dz = abs(float(_arc_weights(p_q, list(range(len(idx)))) @ p_q[:, 2]) - self.z_mean_dmp)
         merit = cost + PENALTY * (float(np.sum(np.maximum(v - VIOLATION_TOL_M, 0.0)))
                                   + max(dz - self.h, 0.0))
-        return _Point(q, rows, float(v.max()) if v.size else -math.inf, cost, merit)
+        return _Point(q, rows, float(v.max()) if v.size else -math.inf, cost, merit, v)
+
+    def _rows_below(self, q, idx, base, above, order):
+        """The clearance rows at the points ``q`` (queried in ``order``), or None as soon as
+        ``base`` + PENALTY × the violations beyond VIOLATION_TOL_M summed so far reaches
+        ``above``."""
+        rows: list = [None] * len(idx)
+        excess = 0.0
+        for jj in order:
+            rows[jj] = self.clear.at(q[jj])
+            d = rows[jj][0]
+            if d.size:
+                excess += max(self.bound(idx[jj]) - float(d.min()) - VIOLATION_TOL_M, 0.0)
+                if base + PENALTY * excess >= above:
+                    return None
+        return rows
 
     def step(self, delta: np.ndarray, pt: _Point, idx: list[int], radius: float) -> np.ndarray:
         """One trust-region QP step from ``delta`` (m × n): the new knot values."""
@@ -446,7 +474,7 @@ def _sqp(prob: RepairProblem, delta: np.ndarray, checks: list[int], deadline: fl
                 break
             iterations += 1
             cand = prob.step(delta, pt, idx, radius)
-            pc = prob.evaluate(cand, idx)
+            pc = prob.evaluate(cand, idx, above=pt.merit, order=np.argsort(-pt.v))
             step = float(np.max(np.abs(cand - delta)))
             if pc.merit < pt.merit:
                 gain = pt.merit - pc.merit
@@ -528,23 +556,40 @@ def _starts(prob: RepairProblem, checks: list[int]) -> Iterator[np.ndarray]:
 def _bump(prob: RepairProblem, phi: np.ndarray, v: np.ndarray, window: list[int]) -> np.ndarray:
     """The knot values a φ v (clipped to ±Δ_max) of the smallest amplitude a of
     START_AMPLITUDES_M whose worst distance over the check points ``window`` is ≥ margin_m,
-    else of the one whose worst distance is largest. An amplitude's points are queried until
-    their running minimum is below both the margin and the best amplitude's worst so far: it can
-    then neither free the stretch nor be the best (the same choice as querying every point)."""
+    else of the one whose worst distance is largest.
+
+    Lazily: each amplitude's points are queried (``window``'s order) only until one is below the
+    margin — that amplitude cannot free the stretch — and only if none frees it are the
+    amplitudes' remaining points queried, as far as needed to find the largest worst distance
+    (one whose running minimum is at or below the best so far cannot be it). The same choice as
+    querying every point of every amplitude."""
     dev = prob.config.max_joint_deviation_rad
-    best = None  # (worst distance, Δ)
+    tried = []  # [Δ, q at the window, points queried, running minimum]
     for a in START_AMPLITUDES_M:
         dl = np.clip(a * phi[:, None] * v[None, :], -dev, dev)
-        worst = math.inf
-        for qj in prob.path_at(dl, window):
-            worst = min(worst, prob.clear.min_at(qj))
-            if best is not None and worst <= best[0] and worst < prob.margin:
-                break
-        if best is None or worst > best[0]:
-            best = (worst, dl)
-        if worst >= prob.margin:
+        entry = [dl, prob.path_at(dl, window), 0, math.inf]
+        tried.append(entry)
+        if _query_until(prob, entry, prob.margin) >= prob.margin:
             return dl
+    best = None  # (worst distance, Δ)
+    for entry in tried:
+        worst = _query_until(prob, entry, -math.inf if best is None else best[0], strict=False)
+        if best is None or worst > best[0]:
+            best = (worst, entry[0])
     return best[1]
+
+
+def _query_until(prob: RepairProblem, entry: list, floor: float, strict: bool = True) -> float:
+    """Continue querying the points of ``entry`` ([Δ, q, points queried, running minimum]) until
+    all are queried or the running minimum is below ``floor`` (``strict=False``: at or below);
+    the running minimum (m)."""
+    q = entry[1]
+    while entry[2] < len(q):
+        entry[3] = min(entry[3], prob.clear.min_at(q[entry[2]]))
+        entry[2] += 1
+        if entry[3] < floor or (not strict and entry[3] <= floor):
+            break
+    return entry[3]
 
 
 def repair_path(checker: SceneGraphCollisionChecker, tcp: BatchedFrameKinematics | None,
