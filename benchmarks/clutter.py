@@ -15,13 +15,16 @@ BiTRRT's on every solved cell; mean TCP height within 5 cm of the DMP path's; pl
 median < 1 s and p95 < 3 s; 0 collisions in the re-check.
 
 Run: ``nice -n 5 .venv/bin/python -m benchmarks.clutter [--cells 30]``; writes
-``benchmarks/results/clutter.json``. Not a test.
+``benchmarks/results/clutter.json``. ``--only N [--profile]`` plans only cell N (its time, and
+cProfile's top functions) and writes nothing. Not a test.
 """
 
 from __future__ import annotations
 
 import argparse
+import cProfile
 import math
+import pstats
 import time
 
 import numpy as np
@@ -89,7 +92,14 @@ def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.split("\n")[0])
     ap.add_argument("--cells", type=int, default=30)
     ap.add_argument("--seed", type=int, default=25)
+    ap.add_argument("--only", type=int, default=None, metavar="N",
+                    help="draw the cells as usual but plan only cell N (1-based, as printed), "
+                         "under cProfile with --profile; nothing is written")
+    ap.add_argument("--profile", action="store_true",
+                    help="with --only: print cProfile's top functions of the DMP plan")
     args = ap.parse_args()
+    if args.only is not None:
+        args.cells = args.only
     base = TransportPlanner(load_scenario(DEFAULT_SCENARIO))
     rng = np.random.default_rng(args.seed)
     cells, tried = [], 0
@@ -109,6 +119,12 @@ def main() -> None:
         if check_trajectory(planner.checker, dmp, compute_clearance=False).collision_free:
             continue
         cell = {"transport": i + 1, "obstacle": ob}
+        if args.only is not None:
+            if len(cells) + 1 == args.only:
+                _plan_one(planner, i, ob, args.only, args.profile)
+                return
+            cells.append(cell)
+            continue
         tcp_dmp = planner.tcp_positions(dmp)
         t0, c0 = time.perf_counter(), time.process_time()
         try:
@@ -157,6 +173,25 @@ def main() -> None:
     for key, value in summary.items():
         print(f"{key}: {value}")
     print(f"wrote {path}")
+
+
+def _plan_one(planner: TransportPlanner, i: int, ob: dict, n: int, profile: bool) -> None:
+    """``--only N``: the DMP plan of one cell, its wall and CPU time (and its profile)."""
+    prof = cProfile.Profile() if profile else None
+    t0, c0 = time.perf_counter(), time.process_time()
+    if prof is not None:
+        prof.enable()
+    planned = planner.plan(i, "dmp", require_collision_free=False)
+    if prof is not None:
+        prof.disable()
+    wall, cpu = time.perf_counter() - t0, time.process_time() - c0
+    rep = planned.info.get("repair", {})
+    print(f"cell {n} T{i + 1} {ob}: repaired {rep.get('repaired')}, "
+          f"rms {rep.get('tcp_rms_from_dmp_m', math.nan):.3f} m, starts {rep.get('starts')}, "
+          f"iterations {rep.get('iterations')}, {wall:.2f} s wall, {cpu:.2f} s CPU")
+    if prof is not None:
+        for key in ("cumulative", "tottime"):
+            pstats.Stats(prof).sort_stats(key).print_stats(25)
 
 
 def summarize(cells: list[dict]) -> dict:
