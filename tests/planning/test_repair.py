@@ -295,3 +295,97 @@ def test_batched_tcp_jacobians_match_finite_differences():
     p_fd, J_fd = repair._tcp_jacobians(None, planner.tcp_positions, dmp)
     np.testing.assert_allclose(p, p_fd, atol=1e-12)
     np.testing.assert_allclose(J, J_fd, atol=1e-5)
+
+
+def test_banded_tcp_hessian_matches_the_dense_sum():
+    """Σ_j kron(B_jᵀ B_j, M_j), assembled by bands, equals the dense sum over all (k, l)."""
+    planner = _planner(CELLS["top_of_arc"])
+    prob = _problem(planner, 0)
+    rng = np.random.default_rng(1)
+    Bc = prob.B[prob.checks]
+    J = rng.normal(size=(len(prob.checks), 3, prob.n))
+    M = np.einsum("jai,jab->jib", J, J)  # symmetric blocks, as Jᵀ W J
+    dense = np.einsum("jk,jl,jib->kilb", Bc, Bc, M).reshape(prob.m * prob.n, prob.m * prob.n)
+    np.testing.assert_allclose(repair._banded_kron_sum(Bc, M), dense, rtol=1e-12, atol=1e-12)
+    # the band assumption: no row of B has non-zeros farther apart than the cubic's 4
+    nz = [np.flatnonzero(row) for row in prob.B if row.any()]
+    assert max(r[-1] - r[0] for r in nz) < repair._BASIS_WIDTH
+
+
+def test_a_candidate_stops_being_queried_once_it_cannot_be_accepted(monkeypatch):
+    """The lazy evaluation of a candidate step gives the full evaluation's accept/reject
+    decision (merit below the current point's), and its merit when it completes."""
+    planner = _planner(CELLS["top_of_arc"])
+    prob = _problem(planner, 0)
+    idx = prob.checks
+    rng = np.random.default_rng(2)
+    queries = []
+    at = prob.clear.at
+    monkeypatch.setattr(prob.clear, "at", lambda q: queries.append(1) or at(q))
+    current = prob.evaluate(0.05 * rng.normal(size=(prob.m, prob.n)), idx)
+    order = np.argsort(-current.v)
+    saved = 0
+    for scale in (0.01, 0.05, 0.2):
+        for _ in range(3):
+            cand = 0.05 * rng.normal(size=(prob.m, prob.n)) + scale * rng.normal(size=(prob.m,
+                                                                                       prob.n))
+            queries.clear()
+            full = prob.evaluate(cand, idx)
+            n_full = len(queries)
+            queries.clear()
+            lazy = prob.evaluate(cand, idx, above=current.merit, order=order)
+            assert (lazy.merit < current.merit) == (full.merit < current.merit)
+            if lazy.rows is None:
+                assert lazy.merit >= current.merit and len(queries) <= n_full
+                saved += n_full - len(queries)
+            else:
+                assert lazy.merit == pytest.approx(full.merit, rel=1e-12)
+                np.testing.assert_allclose(lazy.v, full.v)
+    assert saved > 0  # some candidates were rejected early
+
+
+def test_lazy_bump_amplitudes_choose_as_querying_every_point():
+    """_bump picks the smallest amplitude whose worst distance over the window is ≥ margin,
+    else the one of largest worst distance — as a brute-force search over every point."""
+    planner = _planner(WIDE_DETOUR)
+    prob = _problem(planner, 2)
+    deep = [j for j in prob.checks if prob.dmp_distance(j) < 0.0]
+    s_a, s_b = prob.s[min(deep)], prob.s[max(deep)]
+    window = [j for j in prob.checks if s_a - 0.1 <= prob.s[j] <= s_b + 0.1]
+    window.sort(key=prob.dmp_distance)
+    t = repair.spline_knots(prob.m)
+    xi = np.array([t[i + 1:i + 4].mean() for i in range(prob.m + 4)])[2:-2]
+    phi = np.exp(-0.5 * ((xi - 0.5 * (s_a + s_b)) / 0.1) ** 2)
+    rng = np.random.default_rng(3)
+    for scale in (0.3, 1.0, 3.0):  # small bumps free nothing; large ones free the stretch
+        v = scale * rng.normal(size=prob.n)
+        best, chosen = None, None
+        for a in repair.START_AMPLITUDES_M:
+            dl = np.clip(a * phi[:, None] * v[None, :], -1.5, 1.5)
+            worst = min(prob.clear.min_at(q) for q in prob.path_at(dl, window))
+            if best is None or worst > best:
+                best, chosen = worst, dl
+            if worst >= prob.margin:
+                chosen = dl
+                break
+        np.testing.assert_array_equal(repair._bump(prob, phi, v, window), chosen)
+
+
+def test_a_path_inside_the_padding_at_a_check_point_is_repaired_without_timing_it(monkeypatch):
+    planner = _planner(CELLS["top_of_arc"])
+    timed = []
+    finish = planner.finish
+    monkeypatch.setattr(planner, "finish", lambda *a, **k: timed.append(a[2]) or finish(*a, **k))
+    q = planner.query(0)
+    dmp = planner.dmp_path(q.q_start, q.q_goal)
+    assert planner._repair_problem(dmp).collides_at_checks()
+    planned = planner.plan(0, "dmp")
+    assert planned.info["repair"]["repaired"]
+    assert len(timed) == 1 and timed[0] is planned.path  # only the repaired path was timed
+
+
+def test_a_free_dmp_path_is_free_at_its_check_points(default_planner):
+    for i in range(3):
+        q = default_planner.query(i)
+        dmp = default_planner.dmp_path(q.q_start, q.q_goal)
+        assert not default_planner._repair_problem(dmp).collides_at_checks()
