@@ -357,6 +357,8 @@ class RepairProblem:
         """The clearance rows at the points ``q`` (queried in ``order``), or None as soon as
         ``base`` + PENALTY × the violations beyond VIOLATION_TOL_M summed so far reaches
         ``above``."""
+        if base >= above:  # the cost and the height term alone: no query needed
+            return None
         rows: list = [None] * len(idx)
         excess = 0.0
         for jj in order:
@@ -499,6 +501,12 @@ def _sqp(prob: RepairProblem, delta: np.ndarray, checks: list[int], deadline: fl
                 radius = min(2.0 * radius, TRUST_RADIUS_RAD)
             else:
                 radius *= 0.5
+                # A box that still holds the rejected step gives the same QP solution (it stays
+                # feasible, and optimal for the smaller box), hence the same rejected candidate:
+                # those halvings are counted as steps without solving them again.
+                while 0.0 < step <= radius and iterations < cfg.max_iterations:
+                    radius *= 0.5
+                    iterations += 1
                 if pt.viol <= VIOLATION_TOL_M and radius < STEP_TOL_RAD:
                     break  # feasible, and no better point nearby
                 if radius < 1e-4:
