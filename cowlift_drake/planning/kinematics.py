@@ -184,7 +184,7 @@ class BatchedFrameKinematics:
                 R_x, p_x = op[1], op[2]
                 flat = C.reshape(3, 3 * n)
                 if np.any(p_x):
-                    r = (p_x @ flat).reshape(3, n)
+                    r = _vector_times(p_x, flat).reshape(3, n)
                     p = p + r
                     if with_v:
                         wr = _cross(w, r)
@@ -203,6 +203,20 @@ class BatchedFrameKinematics:
                         alpha = alpha + k_w * aT[iv] + _cross(w, kd)
                     w = w + kd
         return p.T, (vel.T if with_v else None), (acc.T if with_a else None)
+
+
+#: Columns per product in :func:`_vector_times`: OpenBLAS runs a matrix-vector product of
+#: ≥ 9216 elements on several threads, whose spinning after it costs more CPU time than the
+#: product (measured: the planner's CPU time up to 1.6× on a 2-core VM).
+_GEMV_COLUMNS = 3000
+
+
+def _vector_times(x: np.ndarray, M: np.ndarray) -> np.ndarray:
+    """x @ M (x a 3-vector, M 3 × K) as products of at most _GEMV_COLUMNS columns each."""
+    K = M.shape[1]
+    if K <= _GEMV_COLUMNS:
+        return x @ M
+    return np.concatenate([x @ M[:, k:k + _GEMV_COLUMNS] for k in range(0, K, _GEMV_COLUMNS)])
 
 
 def _frame_with_z(k: np.ndarray) -> np.ndarray:

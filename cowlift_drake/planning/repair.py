@@ -254,6 +254,7 @@ class RepairProblem:
         self.d_dmp: dict[int, float] = {}  # the DMP path's smallest distance at sample j
         self._dmp_rows: dict[int, tuple[np.ndarray, np.ndarray]] = {}
         self._b: dict[int, float] = {}  # b_j, once computed
+        self._dense: dict[bytes, np.ndarray] = {}  # dense_bad's answers
         self.checks = check_points(self.s, int(config.check_stride))
         self.p_dmp = np.asarray(tcp_positions(q_dmp))
         # Fixed quadratic terms: joint deviation over all samples and knot smoothness.
@@ -304,9 +305,11 @@ class RepairProblem:
 
     def collides_at_checks(self) -> bool:
         """Whether the DMP path is inside the padding (a checker distance < 0, the checker's own
-        collision criterion) at one of its check points C: a cheap test, before any timing, that
-        the plan collides (a path free at C may still collide between them)."""
-        return any(self.dmp_distance(j) < 0.0 for j in self.checks)
+        collision criterion) at one of every PRECHECK_STRIDE-th check point: a cheap test,
+        before any timing, that the plan collides (~1/3 of the check points' queries, ~10 ms for
+        a free path; a colliding path's queries are the repair's own). A path free there may
+        still collide elsewhere: the planner times and checks it as always."""
+        return any(self.dmp_distance(j) < 0.0 for j in self.checks[::PRECHECK_STRIDE])
 
     def path_at(self, dl: np.ndarray, idx: list[int]) -> np.ndarray:
         """q_j = q_d,j + B_j Δ (rad) at the samples ``idx`` for the knot values ``dl``."""
@@ -434,12 +437,17 @@ class RepairProblem:
 
     def dense_bad(self, delta: np.ndarray) -> np.ndarray:
         """The samples of :func:`spaced_samples` (at the checker's edge step) of the displaced
-        path that collide."""
-        path = self.q_dmp + self.B @ delta
-        dense = spaced_samples(path, self.checker.edge_step_size())
-        free = np.asarray(self.checker.CheckConfigsCollisionFree(
-            path[dense], parallelize=Parallelism(False)), bool)
-        return dense[~free]
+        path that collide; remembered per knot values (a polish that accepts no step ends at
+        the knot values already checked)."""
+        key = delta.tobytes()
+        bad = self._dense.get(key)
+        if bad is None:
+            path = self.q_dmp + self.B @ delta
+            dense = spaced_samples(path, self.checker.edge_step_size())
+            free = np.asarray(self.checker.CheckConfigsCollisionFree(
+                path[dense], parallelize=Parallelism(False)), bool)
+            bad = self._dense[key] = dense[~free]
+        return bad
 
     def tcp_rms(self, delta: np.ndarray, idx: list[int]) -> float:
         """RMS TCP distance (m) of the displaced path from the DMP path at the points ``idx``."""
@@ -696,6 +704,10 @@ def _can_bind(rows: np.ndarray, lb: np.ndarray, lo: np.ndarray, hi: np.ndarray) 
     rows here; the solve took ~20 % less time)."""
     least = np.sum(rows * np.where(rows > 0.0, lo, hi), axis=1)
     return least < lb
+
+
+#: :meth:`RepairProblem.collides_at_checks` queries every this-many-th check point.
+PRECHECK_STRIDE = 3
 
 
 #: The rows of the spline basis B have at most this many consecutive non-zeros (cubic).
