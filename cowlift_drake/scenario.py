@@ -86,7 +86,8 @@ class RepairConfig:
     ``weight_smooth`` (1/rad²): the cost's weights (see the module). ``max_iterations`` of the
     sequential QP, ``refine_iterations`` steps it may take after its first collision-free point
     (each brings the path closer to the DMP path; fewer plan faster), and ``time_limit_s`` of
-    the whole repair (s).
+    the whole repair (s of the planning thread's CPU time, not of the wall clock: a loaded
+    machine or a busy Dask worker then gets the same repair as a quiet one).
     """
 
     enabled: bool = True

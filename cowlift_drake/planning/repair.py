@@ -107,7 +107,7 @@ class RepairResult:
     ``path`` (N × n, rad) the best path found (the DMP path displaced); ``success`` whether its
     every sample is collision-free by the checker; ``worst_distance_m`` the smallest checker
     distance (geometric − padding, m; negative: inside the padding) over its check points;
-    ``iterations`` SQP steps (all starts); ``time_s`` wall time; ``reason`` why it stopped when
+    ``iterations`` SQP steps (all starts); ``time_s`` wall time (the limit is CPU time); ``reason`` why it stopped when
     it failed; ``starts`` the SQP runs (the starts tried and a resumed one; not the polish).
     """
 
@@ -460,7 +460,8 @@ def _sqp(prob: RepairProblem, delta: np.ndarray, checks: list[int], deadline: fl
          give_up_cost: float = math.inf, stall: bool = False,
          refine: int | None = None) -> _Attempt:
     """The trust-region SQP from the knot values ``delta``, then the dense pass (module
-    docstring); at most ``max_iterations`` steps and until ``deadline`` (perf_counter, s). A run
+    docstring); at most ``max_iterations`` steps and until ``deadline`` (``time.thread_time``,
+    this thread's CPU time, s: the same repair on a loaded machine as on a quiet one). A run
     still infeasible after GIVE_UP_STEPS steps (or still more than GIVE_UP_DEEP_M inside its
     bounds after GIVE_UP_DEEP_STEPS) whose cost is above ``give_up_cost`` (the best collision-free
     start's) stops: it would not be kept. With ``stall``, a run still more than
@@ -481,7 +482,7 @@ def _sqp(prob: RepairProblem, delta: np.ndarray, checks: list[int], deadline: fl
         if pt.viol < best[0]:
             best = (pt.viol, delta.copy())
         while iterations < cfg.max_iterations:
-            if time.perf_counter() > deadline:
+            if time.thread_time() > deadline:
                 reason = f"time limit {cfg.time_limit_s:g} s reached"
                 break
             if pt.cost > give_up_cost and (
@@ -533,7 +534,7 @@ def _sqp(prob: RepairProblem, delta: np.ndarray, checks: list[int], deadline: fl
         new = set(bad.tolist()) | {max(0, b - 1) for b in bad} | {min(N - 1, b + 1) for b in bad}
         checks = sorted(set(checks) | new)
         reason = "the dense pass still found colliding samples"
-        if iterations >= cfg.max_iterations or time.perf_counter() > deadline:
+        if iterations >= cfg.max_iterations or time.thread_time() > deadline:
             break
     return _Attempt(best[1], False, best[0], iterations, reason, checks)
 
@@ -632,7 +633,7 @@ def repair_path(checker: SceneGraphCollisionChecker, tcp: BatchedFrameKinematics
     least cost (over the first check points) is kept — polished by more steps toward the DMP
     path when it is farther than POLISH_RMS_M from it.
     """
-    t0 = time.perf_counter()
+    t0, t0_wall = time.thread_time(), time.perf_counter()
     q_dmp = np.asarray(q_dmp, float)
     if problem is None:
         problem = RepairProblem(checker, tcp, tcp_positions, q_dmp, config, lower, upper)
@@ -646,7 +647,7 @@ def repair_path(checker: SceneGraphCollisionChecker, tcp: BatchedFrameKinematics
     first = attempts[0]
     if not first.success or prob.tcp_rms(first.delta, checks) > MULTISTART_RMS_M:
         for start in _starts(prob, checks):
-            if time.perf_counter() > deadline or any(
+            if time.thread_time() > deadline or any(
                     a.success and prob.tcp_rms(a.delta, checks) <= MULTISTART_RMS_M
                     for a in attempts):
                 break
@@ -654,14 +655,14 @@ def repair_path(checker: SceneGraphCollisionChecker, tcp: BatchedFrameKinematics
             attempts.append(_sqp(prob, start, checks, deadline, min(costs, default=math.inf),
                                  stall=True))
     stalled = [a for a in attempts if a.reason == "stalled"]
-    if stalled and not any(a.success for a in attempts) and time.perf_counter() < deadline:
+    if stalled and not any(a.success for a in attempts) and time.thread_time() < deadline:
         again = min(stalled, key=lambda a: a.viol)  # resumed without the stall rule
         attempts.append(_sqp(prob, again.delta, again.checks, deadline))
     iterations = sum(a.iterations for a in attempts)
     good = [a for a in attempts if a.success]
     if good:
         keep = min(good, key=lambda a: prob.cost(a.delta, checks))
-        if prob.tcp_rms(keep.delta, checks) > POLISH_RMS_M and time.perf_counter() < deadline:
+        if prob.tcp_rms(keep.delta, checks) > POLISH_RMS_M and time.thread_time() < deadline:
             polished = _sqp(prob, keep.delta, keep.checks, deadline, refine=POLISH_STEPS)
             iterations += polished.iterations
             if polished.success and prob.cost(polished.delta, checks) < prob.cost(keep.delta,
@@ -669,13 +670,13 @@ def repair_path(checker: SceneGraphCollisionChecker, tcp: BatchedFrameKinematics
                 keep = polished
         path = q_dmp + prob.B @ keep.delta
         return RepairResult(path=path, success=True, worst_distance_m=keep.worst,
-                            iterations=iterations, time_s=time.perf_counter() - t0,
+                            iterations=iterations, time_s=time.perf_counter() - t0_wall,
                             starts=len(attempts))
     keep = min(attempts, key=lambda a: a.viol)
     path = q_dmp + prob.B @ keep.delta
     worst = min(prob.clear.min_at(qj) for qj in path[keep.checks])
     return RepairResult(path=path, success=False, worst_distance_m=worst, iterations=iterations,
-                        time_s=time.perf_counter() - t0, reason=keep.reason,
+                        time_s=time.perf_counter() - t0_wall, reason=keep.reason,
                         starts=len(attempts))
 
 
