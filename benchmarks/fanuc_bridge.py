@@ -19,8 +19,16 @@ own (statuses skipped because a newer one was queued); the fake's own timing (it
 report: deadline → status sent, status → command as it saw it, its simulation step) and the
 load average before and after each side are recorded with them.
 
-Run: ``PYTHONPATH=. .venv/bin/python benchmarks/fanuc_bridge.py [--periods 10000]`` (about
-2 × 10⁴ × (8 + 4) ms ≈ 4 min); writes ``benchmarks/results/fanuc_bridge.json``.
+Scheduling: normal priority by default; ``--realtime-priority P`` runs the fake at
+``SCHED_FIFO`` P and the bridge and the peer alike at 2P (as the process tests do; the
+controller side stays at normal priority), the way docs/hardware.md says to run a bridge on a
+cell (``hardware.realtime_priority``). Both sides run inside the same
+:func:`~cowlift_drake.link.realtime.realtime_loop` (no garbage-collector pauses), which the
+bridge always uses.
+
+Run: ``PYTHONPATH=. .venv/bin/python benchmarks/fanuc_bridge.py [--periods 10000]
+[--realtime-priority 10]`` (about 2 × 10⁴ × (8 + 4) ms ≈ 4 min); writes
+``benchmarks/results/fanuc_bridge.json``.
 """
 
 from __future__ import annotations
@@ -44,7 +52,7 @@ from cowlift_drake.devices.fanuc.rmi import RmiClient  # noqa: E402
 from cowlift_drake.paths import DEFAULT_SCENARIO  # noqa: E402
 
 
-def _fake(period_ms: int, tmp: Path):
+def _fake(period_ms: int, tmp: Path, priority: int = 0):
     ports = tmp / f"ports_{period_ms}.json"
     report = tmp / f"fake_{period_ms}.json"
     cmd = [sys.executable, "-m", "cowlift_drake.cli", "fake-fanuc", str(DEFAULT_SCENARIO),
@@ -55,7 +63,7 @@ def _fake(period_ms: int, tmp: Path):
            "--coast", "3600",
            # Limits in "smooth" mode (newer firmware): an excess is counted ("smoothed"), and
            # both sides stay on their motion path for the whole run.
-           "--limit-mode", "smooth"]
+           "--limit-mode", "smooth", "--set", f"hardware.realtime_priority={priority}"]
     proc = subprocess.Popen(cmd, cwd=ROOT)
     while not ports.exists():
         if proc.poll() is not None:
@@ -94,7 +102,8 @@ def _controller(url: str, q0, period_ms: int) -> subprocess.Popen:
                             cwd=ROOT)
 
 
-def run_bridge(period_ms: int, periods: int, port: int, rmi_port: int, url: str) -> dict:
+def run_bridge(period_ms: int, periods: int, port: int, rmi_port: int, url: str,
+               priority: int = 0) -> dict:
     from cowlift_drake.devices.fanuc.bridge import FanucBridge
     from cowlift_drake.planning.transport import TransportPlanner
     from cowlift_drake.scenario import load_scenario
@@ -103,7 +112,8 @@ def run_bridge(period_ms: int, periods: int, port: int, rmi_port: int, url: str)
     scenario = load_scenario(DEFAULT_SCENARIO, overrides=[
         f'hardware.lcm_url="{url}"', f"hardware.status_period_s={T}",
         f"simulation.controller_period_s={T}",
-        "hardware.fanuc.ready_hold_s=0.3", "hardware.fanuc.stream_timeout_s=5"])
+        "hardware.fanuc.ready_hold_s=0.3", "hardware.fanuc.stream_timeout_s=5",
+        f"hardware.realtime_priority={priority}"])
     q0 = TransportPlanner(scenario).query(0).q_start
     bridge = FanucBridge(scenario, "127.0.0.1", port=port, rmi_port=rmi_port,
                          keep_latency=True)
@@ -121,9 +131,11 @@ def run_bridge(period_ms: int, periods: int, port: int, rmi_port: int, url: str)
             "events": [e["cause"] for e in report.events]}
 
 
-def run_peer(period_ms: int, periods: int, port: int, rmi_port: int) -> dict:
+def run_peer(period_ms: int, periods: int, port: int, rmi_port: int, priority: int = 0) -> dict:
     import select
     import socket
+
+    from cowlift_drake.link.realtime import realtime_loop
 
     rmi = RmiClient("127.0.0.1", rmi_port)
     rmi.connect()
@@ -135,6 +147,19 @@ def run_peer(period_ms: int, periods: int, port: int, rmi_port: int) -> dict:
     sm.decode_capability(sock.recv(2048))
     time.sleep(0.2)
     sock.send(sm.encode_start())
+    with realtime_loop(priority):
+        lat, skipped = _echo(sock, periods)
+    rmi.abort()
+    sock.send(sm.encode_stop())
+    rmi.close()
+    return {"latency": _stats(lat), "skipped_statuses": skipped}
+
+
+def _echo(sock, periods: int) -> tuple[list[float], int]:
+    """The peer's loop: answer ``periods`` statuses by echoing each one's sequence number and
+    position; (latencies in s, statuses skipped for a newer one)."""
+    import select
+
     lat, skipped, answered = [], 0, 0
     while answered < periods:
         ready, _, _ = select.select([sock], [], [], 5.0)
@@ -154,10 +179,7 @@ def run_peer(period_ms: int, periods: int, port: int, rmi_port: int) -> dict:
                                                do_motion=st.ready)))
         lat.append(time.perf_counter() - t_rx)
         answered += 1
-    rmi.abort()
-    sock.send(sm.encode_stop())
-    rmi.close()
-    return {"latency": _stats(lat), "skipped_statuses": skipped}
+    return lat, skipped
 
 
 def main() -> int:
@@ -165,7 +187,11 @@ def main() -> int:
     parser.add_argument("--periods", type=int, default=10000)
     parser.add_argument("--rates-ms", type=int, nargs="+", default=[8, 4])
     parser.add_argument("--out", type=Path, default=ROOT / "benchmarks/results/fanuc_bridge.json")
+    parser.add_argument("--realtime-priority", type=int, default=0, metavar="P",
+                        help="SCHED_FIFO: the fake at P, the bridge and the peer at 2P "
+                        "(default 0: normal priority)")
     args = parser.parse_args()
+    prio = args.realtime_priority
     results = {}
     with tempfile.TemporaryDirectory() as tmp:
         tmp = Path(tmp)
@@ -173,17 +199,18 @@ def main() -> int:
             row = {}
             for side in ("bridge", "peer"):
                 (tmp / side).mkdir(exist_ok=True)
-                proc, port, rmi_port, fake_report = _fake(period, tmp / side)
+                proc, port, rmi_port, fake_report = _fake(period, tmp / side, prio)
                 load = os.getloadavg()[0]
                 url = f"udpm://239.241.129.92:{24100 + 2 * i + (side == 'peer')}?ttl=0"
                 load_controller = None
                 try:
                     if side == "bridge":
-                        row[side] = run_bridge(period, args.periods, port, rmi_port, url)
+                        row[side] = run_bridge(period, args.periods, port, rmi_port, url,
+                                               2 * prio)
                     else:
                         # The same load: the controller process publishes beside the peer.
                         load_controller = _controller(url, np.zeros(6), period)
-                        row[side] = run_peer(period, args.periods, port, rmi_port)
+                        row[side] = run_peer(period, args.periods, port, rmi_port, 2 * prio)
                 finally:
                     if load_controller is not None:
                         load_controller.terminate()
@@ -202,6 +229,7 @@ def main() -> int:
                                      "timing": fake.get("timing", {})}
             row["p99_ratio"] = row["bridge"]["latency"]["p99_ms"] / row["peer"]["latency"][
                 "p99_ms"]
+            row["realtime_priority"] = {"fake": prio, "bridge_and_peer": 2 * prio}
             results[f"{period}ms"] = row
             print(json.dumps({f"{period}ms": row}, indent=1), flush=True)
     args.out.parent.mkdir(parents=True, exist_ok=True)

@@ -784,10 +784,14 @@ def _ft_stream(tmp_path, url, link_name="ttyFT300"):
 #: The four-process cases: (stream period ms, version). Every process runs at the case's
 #: period (the bridge refuses a controller side at another one), so the cases do not depend on
 #: the loop period. The suite runs both versions at 8 ms and the loop period's v4;
-#: ``COWLIFT_TEST_FANUC_4MS=1`` adds (4 ms, v3) and (4 ms, v4). Why not by default: on this
-#: 2-core VM (``timeit sum(range(10**6))`` 38–48 ms) fake-fanuc at 4 ms misses deadlines often
-#: enough beside the FT 300 double and its bridge (v3) that the late periods trip the protective
-#: stop (5 runs of 5 in session 8); the figures of the opt-in runs are in the closing notes.
+#: ``COWLIFT_TEST_FANUC_4MS=1`` adds (4 ms, v3) and (4 ms, v4). Until session 12 the 4 ms runs
+#: stopped on the TCP speed cap every time, because the fake's plant stepped every 8 ms (the
+#: loop scenario's) behind its 4 ms stream and every other status repeated a position; the fake
+#: now refuses that and :func:`_start_fake` steps its plant once per stream period. Since then,
+#: on this 2-core VM: 6 runs of 6 passed with nothing else running (load 0.9–2.2), but about
+#: 4 of 10 failed (overspeed or the speed cap after late periods) while another engineer's
+#: benchmark took a core — five 250 Hz Python processes (the fake ~55 %, the controller side
+#: ~50–60 %, the bridge ~30 % of a core) leave no margin, so they are not in the default suite.
 FOUR_PROCESS_CASES = sorted({(P_MS, 4), (8, 3), (8, 4)}
                             | ({(4, 3), (4, 4)} if os.environ.get("COWLIFT_TEST_FANUC_4MS") else set()))
 
