@@ -488,9 +488,9 @@ class FakeFanuc:
         self._ended_at: float | None = None
         self._measured_speed = 0.0
         self._coasted = False
-        #: A contact stop cleared: the next motion command re-anchors at the measured joints.
+        #: A contact stop began: the next motion command (there is none while it lasts)
+        #: re-anchors at the measured joints.
         self._reanchor = False
-        self._contact_held = False
         #: Smooth mode: the last command was smoothed (the interpolator catches up).
         self._smoothing = False
         self._smoother: JerkShaper | None = None
@@ -848,7 +848,7 @@ class FakeFanuc:
         if contact and self.ready:
             self._event("contact_stop", "contact stop: robot stopped")
             self.ready = False
-            self._contact_held = True
+            self._reanchor = True
             # Stopped, not coasting: a late command just before the contact must neither keep
             # ready dropped after the contact clears nor count towards a later coast's limit.
             self.coasting_since = None
@@ -859,8 +859,6 @@ class FakeFanuc:
               and not self.ended and self.program_running and not self.coast_stopped):
             if self.report.events and self.report.events[-1]["kind"] == "contact_stop":
                 self._event("contact_clear", "contact stop cleared: ready")
-            self._reanchor = self._reanchor or self._contact_held
-            self._contact_held = False
             self.ready = True
         if self.moving_started:
             t_step = time.perf_counter()

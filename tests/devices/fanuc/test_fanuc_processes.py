@@ -84,11 +84,12 @@ class _Peers(NamedTuple):
 
 
 @contextmanager
-def _fake_and_bridge(tmp_path, url, fake_extra, bridge_extra=(), bridge_timeout_s=30):
+def _fake_and_bridge(tmp_path, url, fake_extra, bridge_extra=(), bridge_timeout_s=30,
+                     bridge_exit=0):
     """fake-fanuc (with ``fake_extra``) and fanuc-bridge on its ports (with ``bridge_extra``),
     the bridge publishing status on ``url``; yields the bridge process, the ports and both
-    report paths. After the body the bridge must exit with status 0 within
-    ``bridge_timeout_s``, then the fake within 30 s."""
+    report paths. After the body the bridge must exit with status ``bridge_exit`` within
+    ``bridge_timeout_s``, then the fake with 0 within 30 s."""
     fake_cmd, fake_report, ports_file = _start_fake(tmp_path, *fake_extra)
     fake_log, bridge_log = tmp_path / "fake.log", tmp_path / "bridge.log"
     with spawned(fake_cmd, fake_log) as fake:
@@ -97,7 +98,8 @@ def _fake_and_bridge(tmp_path, url, fake_extra, bridge_extra=(), bridge_timeout_
         with spawned(bridge_cmd, bridge_log) as bridge:
             wait_for_status(url, bridge_log)
             yield _Peers(bridge, ports, fake_report, bridge_report)
-            assert wait(bridge, bridge_log, bridge_timeout_s) == 0, bridge_log.read_text()[-3000:]
+            assert wait(bridge, bridge_log, bridge_timeout_s) == bridge_exit, (
+                bridge_log.read_text()[-3000:])
         assert wait(fake, fake_log, 30) == 0, fake_log.read_text()[-3000:]
 
 
@@ -381,44 +383,36 @@ def test_ready_lost_after_the_controller_stopped_ends_the_session_in_one_line(sc
     url = unique_url()
     lcm = DrakeLcm(url)
     states = _robot_states(lcm)
-    fake_cmd, fake_report, ports_file = _start_fake(tmp_path, "--human", "none",
-                                                    "--limit-mode", "smooth")
-    fake_log, bridge_log = tmp_path / "fake.log", tmp_path / "bridge.log"
-    with spawned(fake_cmd, fake_log) as fake:
-        ports = fake_fanuc_ports(ports_file, fake_log)
-        bridge_cmd, bridge_report = _bridge(url, ports, tmp_path, "--set",
-                                            "hardware.fanuc.ready_timeout_s=2.0")
-        with spawned(bridge_cmd, bridge_log) as bridge:
-            wait_for_status(url, bridge_log)
+    with _fake_and_bridge(tmp_path, url, ["--human", "none", "--limit-mode", "smooth"],
+                          ["--set", "hardware.fanuc.ready_timeout_s=2.0"],
+                          bridge_exit=1) as peers:
+        bridge = peers.bridge
 
-            def stall():
-                deadline = time.monotonic() + 20.0
-                while not any(x and x["motion_possible"] for x in states):
-                    if time.monotonic() > deadline:
-                        return
-                    time.sleep(0.01)
-                time.sleep(1.0)                     # moving (J6 at 0.2 rad/s)
-                bridge.send_signal(signal.SIGSTOP)
-                time.sleep(0.4)
-                bridge.send_signal(signal.SIGCONT)
+        def stall():
+            deadline = time.monotonic() + 20.0
+            while not any(x and x["motion_possible"] for x in states):
+                if time.monotonic() > deadline:
+                    return
+                time.sleep(0.01)
+            time.sleep(1.0)                     # moving (J6 at 0.2 rad/s)
+            bridge.send_signal(signal.SIGSTOP)
+            time.sleep(0.4)
+            bridge.send_signal(signal.SIGCONT)
 
-            staller = threading.Thread(target=stall)
-            staller.start()
-            _command_j6(lcm, q0, lambda k: 0.2 * k * LOOP_PERIOD_S, bridge, seconds=6.0,
-                        states=states)
-            staller.join()
-            rc = wait(bridge, bridge_log, 30)
-        assert wait(fake, fake_log, 30) == 0, fake_log.read_text()[-3000:]
-    log = bridge_log.read_text()
-    assert rc == 1, log
+        staller = threading.Thread(target=stall)
+        staller.start()
+        _command_j6(lcm, q0, lambda k: 0.2 * k * LOOP_PERIOD_S, bridge, seconds=6.0,
+                    states=states)
+        staller.join()
+    log = (tmp_path / "bridge.log").read_text()
     errors = [x for x in log.splitlines() if "error:" in x]
     assert len(errors) == 1 and "Traceback" not in log, log
     line = errors[0]
     assert "ready dropped" in line and "hardware.fanuc.ready_timeout_s = 2 s" in line, line
     assert "ready 0" in line and "contact stop 0" in line and "restart the session" in line
-    fake_events = [e["kind"] for e in read_json(fake_report)["events"]]
+    fake_events = [e["kind"] for e in read_json(peers.fake_report)["events"]]
     assert "stopped" in fake_events, fake_events      # the controller stopped, ready dropped
-    report = read_json(bridge_report)
+    report = read_json(peers.bridge_report)
     assert report["stop_reason"] == "ready_lost", report["stop_reason"]
     assert report["shutdown"]["last_command_sent"] and report["shutdown"]["stop_sent"]
     ends = {x["bridge_end"] for x in states if x is not None}
@@ -594,22 +588,16 @@ def test_a_dropped_frc_call_ends_the_bridge_and_the_controller_side_with_what_wa
     --hardware``, robot-state channel) ends too, with that reason, and nothing moved."""
     url = unique_url()
     scenario_path = relaxed_scenario_file(tmp_path, url, robot_state_channel="COWLIFT_ROBOT_STATE")
-    fake_cmd, fake_report, ports_file = _start_fake(tmp_path, "--human", "none",
-                                                    "--drop-frc-call")
-    fake_log, bridge_log = tmp_path / "fake.log", tmp_path / "bridge.log"
-    with spawned(fake_cmd, fake_log) as fake:
-        ports = fake_fanuc_ports(ports_file, fake_log)
-        bridge_cmd, bridge_report = _bridge(url, ports, tmp_path, "--set",
-                                            "hardware.fanuc.ready_timeout_s=2.0")
-        with spawned(bridge_cmd, bridge_log) as bridge:
-            wait_for_status(url, bridge_log)
-            t0 = time.monotonic()
-            rc = cowlift_main(["run", str(scenario_path), "--hardware", "--mode", "dmp",
-                               "--transport", "1", "--out", str(tmp_path / "out"), "--quiet",
-                               "--no-html"])
-            controller_s = time.monotonic() - t0
-            assert wait(bridge, bridge_log, 30) == 1, bridge_log.read_text()[-3000:]
-        assert wait(fake, fake_log, 30) == 0, fake_log.read_text()[-3000:]
+    with _fake_and_bridge(tmp_path, url, ["--human", "none", "--drop-frc-call"],
+                          ["--set", "hardware.fanuc.ready_timeout_s=2.0"],
+                          bridge_exit=1) as peers:
+        t0 = time.monotonic()
+        rc = cowlift_main(["run", str(scenario_path), "--hardware", "--mode", "dmp",
+                           "--transport", "1", "--out", str(tmp_path / "out"), "--quiet",
+                           "--no-html"])
+        controller_s = time.monotonic() - t0
+    bridge_log, bridge_report, fake_report = (tmp_path / "bridge.log", peers.bridge_report,
+                                              peers.fake_report)
     assert rc == 2 and controller_s < 15.0, (rc, controller_s)
     errors = [x for x in bridge_log.read_text().splitlines() if "error:" in x]
     assert len(errors) == 1, bridge_log.read_text()[-3000:]
