@@ -151,6 +151,28 @@ def default_thresholds(v_max: np.ndarray, accel: np.ndarray) -> dict[str, np.nda
             "jerk": np.degrees(25.0 * a)}
 
 
+def plant_steps_per_period(plant_step_s: float, period_ms: float) -> int:
+    """How many plant steps the servo takes per stream period (1 for a continuous plant).
+    Each status must carry one period's motion, so the period must be a whole number m ≥ 1 of
+    plant steps: with a plant step longer than the period every other status would repeat the
+    last position and the next carry two periods' motion (a measured speed twice the real one:
+    the 4 ms four-process runs on an 8 ms plant stopped on the TCP speed cap at 0.40 m/s), and
+    with a step that does not divide it the periods would hold unequal numbers of plant
+    updates. Else :class:`CowliftError`, one line."""
+    if plant_step_s <= 0:
+        return 1
+    given = (f"plant.time_step is {plant_step_s * 1e3:g} ms but the stream period is "
+             f"{period_ms:g} ms")
+    if plant_step_s > period_ms * 1e-3 + 1e-9:
+        raise CowliftError(f"{given}: set plant.time_step to at most {period_ms:g} ms (the "
+                           "servo steps inside a period)")
+    m = round(period_ms * 1e-3 / plant_step_s)
+    if abs(m * plant_step_s - period_ms * 1e-3) > 1e-9:
+        raise CowliftError(f"{given}: set plant.time_step to a whole fraction of the period "
+                           f"(e.g. {period_ms:g} or {period_ms / 2:g} ms)")
+    return m
+
+
 @dataclass
 class FakeOptions:
     """How the simulated controller behaves (``cowlift fake-fanuc`` options)."""
@@ -399,16 +421,9 @@ class FakeFanuc:
         self.program = scenario.hardware.fanuc.program if scenario.hardware else "STREAM_MOTN"
         #: The period it streams at (s): ``stream_ms`` (default ``sampling_ms``).
         self.T = opt.period_ms * 1e-3
-        plant_dt = scenario.plant.time_step
-        if plant_dt > self.T + 1e-9:
-            # Each status must carry one period's motion: with a plant step longer than the
-            # period, every other status would repeat the last position and the next one carry
-            # two periods' motion (a measured speed twice the real one: the 4 ms four-process
-            # runs on an 8 ms plant stopped on the TCP speed cap at 0.40 m/s measured).
-            raise CowliftError(
-                f"fake-fanuc: plant.time_step is {plant_dt * 1e3:g} ms but the stream period is "
-                f"{opt.period_ms:g} ms: set plant.time_step to at most {opt.period_ms:g} ms "
-                "(the servo steps inside a period)")
+        #: Plant steps per period (the servo's interpolation, :meth:`_close_period`; checked
+        #: before anything is built).
+        self._substeps = plant_steps_per_period(scenario.plant.time_step, opt.period_ms)
         #: ``wrench_out(utime_us, wrench)``: called once per period while streaming with the
         #: simulated wrist sensor's reading ``[τ; f]`` (the physical world's wrench, for an FT
         #: sensor's double such as ``cowlift fake-ft300 --wrench-channel``); None: not published.
@@ -447,8 +462,6 @@ class FakeFanuc:
         self._cmd_port.FixValue(self.context, self.q0)
         #: Periods simulated since the first motion command (the simulation's clock).
         self.periods = 0
-        #: Plant steps per period (the servo's interpolation, :meth:`_close_period`).
-        self._substeps = max(1, round(self.T / plant_dt)) if plant_dt > 0 else 1
         self._q_cmd_last_period: np.ndarray | None = None
         self.simulator = Simulator(self.diagram, self.context)
         self.simulator.Initialize()

@@ -309,6 +309,21 @@ def test_the_fake_refuses_a_plant_step_longer_than_its_stream_period(
         fake.sock.close()
 
 
+def test_the_fake_refuses_a_plant_step_that_does_not_divide_its_stream_period(fake_start):
+    """A 3 ms plant behind an 8 ms stream would hold 2 or 3 plant updates per period (uneven
+    motion per status): refused in one line that says what to set."""
+    from cowlift_drake.errors import CowliftError
+
+    _, q0 = fake_start
+    scenario = load_scenario(SCENARIO, overrides=["plant.time_step=0.003"])
+    with pytest.raises(CowliftError) as info:
+        FakeFanuc(scenario, None, FakeOptions(sampling_ms=8), partner=False, q_start=q0)
+    message = str(info.value)
+    assert "\n" not in message
+    assert ("plant.time_step is 3 ms but the stream period is 8 ms: set plant.time_step to a "
+            "whole fraction of the period (e.g. 8 or 4 ms)") in message, message
+
+
 def test_the_fake_in_smooth_mode_executes_commands_within_its_tables_and_smooths_the_rest(
         fake_start):
     """Smooth mode (newer firmware, REFERENCE §7: commands that exceed the acceleration/jerk
